@@ -1,0 +1,51 @@
+# Developer and CI entry points. Everything installs into $(VENV) from the pinned files.
+#   make test                       all tests (PYTEST_ARGS='-m "not slow"' to pass options)
+#   make run                        the Fig. 5 scenario of the simulator into out/fig5
+#   make lock                       regenerate constraints.txt from a fresh temporary venv
+
+PYTHON ?= python3
+VENV := .venv
+STAMP := $(VENV)/.stamp
+PYTEST_ARGS ?=
+
+.PHONY: all venv run test lint lock clean
+
+all: test
+
+$(STAMP): requirements.txt requirements-dev.txt constraints.txt setup.py setup.cfg package.xml
+	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install -c constraints.txt -r requirements-dev.txt
+	$(VENV)/bin/pip install --no-deps -e .
+	touch $@
+
+venv: $(STAMP)
+
+run: $(STAMP)
+	$(VENV)/bin/sim --scenario fig5 --out out/fig5
+
+# pytest exits 5 when it collected no test: that is a failure here, loudly.
+test: $(STAMP)
+	@status=0; $(VENV)/bin/python -m pytest $(PYTEST_ARGS) || status=$$?; \
+	if [ $$status -eq 5 ]; then \
+		echo 'ERROR: pytest collected no tests' >&2; exit 1; \
+	fi; \
+	exit $$status
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+lock:
+	@tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \
+	$(PYTHON) -m venv "$$tmp/venv" && \
+	"$$tmp/venv/bin/pip" install -r requirements-dev.txt && \
+	{ \
+		echo '# Full pip freeze of a fresh venv with requirements-dev.txt installed: pins the'; \
+		echo '# transitive dependencies too. Do not edit by hand; regenerate with `make lock`.'; \
+		"$$tmp/venv/bin/pip" freeze --all; \
+	} > constraints.txt.tmp && \
+	mv constraints.txt.tmp constraints.txt
+	@echo 'constraints.txt regenerated'
+
+clean:
+	rm -rf $(VENV) out build install log .pytest_cache .ruff_cache *.egg-info
+	find . -path ./.git -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,0 +1,1 @@
+"""Command-line entry points of deva_ros (the executables that ``ros2 run deva_ros`` finds)."""
