@@ -1,0 +1,15 @@
+"""The package's exceptions: each subclasses the built-in it refines."""
+
+from __future__ import annotations
+
+
+class DevaError(Exception):
+    """Base of every error raised on purpose by deva_ros."""
+
+
+class ConfigError(DevaError, ValueError):
+    """A parameter, YAML file or override is invalid; the message names the key."""
+
+
+class SimulationError(DevaError, RuntimeError):
+    """The numerical integration failed (e.g. the implicit solve did not converge)."""

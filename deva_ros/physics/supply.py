@@ -1,0 +1,120 @@
+"""The high-voltage supply of one film (MODEL.md §8; not in the paper).
+
+Output limited to [0, v_max], first-order response, slew-rate limit, a command watchdog that
+ramps the output to 0 V when commands stop, and a latched breakdown trip.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+from deva_ros.params import SupplyParams
+
+
+class Verdict(enum.Enum):
+    """What the supply did with a voltage command."""
+
+    ACCEPTED = "accepted"
+    CLAMPED = "clamped to v_max"
+    NON_FINITE = "rejected: not finite"
+    NEGATIVE = "rejected: negative"
+    TRIPPED = "ignored: supply tripped"
+
+    @property
+    def rejected(self) -> bool:
+        """True when the command was not applied at all (the last valid one is kept)."""
+        return self not in (Verdict.ACCEPTED, Verdict.CLAMPED)
+
+
+class HVSupply:
+    """One supply: set commands with :meth:`command`, advance time with :meth:`advance`."""
+
+    def __init__(self, params: SupplyParams, name: str = "supply") -> None:
+        self.params = params
+        self.name = name
+        self._decay = 2.0 * math.pi * params.bandwidth_hz  # 1/s
+        self.reset()
+
+    def reset(self) -> None:
+        """Output 0 V, no command yet (so the watchdog holds 0 V), no fault."""
+        self.voltage = 0.0  # V, actual output
+        self.target = 0.0  # V, last valid command after clamping
+        self.last_command_time = -math.inf  # s
+        self.watchdog_active = self.params.watchdog_enabled
+        self.fault = ""  # non-empty while tripped (latched)
+
+    @property
+    def tripped(self) -> bool:
+        """True while a breakdown fault is latched."""
+        return bool(self.fault)
+
+    def command(self, value: float, t: float) -> Verdict:
+        """Set the commanded output [V] received at time t [s]; invalid values are refused."""
+        if self.tripped:
+            return Verdict.TRIPPED
+        if not math.isfinite(value):
+            return Verdict.NON_FINITE
+        if value < 0.0:
+            return Verdict.NEGATIVE
+        verdict = Verdict.CLAMPED if value > self.params.v_max else Verdict.ACCEPTED
+        self.target = min(value, self.params.v_max)
+        self.last_command_time = t
+        self.watchdog_active = False
+        return verdict
+
+    def advance(
+        self, h: float, t_end: float, fractions: tuple[float, ...] = ()
+    ) -> tuple[float, ...]:
+        """Advance the output by h [s] to time t_end [s].
+
+        Returns the output [V] at the times t_end - h + f h for each f in ``fractions``
+        (exact, for the integrator's stages); the new output is ``self.voltage``.
+        """
+        p = self.params
+        if self.tripped:
+            self.voltage = 0.0
+            return tuple(0.0 for _ in fractions)
+        if p.watchdog_enabled and t_end - self.last_command_time > p.watchdog_timeout:
+            self.watchdog_active = True
+        out = tuple(self._after(f * h) for f in fractions)
+        self.voltage = self._after(h)
+        return out
+
+    def _after(self, tau: float) -> float:
+        """Output after tau [s] of V' = clip(2 pi f_c (target - V), +-slew), or of the ramp."""
+        p, v0 = self.params, self.voltage
+        if self.watchdog_active:
+            return max(0.0, v0 - min(p.watchdog_ramp_rate, p.slew_rate) * tau)
+        error = self.target - v0
+        linear_band = p.slew_rate / self._decay  # |error| above which the slew limit holds
+        excess = abs(error) - linear_band
+        if excess > 0.0:
+            t_slew = excess / p.slew_rate
+            if tau <= t_slew:
+                return v0 + math.copysign(p.slew_rate * tau, error)
+            error = math.copysign(linear_band, error)
+            tau -= t_slew
+        return self.target - error * math.exp(-self._decay * tau)
+
+    def check_breakdown(self, thickness: float) -> bool:
+        """Trip (latched, output to 0 V) if V / thickness exceeds the breakdown field."""
+        p = self.params
+        if not p.breakdown_check or self.tripped:
+            return self.tripped
+        field = self.voltage / thickness
+        if field > p.breakdown_field:
+            self.fault = (
+                f"{self.name}: breakdown, field {field / 1e6:.1f} MV/m > "
+                f"{p.breakdown_field / 1e6:.1f} MV/m at {self.voltage:.0f} V"
+            )
+            self.voltage = 0.0
+        return self.tripped
+
+    def clear_fault(self) -> None:
+        """Clear a latched trip; the output restarts from 0 V and waits for a new command."""
+        self.fault = ""
+        self.target = 0.0
+        self.voltage = 0.0
+        self.last_command_time = -math.inf
+        self.watchdog_active = self.params.watchdog_enabled
