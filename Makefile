@@ -1,6 +1,7 @@
 # Developer and CI entry points. Everything installs into $(VENV) from the pinned files.
 #   make test                       all tests (PYTEST_ARGS='-m "not slow"' to pass options)
 #   make run                        the Fig. 5 scenario of the simulator into out/fig5
+#   make config                     regenerate config/plant.yaml from the parameter declarations
 #   make lock                       regenerate constraints.txt from a fresh temporary venv
 
 PYTHON ?= python3
@@ -8,7 +9,7 @@ VENV := .venv
 STAMP := $(VENV)/.stamp
 PYTEST_ARGS ?=
 
-.PHONY: all venv run test lint lock clean
+.PHONY: all venv run test lint config lock clean
 
 all: test
 
@@ -33,6 +34,10 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+
+# config/*.yaml that mirror the parameter declarations (a test keeps them in sync)
+config: $(STAMP)
+	$(VENV)/bin/python -m deva_ros.config_files
 
 lock:
 	@tmp=$$(mktemp -d) && trap 'rm -rf "$$tmp"' EXIT && \

@@ -350,3 +350,40 @@ def load_plant_params(path: str | Path, node_name: str = "plant") -> PlantParams
         return from_mapping(PlantParams, data)
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from err
+
+
+def _range_text(spec: Spec) -> str:
+    if spec.choices:
+        return "one of " + ", ".join(spec.choices)
+    low = "" if spec.low is None else f"{'>' if spec.low_open else '>='} {spec.low:g}"
+    high = "" if spec.high is None else f"<= {spec.high:g}"
+    return ", ".join(part for part in (low, high) if part)
+
+
+def _yaml_scalar(value: Any) -> str:
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_yaml_scalar(v) for v in value) + "]"
+    if isinstance(value, float):
+        return repr(value)  # always with a '.' or exponent: ROS types it as a double
+    return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
+
+
+def to_ros_yaml(obj: Any, node_name: str, header: str = "") -> str:
+    """A ROS params file (``node: ros__parameters:``) of a parameter set, one commented line
+    per parameter (description, unit, range), nested like the dataclasses."""
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+    lines += [f"{node_name}:", "  ros__parameters:"]
+    last_groups: list[str] = []
+    for key, value, spec in iter_specs(obj):
+        *groups, name = key.split(".")
+        common = 0
+        while groups[common : common + 1] == last_groups[common : common + 1] != []:
+            common += 1
+        for depth in range(common, len(groups)):
+            lines.append("    " + "  " * depth + f"{groups[depth]}:")
+        last_groups = groups
+        unit = f" [{spec.unit}]" if spec.unit and spec.unit != "1" else ""
+        limits = _range_text(spec)
+        comment = f"{spec.description}{unit}" + (f"; {limits}" if limits else "")
+        lines.append("    " + "  " * len(groups) + f"{name}: {_yaml_scalar(value)}  # {comment}")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,45 @@
+"""Force needed to impose a motion delta(t) on the output (paper Fig 5; MODEL.md §7).
+
+With m = 0 and the output driven along delta(t), Eq 21 gives the force a load cell must apply:
+F = F_ve(delta, gamma) + F_em(delta, V1, V2), with gamma from Eq 14 driven by Fin(delta(t)).
+Eq 14 is integrated exactly for Fin linear between samples (first-order hold).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import lfilter
+
+from deva_ros.errors import ConfigError
+from deva_ros.physics.films import FilmModel
+
+
+def imposed_motion_force(
+    films: FilmModel,
+    t: NDArray[np.float64],
+    delta: NDArray[np.float64],
+    v1: float,
+    v2: float,
+) -> NDArray[np.float64]:
+    """Force [N] at each sample of a motion delta [m] on the uniform time grid t [s].
+
+    The films start relaxed at delta[0]; the voltages V1, V2 [V] are held constant.
+    """
+    t = np.asarray(t, dtype=float)
+    delta = np.asarray(delta, dtype=float)
+    steps = np.diff(t)
+    if len(t) < 2 or len(delta) != len(t):
+        raise ConfigError("t and delta must be equally long, with at least two samples")
+    h = float(steps[0])
+    if h <= 0.0 or not np.allclose(steps, h, rtol=1e-9, atol=0.0):
+        raise ConfigError("t must be a uniform, increasing time grid")
+    fin = films.f_in(delta)
+    fin0 = float(fin[0])
+    f_ve = films.D * fin
+    for (phi, b0, b1), b, v in zip(
+        films.gamma_hold_coefficients(h), films.B, films.v_rates, strict=True
+    ):
+        # gamma[k+1] = phi gamma[k] + b0 Fin[k] + b1 Fin[k+1], from the relaxed state at fin0
+        f_ve = f_ve + b * fin0 / v + lfilter([b1, b0], [1.0, -phi], fin - fin0)
+    return f_ve + films.f_em(delta, v1 * v1, v2 * v2)

@@ -1,0 +1,1 @@
+"""Offline simulation of the paper's scenarios (no ROS needed)."""
