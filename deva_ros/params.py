@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,8 +75,8 @@ def _check_value(key: str, value: Any, default: Any, spec: Spec) -> Any:
             raise ConfigError(f"{key}: {value!r} is not one of {', '.join(spec.choices)}")
         return value
     if isinstance(default, tuple):
-        if not isinstance(value, list | tuple) or not value:
-            raise ConfigError(f"{key}: expected a non-empty list of numbers, got {value!r}")
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{key}: expected a list of numbers, got {value!r}")
         return tuple(_check_number(f"{key}[{i}]", v, 0.0, spec) for i, v in enumerate(value))
     return _check_number(key, value, default, spec)
 
@@ -141,25 +142,29 @@ def unflatten(data: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def from_mapping(cls: type[T], data: Mapping[str, Any] | None, prefix: str = "") -> T:
-    """Build ``cls`` from a nested mapping; unknown keys and bad values raise ConfigError."""
+def from_mapping(
+    cls: type[T], data: Mapping[str, Any] | None, prefix: str = "", base: T | None = None
+) -> T:
+    """Build ``cls`` from a nested mapping; keys not given keep the values of ``base``
+    (default: ``cls()``). Unknown keys and bad values raise ConfigError naming the key."""
     data = {} if data is None else data
     if not isinstance(data, Mapping):
         raise ConfigError(f"{prefix.rstrip('.') or 'parameters'}: expected a mapping")
     data = unflatten(data)
-    fields_by_name = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    base = cls() if base is None else base
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     for name in data:
-        if name not in fields_by_name:
+        if name not in names:
             raise ConfigError(f"{prefix}{name}: unknown key")
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
-        default = fields_by_name[name].default_factory  # type: ignore[misc]
-        if default is not dataclasses.MISSING:
-            kwargs[name] = from_mapping(type(default()), value, f"{prefix}{name}.")
+        current = getattr(base, name)
+        if dataclasses.is_dataclass(current):
+            kwargs[name] = from_mapping(type(current), value, f"{prefix}{name}.", current)
         else:
             kwargs[name] = value
     try:
-        return cls(**kwargs)
+        return dataclasses.replace(base, **kwargs)  # type: ignore[type-var]
     except ConfigError as err:
         if prefix and not str(err).startswith(prefix):
             raise ConfigError(prefix + str(err)) from err
@@ -183,18 +188,42 @@ def iter_specs(obj: Any, prefix: str = "") -> Iterator[tuple[str, Any, Spec]]:
 
 def with_overrides(obj: T, overrides: Mapping[str, Any]) -> T:
     """A copy of ``obj`` with dotted-key values replaced, validated like a file."""
-    data = to_mapping(obj)
+    data: dict[str, Any] = {}
+    known = to_mapping(obj)
     for key, value in overrides.items():
-        node = data
+        node, ref = data, known
         parts = key.split(".")
         for part in parts[:-1]:
-            if not isinstance(node.get(part), dict):
+            if not isinstance(ref.get(part), dict):
                 raise ConfigError(f"{key}: unknown key")
-            node = node[part]
-        if parts[-1] not in node or isinstance(node[parts[-1]], dict):
+            node, ref = node.setdefault(part, {}), ref[part]
+        if parts[-1] not in ref or isinstance(ref[parts[-1]], dict):
             raise ConfigError(f"{key}: unknown key")
         node[parts[-1]] = value
-    return from_mapping(type(obj), data)
+    return from_mapping(type(obj), data, base=obj)
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads exponents without a dot (``5e3``) as floats (YAML 1.2)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.VERBOSE,
+    ),
+    list("-+0123456789."),
+)
+
+
+def load_yaml_text(text: str) -> Any:
+    """Parse YAML text with :class:`_Loader` (numbers like ``5e3`` are floats)."""
+    return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: no arbitrary objects
 
 
 def parse_override(text: str) -> tuple[str, Any]:
@@ -203,7 +232,7 @@ def parse_override(text: str) -> tuple[str, Any]:
     if not sep or not key:
         raise ConfigError(f"--set {text!r}: expected key=value")
     try:
-        value = yaml.safe_load(raw)
+        value = load_yaml_text(raw)
     except yaml.YAMLError as err:
         raise ConfigError(f"--set {key}: cannot parse value {raw!r}") from err
     return key.strip(), value
@@ -217,7 +246,7 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     except OSError as err:
         raise ConfigError(f"{path}: cannot read ({err.strerror})") from err
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml_text(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
@@ -341,6 +370,61 @@ class PlantParams(Validated):
     def check(self) -> None:
         if abs(self.initial_delta) >= self.films.d:
             raise ConfigError(f"initial_delta: must be inside (-d, d), got {self.initial_delta:g}")
+
+
+@dataclass(frozen=True)
+class ControllerParams(Validated):
+    """State observer, impedance law with admissibility, disturbance observer (MODEL.md §5-6).
+
+    ``films`` and ``mass`` are the controller's *model* of the plant; they equal the plant's
+    defaults, and a scenario may make them differ (model mismatch, paper Fig 10).
+    """
+
+    control_rate_hz: float = param(
+        1000.0, "Hz", "fixed controller rate (voltages held between)", low=1.0, high=100000.0
+    )
+    mass: float = positive(0.1, "kg", "model inertial load m (p = m delta', Eq 33)")
+    S_d: float = non_negative(50.0, "N/m", "desired stiffness S_d (Eq 25)")
+    b: float = non_negative(10.0, "N s/m", "desired damping b (Eq 25)")
+    admissibility: str = param(
+        "co_contraction",
+        "",
+        "how inputs are kept >= u_min (Eq 31-32, MODEL.md §5)",
+        choices=("co_contraction", "stiffness", "paper_sigma"),
+    )
+    u_min: float = positive(1.0, "V^2", "minimum input u = V^2 (Eq 31); (1 V)^2 by default")
+    v_max: float = positive(10000.0, "V", "largest voltage the controller commands")
+    travel_limit: float = positive(0.018, "m", "|delta_d| beyond this is refused (0 V)")
+    dob_enabled: bool = param(False, "", "disturbance observer on (Eq 33-39)")
+    dob_gain: float = positive(100.0, "1/s", "disturbance observer bandwidth L (Eq 37)")
+    dob_variant: str = param(
+        "momentum",
+        "",
+        "momentum: MODEL.md §6 (binding); paper_eq38: Eq 38 verbatim (counts F_dist twice)",
+        choices=("momentum", "paper_eq38"),
+    )
+    observer: str = param(
+        "kalman",
+        "",
+        "kalman: steady-state Kalman on the model; open_loop: gamma copy driven by measured "
+        "delta (baseline); exact: plant ground truth (offline analysis only)",
+        choices=("kalman", "open_loop", "exact"),
+    )
+    position_noise: float = positive(1e-6, "m", "observer: position measurement noise std (R)")
+    force_noise: float = positive(0.05, "N", "observer: process force noise std on delta''")
+    gamma_noise: float = positive(0.05, "N", "observer: process noise std on each gamma")
+    films: FilmParams = field(default_factory=FilmParams)
+
+    def check(self) -> None:
+        if self.travel_limit >= self.films.d:
+            raise ConfigError(f"travel_limit: must be < d ({self.films.d:g} m)")
+        if self.u_min >= self.v_max**2:
+            raise ConfigError("u_min: must be < v_max^2")
+
+    @property
+    def period(self) -> float:
+        """Control period T [s]."""
+        return 1.0 / self.control_rate_hz
 
 
 def load_plant_params(path: str | Path, node_name: str = "plant") -> PlantParams:

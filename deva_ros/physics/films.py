@@ -98,6 +98,11 @@ class FilmModel:
         """Viscoelastic force F_ve = C gamma + D Fin [N] (Eq 15)."""
         return gamma1 + gamma2 + self.D * fin
 
+    def relaxed_gamma(self, fin: Num) -> tuple[Num, Num]:
+        """gamma at rest under a constant Fin (gamma' = 0), where F_ve = Fin."""
+        (b1, b2), (v1, v2) = self.B, self.v_rates
+        return b1 * fin / v1, b2 * fin / v2
+
     def relaxation(self, t: Num) -> Num:
         """Reduced relaxation function g(t) = c0 + c1 exp(-v1 t) + c2 exp(-v2 t) (Eq 4)."""
         p = self.params
@@ -113,6 +118,10 @@ class FilmModel:
         for v, b in zip(self.v_rates, self.B, strict=True):
             phi = math.exp(-v * h)
             k0 = -math.expm1(-v * h) / v  # int_0^h e^{-v(h-tau)} dtau
-            k1 = 1.0 / v - k0 / (v * h)  # int_0^h e^{-v(h-tau)} tau/h dtau
+            x = v * h
+            if x < 1e-2:  # series of 1/v - k0/(v h): the difference cancels for small v h
+                k1 = h * (0.5 - x / 6.0 + x * x / 24.0 - x**3 / 120.0 + x**4 / 720.0)
+            else:
+                k1 = 1.0 / v - k0 / x  # int_0^h e^{-v(h-tau)} tau/h dtau
             coeffs.append((phi, b * (k0 - k1), b * k1))
         return tuple(coeffs)

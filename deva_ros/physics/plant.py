@@ -59,6 +59,7 @@ class PlantState:
     f_int: float  # N, interaction force
     f_ve: float  # N, viscoelastic force
     f_em: float  # N, electric force (Eq 20)
+    field: tuple[float, float]  # V/m, electric field V_i / t_i in each film
     watchdog: tuple[bool, bool]  # watchdog holding each supply at / ramping to 0 V
     faults: tuple[str, ...]  # latched supply faults (empty when healthy)
 
@@ -95,10 +96,9 @@ class Plant:
         self.t = 0.0
         self.delta = self.params.initial_delta
         self.velocity = 0.0
-        fin = self.films.f_in(self.delta)
-        # relaxed: gamma_k' = 0  =>  gamma_k = B_k Fin / v_k, so that F_ve = Fin
-        self.gamma = [b * fin / v for b, v in zip(self.films.B, self.films.v_rates, strict=True)]
+        self.gamma = list(self.films.relaxed_gamma(self.films.f_in(self.delta)))
         self.f_input = 0.0
+        self.f_dist = 0.0
         for supply in self.supplies:
             supply.reset()
         self.sensors.reset()
@@ -109,6 +109,23 @@ class Plant:
     def command(self, v1: float, v2: float) -> tuple[Verdict, Verdict]:
         """Command the two supplies [V] at the current time; see :class:`Verdict`."""
         return (self.supplies[0].command(v1, self.t), self.supplies[1].command(v2, self.t))
+
+    def set_inputs(
+        self, external_force: float | None = None, disturbance: float | None = None
+    ) -> None:
+        """Set the forces held from now on (None keeps the current one).
+
+        ``external_force`` [N] is part of F_int (the load cell sees it); ``disturbance`` [N]
+        also acts on the output but is not measured (an unmodelled force, for DOB studies).
+        """
+        for name, value in (("external_force", external_force), ("disturbance", disturbance)):
+            if value is not None and not math.isfinite(value):
+                raise ConfigError(f"{name}: must be finite, got {value!r}")
+        if external_force is not None:
+            self.f_input = external_force
+            self._f_int = self.environment.force(self.delta, self.velocity, external_force)[0]
+        if disturbance is not None:
+            self.f_dist = disturbance
 
     def clear_faults(self) -> None:
         """Clear latched supply trips."""
@@ -121,17 +138,16 @@ class Plant:
         self,
         dt: float,
         command: tuple[float, float] | None = None,
-        external_force: float = 0.0,
+        external_force: float | None = None,
+        disturbance: float | None = None,
     ) -> Measurement:
-        """Optionally command the supplies, then advance by dt [s] with the external force
-        [N] held; return the measurement at the end of the step."""
+        """Optionally command the supplies and set the inputs (None keeps the current ones),
+        then advance by dt [s]; return the measurement at the end of the step."""
         if not dt > 0.0 or not math.isfinite(dt):
             raise ConfigError(f"dt: must be a positive finite time, got {dt!r}")
-        if not math.isfinite(external_force):
-            raise ConfigError(f"external_force: must be finite, got {external_force!r}")
         if command is not None:
             self.command(*command)
-        self.f_input = external_force
+        self.set_inputs(external_force, disturbance)
         n = max(1, math.ceil(dt * self.params.physics_rate_hz - 1e-9))
         h = dt / n
         t0 = self.t
@@ -149,15 +165,17 @@ class Plant:
         dt: float,
         commands: NDArray[np.float64],
         external_force: NDArray[np.float64] | None = None,
+        disturbance: NDArray[np.float64] | None = None,
     ) -> Trajectory:
         """Batch form: apply commands[k] (shape (n, 2), V) for step k of length dt [s]."""
         commands = np.asarray(commands, dtype=float)
         n = len(commands)
         f_ext = np.zeros(n) if external_force is None else np.asarray(external_force, float)
+        f_dist = np.zeros(n) if disturbance is None else np.asarray(disturbance, float)
         rows = np.empty((n, 10))
         meas = np.empty((n, 2))
         for k in range(n):
-            m = self.step(dt, (commands[k, 0], commands[k, 1]), f_ext[k])
+            m = self.step(dt, (commands[k, 0], commands[k, 1]), f_ext[k], f_dist[k])
             s = self.state
             rows[k] = (s.t, s.delta, s.velocity, *s.gamma, *s.voltage, s.f_int, s.f_ve, s.f_em)
             meas[k] = (m.delta, m.force)
@@ -183,6 +201,10 @@ class Plant:
             f_int=self._f_int,
             f_ve=films.f_ve(self.gamma[0], self.gamma[1], fin),
             f_em=films.f_em(self.delta, v1 * v1, v2 * v2),
+            field=(
+                v1 / films.thickness(films.d + self.delta),
+                v2 / films.thickness(films.d - self.delta),
+            ),
             watchdog=(self.supplies[0].watchdog_active, self.supplies[1].watchdog_active),
             faults=tuple(s.fault for s in self.supplies if s.fault),
         )
@@ -221,7 +243,7 @@ class Plant:
 
         Inside the stage  gamma_k = (r_gk + hg B_k Fin) / (1 + hg v_k),  w = (delta - r_d) / hg,
         and the residual  m (delta - r_d - hg r_w) / hg^2 - F(delta) = 0  with the net force
-        F = F_int - F_ve - F_em.
+        F = F_int + F_dist - F_ve - F_em.
         """
         films, env = self.films, self.environment
         m = self.params.mass
@@ -238,7 +260,7 @@ class Plant:
             g2 = (rg2 + hg * b2 * fin) * q2
             w = (delta - rd) / hg
             f_int, k_int, c_int = env.force(delta, w, self.f_input)
-            net = f_int - (g1 + g2 + films.D * fin) - (f_em0 - delta * alpha_u)
+            net = f_int + self.f_dist - (g1 + g2 + films.D * fin) - (f_em0 - delta * alpha_u)
             residual = inertia * (delta - rd - hg * rw) - net
             slope_ve = hg * (b1 * q1 + b2 * q2) * kin + films.D * kin
             jac = inertia - (k_int + c_int / hg - slope_ve + alpha_u)

@@ -75,17 +75,30 @@ class HVSupply:
         if self.tripped:
             self.voltage = 0.0
             return tuple(0.0 for _ in fractions)
-        if p.watchdog_enabled and t_end - self.last_command_time > p.watchdog_timeout:
+        fire = math.inf  # time into the step at which the watchdog fires
+        if p.watchdog_enabled and not self.watchdog_active:
+            fire = max(0.0, self.last_command_time + p.watchdog_timeout - (t_end - h))
+        out = tuple(self._after(f * h, fire) for f in fractions)
+        self.voltage = self._after(h, fire)
+        if fire < h:
             self.watchdog_active = True
-        out = tuple(self._after(f * h) for f in fractions)
-        self.voltage = self._after(h)
         return out
 
-    def _after(self, tau: float) -> float:
-        """Output after tau [s] of V' = clip(2 pi f_c (target - V), +-slew), or of the ramp."""
-        p, v0 = self.params, self.voltage
+    def _after(self, tau: float, fire: float) -> float:
+        """Output after tau [s]: the response below, then the ramp once the watchdog fires."""
         if self.watchdog_active:
-            return max(0.0, v0 - min(p.watchdog_ramp_rate, p.slew_rate) * tau)
+            return self._ramp(self.voltage, tau)
+        if tau <= fire:
+            return self._response(tau)
+        return self._ramp(self._response(fire), tau - fire)
+
+    def _ramp(self, v0: float, tau: float) -> float:
+        p = self.params
+        return max(0.0, v0 - min(p.watchdog_ramp_rate, p.slew_rate) * tau)
+
+    def _response(self, tau: float) -> float:
+        """Output after tau [s] of V' = clip(2 pi f_c (target - V), +-slew_rate)."""
+        p, v0 = self.params, self.voltage
         error = self.target - v0
         linear_band = p.slew_rate / self._decay  # |error| above which the slew limit holds
         excess = abs(error) - linear_band
