@@ -13,3 +13,7 @@ class ConfigError(DevaError, ValueError):
 
 class SimulationError(DevaError, RuntimeError):
     """The numerical integration failed (e.g. the implicit solve did not converge)."""
+
+
+class BagError(DevaError, OSError):
+    """A bag cannot be written or read (exists already, corrupt, truncated, missing topics)."""

@@ -394,6 +394,9 @@ class ControllerParams(Validated):
     )
     u_min: float = positive(1.0, "V^2", "minimum input u = V^2 (Eq 31); (1 V)^2 by default")
     v_max: float = positive(10000.0, "V", "largest voltage the controller commands")
+    field_limit: float = positive(
+        135e6, "V/m", "largest field V/t the controller commands (t: stretched thickness)"
+    )
     travel_limit: float = positive(0.018, "m", "|delta_d| beyond this is refused (0 V)")
     dob_enabled: bool = param(False, "", "disturbance observer on (Eq 33-39)")
     dob_gain: float = positive(100.0, "1/s", "disturbance observer bandwidth L (Eq 37)")
@@ -413,6 +416,9 @@ class ControllerParams(Validated):
     position_noise: float = positive(1e-6, "m", "observer: position measurement noise std (R)")
     force_noise: float = positive(0.05, "N", "observer: process force noise std on delta''")
     gamma_noise: float = positive(0.05, "N", "observer: process noise std on each gamma")
+    disturbance_noise: float = positive(
+        1.0, "N", "observer: random-walk std of the unexplained force d (per sqrt(s))"
+    )
     films: FilmParams = field(default_factory=FilmParams)
 
     def check(self) -> None:

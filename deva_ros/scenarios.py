@@ -6,6 +6,7 @@ kind (dotted ``--set`` overrides reach any of them, e.g. ``plant.films.C1``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,9 +14,11 @@ from typing import Any
 
 from deva_ros.errors import ConfigError
 from deva_ros.params import (
+    ControllerParams,
     PlantParams,
     Validated,
     from_mapping,
+    non_negative,
     param,
     positive,
     read_yaml,
@@ -78,6 +81,8 @@ class ForcePositionScenario(Validated):
     plant: PlantParams = field(default_factory=PlantParams)
 
     def check(self) -> None:
+        if not self.frequencies_hz or not self.v1:
+            raise ConfigError("frequencies_hz, v1, v2: need at least one entry each")
         if len(self.v1) != len(self.v2):
             raise ConfigError("v2: must have as many entries as v1 (one pair per voltage set)")
 
@@ -87,8 +92,81 @@ class ForcePositionScenario(Validated):
         return list(zip(self.v1, self.v2, strict=True))
 
 
-Scenario = ForcePositionScenario
-KINDS: dict[str, type[Any]] = {"force_position": ForcePositionScenario}
+@dataclass(frozen=True)
+class Profile(Validated):
+    """A signal of time: offset + steps (abrupt or min-jerk ramps) + sine.
+
+    value(t) = offset + sum_i (step_values[i] - step_values[i-1]) s((t - step_times[i]) / ramp)
+               + sine_amplitude sin(2 pi sine_frequency_hz t + sine_phase),
+    with step_values[-1] = 0 and s the min-jerk blend 10 x^3 - 15 x^4 + 6 x^5 (a unit step when
+    ramp_time = 0). Units are those of the quantity the profile drives.
+    """
+
+    offset: float = param(0.0, "", "constant part")
+    step_times: tuple[float, ...] = param((), "s", "times of the steps, increasing", low=0.0)
+    step_values: tuple[float, ...] = param((), "", "value of the step part from each time on")
+    ramp_time: float = non_negative(0.0, "s", "min-jerk ramp duration of each step (0 = abrupt)")
+    sine_amplitude: float = param(0.0, "", "sine amplitude")
+    sine_frequency_hz: float = non_negative(0.0, "Hz", "sine frequency")
+    sine_phase: float = param(0.0, "rad", "sine phase at t = 0")
+
+    def check(self) -> None:
+        if len(self.step_times) != len(self.step_values):
+            raise ConfigError("step_values: must have one value per entry of step_times")
+        if any(b <= a for a, b in zip(self.step_times, self.step_times[1:], strict=False)):
+            raise ConfigError("step_times: must be strictly increasing")
+        gaps = [b - a for a, b in zip(self.step_times, self.step_times[1:], strict=False)]
+        if self.ramp_time > 0.0 and gaps and self.ramp_time > min(gaps):
+            raise ConfigError("ramp_time: must not exceed the shortest gap between steps")
+
+    def sample(self, t: float) -> tuple[float, float, float]:
+        """(value, first derivative, second derivative) at time t [s]; steps with
+        ramp_time = 0 contribute no derivative."""
+        value, first, second = self.offset, 0.0, 0.0
+        previous = 0.0
+        for t_i, v_i in zip(self.step_times, self.step_values, strict=True):
+            if t < t_i:
+                break
+            jump, previous = v_i - previous, v_i
+            x = (t - t_i) / self.ramp_time if self.ramp_time > 0.0 else 1.0
+            if x >= 1.0:
+                value += jump
+                continue
+            value += jump * x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+            first += jump * 30.0 * x * x * (1.0 - x) ** 2 / self.ramp_time
+            second += jump * 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / self.ramp_time**2
+        if self.sine_amplitude:
+            w = 2.0 * math.pi * self.sine_frequency_hz
+            phase = w * t + self.sine_phase
+            value += self.sine_amplitude * math.sin(phase)
+            first += self.sine_amplitude * w * math.cos(phase)
+            second -= self.sine_amplitude * w * w * math.sin(phase)
+        return value, first, second
+
+
+@dataclass(frozen=True)
+class ClosedLoopScenario(Validated):
+    """Plant and controller in closed loop, driven by reference, impedance and force profiles
+    (paper Figs 6-10). ``controller`` holds the controller's model: make it differ from
+    ``plant`` to study model mismatch."""
+
+    kind: str = param("closed_loop", "", "scenario kind", choices=("closed_loop",))
+    description: str = param("", "", "what the scenario shows")
+    duration: float = positive(10.0, "s", "simulated time")
+    plant: PlantParams = field(default_factory=PlantParams)
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    delta_d: Profile = field(default_factory=Profile)  # m, reference position
+    S_d: Profile = field(default_factory=lambda: Profile(offset=50.0))  # N/m
+    b: Profile = field(default_factory=lambda: Profile(offset=10.0))  # N s/m
+    external_force: Profile = field(default_factory=Profile)  # N, part of F_int (measured)
+    disturbance: Profile = field(default_factory=Profile)  # N, unmeasured force on the output
+
+
+Scenario = ForcePositionScenario | ClosedLoopScenario
+KINDS: dict[str, type[Any]] = {
+    "force_position": ForcePositionScenario,
+    "closed_loop": ClosedLoopScenario,
+}
 
 
 def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> Scenario:

@@ -7,15 +7,24 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from deva_ros.errors import DevaError
+from deva_ros.errors import BagError, DevaError
 from deva_ros.params import parse_override
-from deva_ros.scenarios import ForcePositionScenario, load_scenario, scenario_names
+from deva_ros.scenarios import (
+    ClosedLoopScenario,
+    ForcePositionScenario,
+    load_scenario,
+    scenario_names,
+    scenario_path,
+)
+from deva_ros.sim.progress import progress_bar
 
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sim",
-        description="Run a deva_ros scenario offline (no ROS) and write CSV and PNG files.",
+        description="Run a deva_ros scenario offline (no ROS). Force-position scenarios (fig5) "
+        "write NAME.csv and NAME.png; closed-loop ones (fig6-fig10) also NAME_bag, a rosbag2 "
+        "(MCAP) bag with the topics the ROS nodes publish.",
     )
     parser.add_argument(
         "--scenario",
@@ -35,7 +44,7 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def run_force_position_case(scenario: ForcePositionScenario, out: Path) -> str:
+def run_force_position_case(scenario: ForcePositionScenario, out: Path, name: str) -> str:
     """Run a force-position scenario into ``out``; return the metrics table."""
     from deva_ros.plotting import plot_fp_curves
     from deva_ros.sim.force_position import (
@@ -46,9 +55,23 @@ def run_force_position_case(scenario: ForcePositionScenario, out: Path) -> str:
     )
 
     curves = run_force_position(scenario)
-    write_csv(curves, out / "fig5.csv")
-    plot_fp_curves(curves, out / "fig5.png")
-    return format_table([curve_metrics(c) for c in curves])
+    write_csv(curves, out / f"{name}.csv")
+    plot_fp_curves(curves, out / f"{name}.png")
+    table = format_table([curve_metrics(c) for c in curves])
+    return f"{table}\nwrote {out / name}.csv and {name}.png"
+
+
+def run_closed_loop_case(scenario: ClosedLoopScenario, out: Path, name: str) -> str:
+    """Run a closed-loop scenario into ``out`` (bag, CSV, PNG); return a summary."""
+    from deva_ros.sim.closed_loop import run_closed_loop, summary
+    from deva_ros.sim.output import write_outputs
+
+    bag = out / f"{name}_bag"
+    if bag.exists():
+        raise BagError(f"{bag}: already exists; remove it or choose another --out")
+    result = run_closed_loop(scenario, progress_bar(f"sim {name}"))
+    paths = write_outputs(result, out, name)
+    return summary(result) + "\nwrote " + ", ".join(str(p) for p in paths)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -62,12 +85,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--scenario and --out are required")
     try:
         scenario = load_scenario(args.scenario, dict(map(parse_override, args.overrides)))
+        name = scenario_path(args.scenario).stem
         args.out.mkdir(parents=True, exist_ok=True)
-        table = run_force_position_case(scenario, args.out)
+        if isinstance(scenario, ClosedLoopScenario):
+            report = run_closed_loop_case(scenario, args.out, name)
+        else:
+            report = run_force_position_case(scenario, args.out, name)
     except (DevaError, OSError) as err:
         print(f"sim: error: {err}", file=sys.stderr)
         return 2
-    print(f"{scenario.description}\n{table}\nwrote {args.out}/fig5.csv and fig5.png")
+    print(f"{scenario.description}\n{report}")
     return 0
 
 

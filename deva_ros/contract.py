@@ -1,0 +1,212 @@
+"""The topic contract: names, message types, QoS, and how plain values become messages.
+
+This is the one place that knows the topics. The offline simulator writes its bag through it
+(with rosbags' message classes), the ROS nodes publish through it (with rclpy's), and the
+analysis reads through it; ``msg_docs/`` documents the same table. Message classes come from a
+*kit*, so the builders below are identical for both back ends.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from deva_ros.control.controller import STATE_FIELDS, ControllerState
+from deva_ros.physics.plant import PlantState
+
+NAMESPACE = "/deva"
+JOINT_NAME = "deva_output"  # the actuator's single prismatic joint (position = delta)
+
+CONTROLLER_STATE_NAMES = STATE_FIELDS  # every ControllerState field but t and fault
+PLANT_STATE_NAMES = (
+    "delta", "delta_dot", "gamma1", "gamma2", "F_ve", "F_em", "F_int", "V1", "V2", "E1", "E2",
+    "fault",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class QosSpec:
+    """A QoS profile in plain terms (converted to rclpy's or rosbags' form at the edges)."""
+
+    reliable: bool
+    transient_local: bool
+    depth: int
+
+
+SENSOR_QOS = QosSpec(reliable=False, transient_local=False, depth=5)  # rclpy's sensor data
+COMMAND_QOS = QosSpec(reliable=True, transient_local=False, depth=10)
+STATE_QOS = QosSpec(reliable=True, transient_local=False, depth=10)
+SETPOINT_QOS = QosSpec(reliable=True, transient_local=True, depth=1)  # latched: late joiners
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic of the contract (name relative to the namespace)."""
+
+    name: str
+    msgtype: str
+    qos: QosSpec
+    summary: str
+
+
+TOPICS: dict[str, Topic] = {
+    t.name: t
+    for t in (
+        Topic("joint_states", "sensor_msgs/msg/JointState", SENSOR_QOS,
+              "measured position delta [m] in position[0], name 'deva_output'"),
+        Topic("load_cell", "geometry_msgs/msg/WrenchStamped", SENSOR_QOS,
+              "measured interaction force F_int [N] in wrench.force.z"),
+        Topic("voltage_command", "std_msgs/msg/Float64MultiArray", COMMAND_QOS,
+              "HV supply commands data = [V1, V2] [V]"),
+        Topic("reference", "trajectory_msgs/msg/JointTrajectory", SETPOINT_QOS,
+              "desired delta_d [m], delta_d' [m/s], delta_d'' [m/s^2] (one point)"),
+        Topic("impedance", "std_msgs/msg/Float64MultiArray", SETPOINT_QOS,
+              "desired impedance data = [S_d [N/m], b [N s/m]]"),
+        Topic("controller_state", "sensor_msgs/msg/JointState", STATE_QOS,
+              "controller estimates and figures, named vector in position[]"),
+        Topic("plant_state", "sensor_msgs/msg/JointState", STATE_QOS,
+              "plant ground truth, named vector in position[]"),
+    )
+}  # fmt: skip
+
+
+def full_name(topic: str, namespace: str = NAMESPACE) -> str:
+    """``/deva/joint_states`` from ``joint_states``."""
+    return f"{namespace.rstrip('/')}/{topic}"
+
+
+class Kit(Protocol):
+    """Supplies message classes by ROS type name (``sensor_msgs/msg/JointState``)."""
+
+    def __call__(self, msgtype: str) -> Any: ...
+
+
+class RclpyKit:
+    """Message classes of the installed ROS Python packages (for nodes)."""
+
+    def __call__(self, msgtype: str) -> Any:
+        package, _, name = msgtype.split("/")
+        return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+class RosbagsKit:
+    """Message classes of a rosbags typestore (for bags, no ROS needed)."""
+
+    def __init__(self, typestore: Any) -> None:
+        self.typestore = typestore
+
+    def __call__(self, msgtype: str) -> Any:
+        return self.typestore.types[msgtype]
+
+
+# --- builders: plain values -> messages -------------------------------------------------
+
+
+def _time(kit: Kit, t: float) -> Any:
+    ns = round(t * 1e9)
+    return kit("builtin_interfaces/msg/Time")(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _header(kit: Kit, t: float, frame_id: str = "") -> Any:
+    return kit("std_msgs/msg/Header")(stamp=_time(kit, t), frame_id=frame_id)
+
+
+def _array(values: Sequence[float]) -> np.ndarray:
+    return np.asarray(values, dtype=np.float64)
+
+
+def named_vector(kit: Kit, t: float, names: Sequence[str], values: Sequence[float]) -> Any:
+    """A JointState used as a stamped named vector: values in position[]."""
+    return kit("sensor_msgs/msg/JointState")(
+        header=_header(kit, t),
+        name=list(names),
+        position=_array(values),
+        velocity=_array(()),
+        effort=_array(()),
+    )
+
+
+def joint_states(kit: Kit, t: float, delta: float) -> Any:
+    """Measured output position delta [m] at time t [s]."""
+    return named_vector(kit, t, (JOINT_NAME,), (delta,))
+
+
+def load_cell(kit: Kit, t: float, force: float) -> Any:
+    """Measured interaction force F_int [N] along the actuator axis (force.z)."""
+    vector = kit("geometry_msgs/msg/Vector3")
+    wrench = kit("geometry_msgs/msg/Wrench")(
+        force=vector(x=0.0, y=0.0, z=force), torque=vector(x=0.0, y=0.0, z=0.0)
+    )
+    return kit("geometry_msgs/msg/WrenchStamped")(header=_header(kit, t), wrench=wrench)
+
+
+def float_array(kit: Kit, values: Sequence[float]) -> Any:
+    """A Float64MultiArray with an empty layout."""
+    layout = kit("std_msgs/msg/MultiArrayLayout")(dim=[], data_offset=0)
+    return kit("std_msgs/msg/Float64MultiArray")(layout=layout, data=_array(values))
+
+
+def voltage_command(kit: Kit, v1: float, v2: float) -> Any:
+    """HV supply commands [V1, V2] [V]."""
+    return float_array(kit, (v1, v2))
+
+
+def impedance(kit: Kit, S_d: float, b: float) -> Any:
+    """Desired impedance [S_d, b] [N/m, N s/m]."""
+    return float_array(kit, (S_d, b))
+
+
+def reference(kit: Kit, t: float, delta: float, velocity: float, acceleration: float) -> Any:
+    """A one-point trajectory: the reference sample to track now."""
+    point = kit("trajectory_msgs/msg/JointTrajectoryPoint")(
+        positions=_array((delta,)),
+        velocities=_array((velocity,)),
+        accelerations=_array((acceleration,)),
+        effort=_array(()),
+        time_from_start=kit("builtin_interfaces/msg/Duration")(sec=0, nanosec=0),
+    )
+    return kit("trajectory_msgs/msg/JointTrajectory")(
+        header=_header(kit, t), joint_names=[JOINT_NAME], points=[point]
+    )
+
+
+def plant_state_values(s: PlantState) -> tuple[float, ...]:
+    """Ground truth in the order of PLANT_STATE_NAMES (fault: 1.0 while a supply is tripped)."""
+    return (
+        s.delta, s.velocity, s.gamma[0], s.gamma[1], s.f_ve, s.f_em, s.f_int,
+        s.voltage[0], s.voltage[1], s.field[0], s.field[1], float(bool(s.faults)),
+    )  # fmt: skip
+
+
+def plant_state(kit: Kit, s: PlantState) -> Any:
+    """The plant's ground truth as a named vector."""
+    return named_vector(kit, s.t, PLANT_STATE_NAMES, plant_state_values(s))
+
+
+def controller_state_values(s: ControllerState) -> tuple[float, ...]:
+    """Controller report in the order of CONTROLLER_STATE_NAMES (infeasible: 1.0 / 0.0)."""
+    return tuple(float(getattr(s, name)) for name in CONTROLLER_STATE_NAMES)
+
+
+def controller_state(kit: Kit, s: ControllerState) -> Any:
+    """The controller's report as a named vector."""
+    return named_vector(kit, s.t, CONTROLLER_STATE_NAMES, controller_state_values(s))
+
+
+# --- parsers: messages -> plain values --------------------------------------------------
+
+
+def stamp_seconds(msg: Any) -> float:
+    """Header stamp of a stamped message [s]."""
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def vector_values(msg: Any, names: Sequence[str]) -> dict[str, float]:
+    """Values of a named vector (JointState) by name; missing names give NaN."""
+    by_name = dict(zip(msg.name, msg.position, strict=False))
+    return {n: float(by_name.get(n, math.nan)) for n in names}

@@ -1,0 +1,1 @@
+"""The ROS-free controller: state observer, impedance law, disturbance observer."""

@@ -1,0 +1,253 @@
+"""The controller: observer + impedance law + disturbance observer, once per control period.
+
+Per period k (measurement y_k at t_k; the voltages chosen are held until t_{k+1}):
+1. the observer folds in y_k (its prediction used the inputs of period k-1);
+2. the DOB closes period k-1 and gives F_dist_hat_k (when on);
+3. the impedance law (MODEL.md §5) gives u_k = V_k^2 within [u_min, v_max^2];
+4. the observer and the DOB start period k with u_k.
+Invalid inputs never produce an invalid output: see :meth:`Controller.step`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from deva_ros.control.dob import DisturbanceObserver
+from deva_ros.control.impedance import ImpedanceLaw, LawOutput
+from deva_ros.control.observer import StateObserver
+from deva_ros.params import ControllerParams
+from deva_ros.physics.films import FilmModel
+from deva_ros.physics.plant import Measurement, PlantState
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Desired trajectory sample: delta_d [m], delta_d' [m/s], delta_d'' [m/s^2]."""
+
+    delta: float = 0.0
+    velocity: float = 0.0
+    acceleration: float = 0.0
+
+
+@dataclass(frozen=True)
+class Impedance:
+    """Desired impedance: stiffness S_d [N/m] and damping b [N s/m]."""
+
+    S_d: float
+    b: float
+
+
+@dataclass(frozen=True)
+class ControllerState:
+    """What the controller reports each period (SI units; sigma in V^2)."""
+
+    t: float
+    delta_hat: float
+    delta_dot_hat: float
+    gamma1_hat: float
+    gamma2_hat: float
+    F_ve_hat: float
+    F_dist_hat: float
+    S_d: float
+    S: float  # stiffness used in the law (raised in 'stiffness' mode)
+    S_c: float  # alpha (u1 + u2): co-contraction, raised by admissibility
+    sigma: float
+    b: float
+    e: float
+    infeasible: bool
+    V1: float
+    V2: float
+    fault: str  # why the last input was refused ('' when all is well)
+
+
+STATE_FIELDS = tuple(f.name for f in fields(ControllerState) if f.name not in ("t", "fault"))
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class Controller:
+    """Runs at ``params.control_rate_hz``; call :meth:`step` once per period."""
+
+    def __init__(self, params: ControllerParams) -> None:
+        self.params = params
+        self.films = FilmModel(params.films)
+        self.law = ImpedanceLaw(
+            alpha=self.films.alpha,
+            d=self.films.d,
+            mass=params.mass,
+            u_min=params.u_min,
+            u_max=params.v_max**2,
+            mode=params.admissibility,
+        )
+        self.observer = StateObserver(self.films, params)
+        self.dob = DisturbanceObserver(
+            gain=params.dob_gain, period=params.period, variant=params.dob_variant
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all estimates; output 0 V until the next valid period."""
+        self.observer.z = None
+        self.dob.reset()
+        self.impedance = Impedance(self.params.S_d, self.params.b)
+        self.command = (0.0, 0.0)  # V, the last output
+        self._u = (0.0, 0.0)  # V^2 applied during the current period
+        self._f_int = 0.0
+
+    @property
+    def applied_inputs(self) -> tuple[float, float]:
+        """u = V^2 [V^2] of the output currently held."""
+        return self._u
+
+    def step(
+        self,
+        measurement: Measurement,
+        reference: Reference,
+        impedance: Impedance | None = None,
+        truth: PlantState | None = None,
+    ) -> tuple[tuple[float, float], ControllerState]:
+        """One control period: returns the voltages (V1, V2) [V] to hold, and the report.
+
+        Safe reactions (the reason is in ``ControllerState.fault``):
+        - non-finite measurement or reference: the last output is kept, estimates coast;
+        - |delta_d| beyond ``travel_limit``: 0 V;
+        - non-finite or negative S_d or b: refused, the last valid impedance is kept.
+        ``truth`` is needed only by the ``exact`` observer (offline analysis).
+        """
+        fault = ""
+        if impedance is not None:
+            if _finite(impedance.S_d, impedance.b) and min(impedance.S_d, impedance.b) >= 0.0:
+                self.impedance = impedance
+            else:
+                fault = "impedance refused: S_d and b must be finite and >= 0"
+        if not _finite(measurement.delta, measurement.force):
+            return self._coast(measurement.t, reference, "non-finite measurement")
+        if not _finite(reference.delta, reference.velocity, reference.acceleration):
+            return self._coast(measurement.t, reference, "non-finite reference")
+        z = self._estimate(measurement, truth)
+        self._f_int = measurement.force
+        # position terms use the measured delta (unbiased under model mismatch); the observer
+        # supplies delta' and gamma
+        x = [measurement.delta, z[1], z[2], z[3]]
+        f_ve_hat = self.observer.f_ve_hat(x[0])
+        f_dist_hat = self._end_dob_period(x, f_ve_hat, reference)
+        if abs(reference.delta) > self.params.travel_limit:
+            fault = f"reference {reference.delta:.4g} m outside travel limit"
+            out = LawOutput(0.0, 0.0, 0.0, self.impedance.S_d, 0.0, 0.0, True)
+        else:
+            out = self.law(
+                delta=x[0],
+                e=x[0] - reference.delta,
+                e_dot=x[1] - reference.velocity,
+                accel_d=reference.acceleration,
+                f_ve_hat=f_ve_hat,
+                f_dist_hat=f_dist_hat,
+                S_d=self.impedance.S_d,
+                b=self.impedance.b,
+                u_max=self._input_caps(x[0]),
+            )
+        self._apply(out.u1, out.u2, x, f_ve_hat, reference)
+        return self.command, self._report(measurement.t, z, x[0], f_ve_hat, out, reference, fault)
+
+    # --- internals -------------------------------------------------------------------------
+
+    def _input_caps(self, delta: float) -> tuple[float, float]:
+        """Largest u_i [V^2]: v_max, and field_limit times the stretched film thickness."""
+        films, p = self.films, self.params
+        caps = (
+            min(p.v_max, p.field_limit * films.thickness(films.d + delta)),
+            min(p.v_max, p.field_limit * films.thickness(films.d - delta)),
+        )
+        return caps[0] ** 2, caps[1] ** 2
+
+    def _estimate(self, measurement: Measurement, truth: PlantState | None) -> list[float]:
+        if self.params.observer == "exact":
+            if truth is None:
+                raise ValueError("observer 'exact' needs the plant's ground truth")
+            return self.observer.set_exact((truth.delta, truth.velocity, *truth.gamma))
+        return self.observer.correct(measurement.delta)
+
+    def _known_force(self, z: list[float], f_ve_hat: float, reference: Reference) -> float:
+        """F_known of the DOB (MODEL.md §6) for the inputs in self._u."""
+        if self.params.dob_variant == "paper_eq38":
+            e, e_dot = z[0] - reference.delta, z[1] - reference.velocity
+            imp = self.impedance
+            return (
+                self.params.mass * reference.acceleration - imp.b * e_dot - imp.S_d * e
+                + self._f_int
+            )  # fmt: skip
+        return self._f_int - f_ve_hat - self.films.f_em(z[0], *self._u)
+
+    def _end_dob_period(self, z: list[float], f_ve_hat: float, reference: Reference) -> float:
+        if not self.params.dob_enabled:
+            return 0.0
+        return self.dob.end_period(
+            self.params.mass * z[1], self._known_force(z, f_ve_hat, reference)
+        )
+
+    def _apply(
+        self, u1: float, u2: float, z: list[float], f_ve_hat: float, reference: Reference
+    ) -> None:
+        """Emit V = sqrt(u) and start the next period of the observer and the DOB."""
+        v_max = self.params.v_max
+        self.command = (min(math.sqrt(u1), v_max), min(math.sqrt(u2), v_max))  # u <= v_max^2
+        self._u = (self.command[0] ** 2, self.command[1] ** 2)
+        if self.params.dob_enabled:
+            self.dob.start_period(
+                self.params.mass * z[1], self._known_force(z, f_ve_hat, reference)
+            )
+        if self.params.observer != "exact":
+            self.observer.predict(*self._u, self._f_int)
+
+    def _dob_estimate(self) -> float:
+        return self.dob.estimate if self.params.dob_enabled else 0.0
+
+    def _coast(
+        self, t: float, reference: Reference, why: str
+    ) -> tuple[tuple[float, float], ControllerState]:
+        """Keep the last output; let the estimates run on the model alone."""
+        if self.observer.z is None:
+            self.observer.reset(0.0)
+        z = self.observer.z
+        assert z is not None
+        if self.params.observer != "exact":
+            self.observer.predict(*self._u, self._f_int)
+        f_ve_hat = self.observer.f_ve_hat(z[0])
+        held = LawOutput(*self._u, 0.0, self.impedance.S_d, self.films.alpha * sum(self._u),
+                         0.0, False)  # fmt: skip
+        self.dob.reset()
+        return self.command, self._report(t, z, z[0], f_ve_hat, held, reference, why)
+
+    def _report(
+        self,
+        t: float,
+        z: list[float],
+        position: float,
+        f_ve_hat: float,
+        out: LawOutput,
+        reference: Reference,
+        fault: str,
+    ) -> ControllerState:
+        ref_delta = reference.delta if math.isfinite(reference.delta) else math.nan
+        return ControllerState(
+            t=t,
+            delta_hat=z[0],
+            delta_dot_hat=z[1],
+            gamma1_hat=z[2],
+            gamma2_hat=z[3],
+            F_ve_hat=f_ve_hat,
+            F_dist_hat=self._dob_estimate(),
+            S_d=self.impedance.S_d,
+            S=out.S,
+            S_c=self.films.alpha * (self._u[0] + self._u[1]),
+            sigma=out.sigma,
+            b=self.impedance.b,
+            e=position - ref_delta,
+            infeasible=out.infeasible,
+            V1=self.command[0],
+            V2=self.command[1],
+            fault=fault,
+        )

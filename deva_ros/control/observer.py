@@ -1,0 +1,169 @@
+"""State observer for [delta, delta', gamma1, gamma2] (paper Eq 22-24, MODEL.md §5).
+
+Model (the controller's own, possibly mismatched):
+    delta'' = (F_int - F_ve(delta, gamma) - F_em(delta, u)) / m,  gamma' = A gamma + B Fin(delta).
+
+Modes:
+- ``kalman`` (default): predict with the nonlinear model (RK4 over one control period, inputs
+  held), correct with a steady-state Kalman gain. The state is augmented with d, a slowly
+  varying force the model does not explain: without it a model mismatch leaves a constant
+  innovation that biases the velocity estimate (and so b e' and the DOB's momentum). The gain
+  solves the discrete algebraic Riccati equation of the model linearised at delta = 0 with
+  the co-contraction alpha (u1 + u2) = S_d, for white force noise on delta''
+  (``force_noise``), on each gamma (``gamma_noise``), a random walk of d
+  (``disturbance_noise``) and white position noise (``position_noise``). Being a full-state
+  design it also corrects gamma, which the open-loop copy can only forget at the slow rates
+  v1, v2.
+- ``open_loop``: the minimal baseline of MODEL.md §5: gamma from an exact (first-order-hold)
+  copy of Eq 14 driven by the *measured* delta, and a Kalman filter on [delta, delta', d].
+- ``exact``: the plant's ground truth is copied in (offline analysis of the law only).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+
+from deva_ros.params import ControllerParams
+from deva_ros.physics.films import FilmModel
+
+MODES = ("kalman", "open_loop", "exact")
+
+
+def linear_model(films: FilmModel, mass: float, S_c: float) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous (A, G) of the model linearised at delta = 0, with the state
+    z = [delta, delta', gamma1, gamma2, d]: z' = A z + G w. d is a slowly varying force the
+    model does not explain (a random walk), so that the velocity estimate stays unbiased under
+    model mismatch; w = [force on delta'' (N), gamma1, gamma2 (N/s), d (N/s)]."""
+    k_in = films.f_in_with_slope(0.0)[1]
+    (b1, b2), (v1, v2) = films.B, films.v_rates
+    inv_m = 1.0 / mass
+    a = np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0, 0.0],
+            [(S_c - films.D * k_in) * inv_m, 0.0, -inv_m, -inv_m, inv_m],
+            [b1 * k_in, 0.0, -v1, 0.0, 0.0],
+            [b2 * k_in, 0.0, 0.0, -v2, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 0.0],
+        ]
+    )
+    g = np.zeros((5, 4))
+    g[1, 0] = inv_m
+    g[2, 1] = g[3, 2] = g[4, 3] = 1.0
+    return a, g
+
+
+def kalman_gain(
+    a: np.ndarray, g: np.ndarray, q: np.ndarray, r: float, period: float
+) -> np.ndarray:
+    """Steady-state (a posteriori) Kalman gain for y = z[0], sampled every ``period`` s.
+
+    The process noise w (spectral densities q) is discretised exactly (Van Loan).
+    """
+    n = a.shape[0]
+    block = np.zeros((2 * n, 2 * n))
+    block[:n, :n] = -a
+    block[:n, n:] = g @ q @ g.T
+    block[n:, n:] = a.T
+    e = scipy.linalg.expm(block * period)
+    phi = e[n:, n:].T
+    q_d = phi @ e[:n, n:]
+    h = np.zeros((1, n))
+    h[0, 0] = 1.0
+    p = scipy.linalg.solve_discrete_are(phi.T, h.T, q_d, np.array([[r]]))
+    return (p @ h.T / (h @ p @ h.T + r)).ravel()
+
+
+class StateObserver:
+    """Estimates z = [delta, delta', gamma1, gamma2] once per control period."""
+
+    def __init__(self, films: FilmModel, params: ControllerParams) -> None:
+        self.films = films
+        self.mass = params.mass
+        self.period = params.period
+        self.mode = params.observer
+        a, g = linear_model(films, params.mass, params.S_d)
+        q = np.diag([params.force_noise, params.gamma_noise, params.gamma_noise,
+                     params.disturbance_noise]) ** 2  # fmt: skip
+        if self.mode == "open_loop":  # Kalman on [delta, delta', d]; gamma from measurements
+            keep = [0, 1, 4]
+            a, g, q = a[np.ix_(keep, keep)], g[np.ix_(keep, [0, 3])], q[np.ix_([0, 3], [0, 3])]
+        gain = kalman_gain(a, g, q, params.position_noise**2, self.period)
+        if self.mode == "open_loop":
+            gain = np.array([gain[0], gain[1], 0.0, 0.0, gain[2]])
+        self.gain = tuple(float(k) for k in gain)
+        self._hold = films.gamma_hold_coefficients(self.period)
+        self.z: list[float] | None = None  # None until the first measurement
+        self._last_delta = 0.0
+
+    def reset(self, delta: float) -> None:
+        """Start at rest at delta with relaxed films (gamma_k = B_k Fin / v_k)."""
+        fin = self.films.f_in(delta)
+        self.z = [delta, 0.0, *self.films.relaxed_gamma(fin), 0.0]
+        self._last_delta = delta
+
+    def correct(self, delta_measured: float) -> list[float]:
+        """Fold in the measurement of this period; return the estimate z."""
+        if self.z is None:
+            self.reset(delta_measured)
+            return self.z  # type: ignore[return-value]
+        z = self.z
+        innovation = delta_measured - z[0]
+        if self.mode == "open_loop":
+            fin0, fin1 = self.films.f_in(self._last_delta), self.films.f_in(delta_measured)
+            for i, (phi, b0, b1) in enumerate(self._hold):
+                z[2 + i] = self._gamma_prior[i] * phi + b0 * fin0 + b1 * fin1
+        for i, k in enumerate(self.gain):
+            z[i] += k * innovation
+        self._last_delta = delta_measured
+        return z
+
+    def set_exact(self, z: tuple[float, float, float, float]) -> list[float]:
+        """Copy in the true state [delta, delta', gamma1, gamma2] (``exact`` mode)."""
+        self.z = [*z, 0.0]
+        return self.z
+
+    def f_ve_hat(self, delta: float) -> float:
+        """F_ve_hat = C gamma_hat + D Fin(delta) [N] (Eq 15) at position delta [m]."""
+        z = self.z
+        assert z is not None
+        return self.films.f_ve(z[2], z[3], self.films.f_in(delta))
+
+    def predict(self, u1: float, u2: float, f_int: float) -> None:
+        """Advance the estimate over one period with inputs u [V^2] and F_int [N] held."""
+        z = self.z
+        assert z is not None
+        if self.mode == "open_loop":
+            self._gamma_prior = (z[2], z[3])
+        h = self.period
+        d0, w0, g10, g20, dist = z
+        f = f_int + dist
+        a1, b1, c1, e1 = self._rhs(d0, w0, g10, g20, u1, u2, f)
+        hh = 0.5 * h
+        a2, b2, c2, e2 = self._rhs(d0 + hh * a1, w0 + hh * b1, g10 + hh * c1, g20 + hh * e1,
+                                   u1, u2, f)  # fmt: skip
+        a3, b3, c3, e3 = self._rhs(d0 + hh * a2, w0 + hh * b2, g10 + hh * c2, g20 + hh * e2,
+                                   u1, u2, f)  # fmt: skip
+        a4, b4, c4, e4 = self._rhs(d0 + h * a3, w0 + h * b3, g10 + h * c3, g20 + h * e3,
+                                   u1, u2, f)  # fmt: skip
+        s = h / 6.0
+        nxt = [
+            d0 + s * (a1 + 2.0 * (a2 + a3) + a4),
+            w0 + s * (b1 + 2.0 * (b2 + b3) + b4),
+            g10 + s * (c1 + 2.0 * (c2 + c3) + c4),
+            g20 + s * (e1 + 2.0 * (e2 + e3) + e4),
+            dist,
+        ]
+        if self.mode == "open_loop":
+            nxt[2], nxt[3] = z[2], z[3]  # gamma is advanced from measurements in correct()
+        self.z = nxt
+
+    def _rhs(
+        self, delta: float, velocity: float, g1: float, g2: float, u1: float, u2: float, f: float
+    ) -> tuple[float, float, float, float]:
+        """Model right-hand side z' for F_int = f [N] and inputs u [V^2] (Eq 14, 21)."""
+        films = self.films
+        fin = films.f_in(delta)
+        accel = (f - films.f_ve(g1, g2, fin) - films.f_em(delta, u1, u2)) / self.mass
+        (b1, b2), (v1, v2) = films.B, films.v_rates
+        return velocity, accel, -v1 * g1 + b1 * fin, -v2 * g2 + b2 * fin

@@ -1,0 +1,45 @@
+"""Files of a closed-loop run: the rosbag2 bag (contract topics), the CSV, the figure."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from deva_ros import contract as c
+from deva_ros.bag.writer import KIT, ContractBagWriter
+from deva_ros.sim.closed_loop import ClosedLoopResult, ideal_response
+
+
+def write_bag(result: ClosedLoopResult, path: Path, *, storage: str = "mcap") -> None:
+    """One message per control period on each contract topic, stamped and logged at t_k."""
+    with ContractBagWriter(path, storage=storage) as bag:
+        for p in result.periods:
+            t, r = p.measurement.t, p.reference
+            bag.write("joint_states", t, c.joint_states(KIT, t, p.measurement.delta))
+            bag.write("load_cell", t, c.load_cell(KIT, t, p.measurement.force))
+            bag.write("reference", t, c.reference(KIT, t, r.delta, r.velocity, r.acceleration))
+            bag.write("impedance", t, c.impedance(KIT, p.impedance.S_d, p.impedance.b))
+            bag.write("voltage_command", t, c.voltage_command(KIT, *p.command))
+            bag.write("controller_state", t, c.controller_state(KIT, p.controller))
+            bag.write("plant_state", t, c.plant_state(KIT, p.plant))
+
+
+def write_csv(result: ClosedLoopResult, path: Path) -> None:
+    """All columns of the run, one row per control period (SI units)."""
+    names = list(result.columns)
+    with path.open("w", newline="", encoding="utf-8") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(names)
+        writer.writerows(zip(*(result.columns[n].tolist() for n in names), strict=True))
+
+
+def write_outputs(result: ClosedLoopResult, out: Path, name: str) -> list[Path]:
+    """Bag ``out/NAME_bag``, ``out/NAME.csv`` and ``out/NAME.png``; returns the paths."""
+    from deva_ros.plotting import plot_closed_loop
+
+    bag, table, figure = out / f"{name}_bag", out / f"{name}.csv", out / f"{name}.png"
+    write_bag(result, bag)
+    write_csv(result, table)
+    ideal = ideal_response(result.columns, mass=result.scenario.controller.mass)
+    plot_closed_loop(result.columns, figure, result.scenario.description, ideal)
+    return [bag, table, figure]
