@@ -1,6 +1,7 @@
 # Developer and CI entry points. Everything installs into $(VENV) from the pinned files.
 #   make test                       all tests (PYTEST_ARGS='-m "not slow"' to pass options)
 #   make run                        the Fig. 5 scenario of the simulator into out/fig5
+#   make figures                    re-simulate the paper scenarios, refresh doc/*.png
 #   make config                     regenerate config/plant.yaml from the parameter declarations
 #   make lock                       regenerate constraints.txt from a fresh temporary venv
 
@@ -9,7 +10,7 @@ VENV := .venv
 STAMP := $(VENV)/.stamp
 PYTEST_ARGS ?=
 
-.PHONY: all venv run test lint config lock clean
+.PHONY: all venv run test lint config figures lock clean
 
 all: test
 
@@ -34,6 +35,14 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+
+# the README's figures: every paper scenario offline, its PNG copied to doc/
+FIGURES := fig5 fig6 fig7 fig8 fig10
+figures: $(STAMP)
+	@for s in $(FIGURES); do \
+		rm -rf out/figures/$$s && $(VENV)/bin/sim --scenario $$s --out out/figures/$$s \
+		&& cp out/figures/$$s/$$s.png doc/$$s.png || exit 1; \
+	done
 
 # config/*.yaml that mirror the parameter declarations (a test keeps them in sync)
 config: $(STAMP)

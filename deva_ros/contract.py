@@ -33,15 +33,20 @@ PLANT_STATE_NAMES = (
 class QosSpec:
     """A QoS profile in plain terms (converted to rclpy's or rosbags' form at the edges)."""
 
+    name: str
     reliable: bool
     transient_local: bool
     depth: int
 
 
-SENSOR_QOS = QosSpec(reliable=False, transient_local=False, depth=5)  # rclpy's sensor data
-COMMAND_QOS = QosSpec(reliable=True, transient_local=False, depth=10)
-STATE_QOS = QosSpec(reliable=True, transient_local=False, depth=10)
-SETPOINT_QOS = QosSpec(reliable=True, transient_local=True, depth=1)  # latched: late joiners
+SENSOR_QOS = QosSpec(
+    "sensor", reliable=False, transient_local=False, depth=5
+)  # rclpy's sensor data
+COMMAND_QOS = QosSpec("command", reliable=True, transient_local=False, depth=10)
+STATE_QOS = QosSpec("state", reliable=True, transient_local=False, depth=10)
+SETPOINT_QOS = QosSpec(
+    "setpoint", reliable=True, transient_local=True, depth=1
+)  # latched: late joiners
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,8 @@ TOPICS: dict[str, Topic] = {
               "controller estimates and figures, named vector in position[]"),
         Topic("plant_state", "sensor_msgs/msg/JointState", STATE_QOS,
               "plant ground truth, named vector in position[]"),
+        Topic("external_force", "geometry_msgs/msg/WrenchStamped", COMMAND_QOS,
+              "force other nodes apply to the output [N] in wrench.force.z (part of F_int)"),
     )
 }  # fmt: skip
 
@@ -137,7 +144,7 @@ def joint_states(kit: Kit, t: float, delta: float) -> Any:
 
 
 def load_cell(kit: Kit, t: float, force: float) -> Any:
-    """Measured interaction force F_int [N] along the actuator axis (force.z)."""
+    """A force [N] along the actuator axis (force.z): load_cell and external_force."""
     vector = kit("geometry_msgs/msg/Vector3")
     wrench = kit("geometry_msgs/msg/Wrench")(
         force=vector(x=0.0, y=0.0, z=force), torque=vector(x=0.0, y=0.0, z=0.0)
@@ -183,9 +190,9 @@ def plant_state_values(s: PlantState) -> tuple[float, ...]:
     )  # fmt: skip
 
 
-def plant_state(kit: Kit, s: PlantState) -> Any:
-    """The plant's ground truth as a named vector."""
-    return named_vector(kit, s.t, PLANT_STATE_NAMES, plant_state_values(s))
+def plant_state(kit: Kit, s: PlantState, t: float | None = None) -> Any:
+    """The plant's ground truth as a named vector, stamped t [s] (default: its own time)."""
+    return named_vector(kit, s.t if t is None else t, PLANT_STATE_NAMES, plant_state_values(s))
 
 
 def controller_state_values(s: ControllerState) -> tuple[float, ...]:
@@ -210,3 +217,41 @@ def vector_values(msg: Any, names: Sequence[str]) -> dict[str, float]:
     """Values of a named vector (JointState) by name; missing names give NaN."""
     by_name = dict(zip(msg.name, msg.position, strict=False))
     return {n: float(by_name.get(n, math.nan)) for n in names}
+
+
+def axial_force(msg: Any) -> float:
+    """force.z [N] of a WrenchStamped (load_cell, external_force)."""
+    return float(msg.wrench.force.z)
+
+
+def voltages(msg: Any) -> tuple[float, ...]:
+    """data of a voltage_command [V] (its length is checked by the receiver)."""
+    return tuple(float(v) for v in msg.data)
+
+
+def joint_position(msg: Any) -> float:
+    """position of 'deva_output' in a joint_states message [m] (NaN when absent)."""
+    return vector_values(msg, (JOINT_NAME,))[JOINT_NAME]
+
+
+def trajectory_points(msg: Any, now: float) -> list[tuple[float, float, float, float]]:
+    """(t, delta_d, delta_d', delta_d'') of each point of a JointTrajectory for 'deva_output';
+    times are header.stamp + time_from_start (a zero stamp means ``now`` [s])."""
+    try:
+        column = list(msg.joint_names).index(JOINT_NAME) if len(msg.joint_names) else 0
+    except ValueError as err:
+        raise ValueError(f"reference: no joint named {JOINT_NAME!r}") from err
+    start = stamp_seconds(msg) or now
+    out = []
+    for p in msg.points:
+        if len(p.positions) <= column:
+            raise ValueError("reference: a point has no position")
+
+        def at(values: Sequence[float]) -> float:
+            return float(values[column]) if len(values) > column else 0.0
+
+        offset = p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
+        out.append((start + offset, at(p.positions), at(p.velocities), at(p.accelerations)))
+    if not out:
+        raise ValueError("reference: the trajectory has no point")
+    return out

@@ -433,6 +433,55 @@ class ControllerParams(Validated):
         return 1.0 / self.control_rate_hz
 
 
+TIME_MODES = ("realtime", "lockstep")
+
+
+@dataclass(frozen=True)
+class PlantNodeParams(PlantParams):
+    """The plant node: the plant model plus how it runs in ROS."""
+
+    time_mode: str = param(
+        "realtime", "", "realtime: wall-clock timer; lockstep: publish /clock, advance one "
+        "period per controller answer", choices=TIME_MODES,
+    )  # fmt: skip
+    sensor_rate_hz: float = param(1000.0, "Hz", "measurement rate (the period in lockstep)",
+                                  low=1.0, high=20000.0)  # fmt: skip
+    lockstep_sync_inputs: bool = param(
+        False, "", "lockstep: wait each period for external_force stamped with that period "
+        "(set when a reference node plays the force profile)",
+    )  # fmt: skip
+    lockstep_timeout: float = positive(10.0, "s", "lockstep: give up waiting after this long")
+
+
+@dataclass(frozen=True)
+class ControllerNodeParams(ControllerParams):
+    """The controller node: the controller plus how it runs in ROS."""
+
+    time_mode: str = param(
+        "realtime", "", "realtime: answer each measurement; lockstep: same, with sim time",
+        choices=TIME_MODES,
+    )  # fmt: skip
+    lockstep_sync_setpoints: bool = param(
+        False, "", "lockstep: wait each period for the reference stamped with that period and "
+        "one impedance message (set when a reference node plays a scenario)",
+    )  # fmt: skip
+    stale_timeout: float = positive(0.02, "s", "measurements older than this: 0 V and a report")
+    enabled: bool = param(True, "", "start enabled (disabled commands 0 V)")
+
+
+@dataclass(frozen=True)
+class ReferenceNodeParams(Validated):
+    """The reference node: plays a scenario's reference, impedance and force profiles."""
+
+    scenario: str = param("fig8", "", "scenario name in config/scenarios or path to a YAML")
+    time_mode: str = param(
+        "realtime", "", "realtime: timer; lockstep: publish on every /clock tick",
+        choices=TIME_MODES,
+    )  # fmt: skip
+    rate_hz: float = param(100.0, "Hz", "publish rate in realtime mode", low=1.0, high=20000.0)
+    play_external_force: bool = param(True, "", "publish the scenario's external force")
+
+
 def load_plant_params(path: str | Path, node_name: str = "plant") -> PlantParams:
     """Load PlantParams from a YAML file (plain mapping or ROS params-file form)."""
     data = ros_parameters(read_yaml(path), node_name)

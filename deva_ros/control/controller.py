@@ -1,7 +1,7 @@
 """The controller: observer + impedance law + disturbance observer, once per control period.
 
 Per period k (measurement y_k at t_k; the voltages chosen are held until t_{k+1}):
-1. the observer folds in y_k (its prediction used the inputs of period k-1);
+1. the observer predicts over t_k - t_{k-1} with the inputs held since, then folds in y_k;
 2. the DOB closes period k-1 and gives F_dist_hat_k (when on);
 3. the impedance law (MODEL.md §5) gives u_k = V_k^2 within [u_min, v_max^2];
 4. the observer and the DOB start period k with u_k.
@@ -61,6 +61,7 @@ class ControllerState:
     fault: str  # why the last input was refused ('' when all is well)
 
 
+MAX_GAP = 50  # periods without measurement after which the estimates restart
 STATE_FIELDS = tuple(f.name for f in fields(ControllerState) if f.name not in ("t", "fault"))
 
 
@@ -96,6 +97,13 @@ class Controller:
         self.command = (0.0, 0.0)  # V, the last output
         self._u = (0.0, 0.0)  # V^2 applied during the current period
         self._f_int = 0.0
+        self._t_last: float | None = None  # s, time of the last measurement used
+
+    def reconfigure(self, params: ControllerParams) -> None:
+        """New parameters (gains, limits, modes) keeping the estimates and the output."""
+        kept = (self.observer.z, self.command, self._u, self._f_int, self._t_last)
+        self.__init__(params)  # type: ignore[misc]
+        self.observer.z, self.command, self._u, self._f_int, self._t_last = kept
 
     @property
     def applied_inputs(self) -> tuple[float, float]:
@@ -108,6 +116,8 @@ class Controller:
         reference: Reference,
         impedance: Impedance | None = None,
         truth: PlantState | None = None,
+        *,
+        enabled: bool = True,
     ) -> tuple[tuple[float, float], ControllerState]:
         """One control period: returns the voltages (V1, V2) [V] to hold, and the report.
 
@@ -115,6 +125,7 @@ class Controller:
         - non-finite measurement or reference: the last output is kept, estimates coast;
         - |delta_d| beyond ``travel_limit``: 0 V;
         - non-finite or negative S_d or b: refused, the last valid impedance is kept.
+        - not ``enabled``: 0 V (the estimates keep running).
         ``truth`` is needed only by the ``exact`` observer (offline analysis).
         """
         fault = ""
@@ -123,20 +134,33 @@ class Controller:
                 self.impedance = impedance
             else:
                 fault = "impedance refused: S_d and b must be finite and >= 0"
+        if not math.isfinite(measurement.t) or (
+            self._t_last is not None and measurement.t <= self._t_last
+        ):
+            return self._coast(None, measurement.t, reference, "measurement time not increasing")
+        h = self._interval(measurement.t)
         if not _finite(measurement.delta, measurement.force):
-            return self._coast(measurement.t, reference, "non-finite measurement")
+            return self._coast(h, measurement.t, reference, "non-finite measurement")
         if not _finite(reference.delta, reference.velocity, reference.acceleration):
-            return self._coast(measurement.t, reference, "non-finite reference")
-        z = self._estimate(measurement, truth)
+            return self._coast(h, measurement.t, reference, "non-finite reference")
+        z = self._estimate(measurement, truth, h)
+        if not _finite(*z):
+            self.observer.z = None
+            self.dob.reset()
+            self.command, self._u = (0.0, 0.0), (0.0, 0.0)
+            return self._coast(None, measurement.t, reference, "estimate diverged: restarted, 0 V")
         self._f_int = measurement.force
         # position terms use the measured delta (unbiased under model mismatch); the observer
         # supplies delta' and gamma
         x = [measurement.delta, z[1], z[2], z[3]]
         f_ve_hat = self.observer.f_ve_hat(x[0])
-        f_dist_hat = self._end_dob_period(x, f_ve_hat, reference)
-        if abs(reference.delta) > self.params.travel_limit:
-            fault = f"reference {reference.delta:.4g} m outside travel limit"
-            out = LawOutput(0.0, 0.0, 0.0, self.impedance.S_d, 0.0, 0.0, True)
+        f_dist_hat = self._end_dob_period(x, f_ve_hat, reference, h)
+        if not enabled or abs(reference.delta) > self.params.travel_limit:
+            fault = (
+                "disabled" if not enabled
+                else f"reference {reference.delta:.4g} m outside travel limit"
+            )  # fmt: skip
+            out = LawOutput(0.0, 0.0, 0.0, self.impedance.S_d, 0.0, 0.0, enabled)
         else:
             out = self.law(
                 delta=x[0],
@@ -163,12 +187,26 @@ class Controller:
         )
         return caps[0] ** 2, caps[1] ** 2
 
-    def _estimate(self, measurement: Measurement, truth: PlantState | None) -> list[float]:
+    def _interval(self, t: float) -> float | None:
+        """Time since the last measurement [s]; None (and the estimates restart) at the first
+        one or after a gap of more than MAX_GAP periods."""
+        last, self._t_last = self._t_last, t
+        if last is None or t - last > MAX_GAP * self.params.period:
+            self.observer.z = None
+            self.dob.reset()
+            return None
+        return t - last
+
+    def _estimate(
+        self, measurement: Measurement, truth: PlantState | None, h: float | None
+    ) -> list[float]:
         if self.params.observer == "exact":
             if truth is None:
                 raise ValueError("observer 'exact' needs the plant's ground truth")
             return self.observer.set_exact((truth.delta, truth.velocity, *truth.gamma))
-        return self.observer.correct(measurement.delta)
+        if self.observer.z is not None:  # the inputs held since the last measurement
+            self.observer.predict(*self._u, self._f_int, h)
+        return self.observer.correct(measurement.delta, h)
 
     def _known_force(self, z: list[float], f_ve_hat: float, reference: Reference) -> float:
         """F_known of the DOB (MODEL.md §6) for the inputs in self._u."""
@@ -181,17 +219,19 @@ class Controller:
             )  # fmt: skip
         return self._f_int - f_ve_hat - self.films.f_em(z[0], *self._u)
 
-    def _end_dob_period(self, z: list[float], f_ve_hat: float, reference: Reference) -> float:
+    def _end_dob_period(
+        self, z: list[float], f_ve_hat: float, reference: Reference, h: float | None
+    ) -> float:
         if not self.params.dob_enabled:
             return 0.0
         return self.dob.end_period(
-            self.params.mass * z[1], self._known_force(z, f_ve_hat, reference)
+            self.params.mass * z[1], self._known_force(z, f_ve_hat, reference), h
         )
 
     def _apply(
         self, u1: float, u2: float, z: list[float], f_ve_hat: float, reference: Reference
     ) -> None:
-        """Emit V = sqrt(u) and start the next period of the observer and the DOB."""
+        """Emit V = sqrt(u) and start the next period of the DOB."""
         v_max = self.params.v_max
         self.command = (min(math.sqrt(u1), v_max), min(math.sqrt(u2), v_max))  # u <= v_max^2
         self._u = (self.command[0] ** 2, self.command[1] ** 2)
@@ -199,22 +239,20 @@ class Controller:
             self.dob.start_period(
                 self.params.mass * z[1], self._known_force(z, f_ve_hat, reference)
             )
-        if self.params.observer != "exact":
-            self.observer.predict(*self._u, self._f_int)
 
     def _dob_estimate(self) -> float:
         return self.dob.estimate if self.params.dob_enabled else 0.0
 
     def _coast(
-        self, t: float, reference: Reference, why: str
+        self, h: float | None, t: float, reference: Reference, why: str
     ) -> tuple[tuple[float, float], ControllerState]:
-        """Keep the last output; let the estimates run on the model alone."""
+        """Keep the last output; let the estimates run on the model alone (over h [s])."""
         if self.observer.z is None:
             self.observer.reset(0.0)
+        elif h is not None and self.params.observer != "exact":
+            self.observer.predict(*self._u, self._f_int, h)
         z = self.observer.z
         assert z is not None
-        if self.params.observer != "exact":
-            self.observer.predict(*self._u, self._f_int)
         f_ve_hat = self.observer.f_ve_hat(z[0])
         held = LawOutput(*self._u, 0.0, self.impedance.S_d, self.films.alpha * sum(self._u),
                          0.0, False)  # fmt: skip

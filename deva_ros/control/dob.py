@@ -30,6 +30,7 @@ class DisturbanceObserver:
             raise ValueError(f"dob_variant: unknown variant {variant!r}")
         self.variant = variant
         self.period = period
+        self._gain = gain
         self._phi = math.exp(-gain * period)
         self.reset()
 
@@ -42,11 +43,14 @@ class DisturbanceObserver:
         """Record p and F_known (with the inputs just chosen) at the start of a period."""
         self._start = (momentum, known)
 
-    def end_period(self, momentum: float, known: float) -> float:
-        """Close the period with p and F_known (same inputs) at its end; return F_dist_hat."""
+    def end_period(self, momentum: float, known: float, h: float | None = None) -> float:
+        """Close the period, of length h [s] (default: the nominal one), with p and F_known
+        (same inputs) at its end; return F_dist_hat."""
         if self._start is not None:
             p0, known0 = self._start
-            observed = (momentum - p0) / self.period - 0.5 * (known + known0)
-            self.estimate = self._phi * self.estimate + (1.0 - self._phi) * observed
+            h = self.period if h is None else h
+            phi = self._phi if h == self.period else math.exp(-self._gain * h)
+            observed = (momentum - p0) / h - 0.5 * (known + known0)
+            self.estimate = phi * self.estimate + (1.0 - phi) * observed
             self._start = None
         return self.estimate

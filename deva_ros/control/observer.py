@@ -28,6 +28,7 @@ from deva_ros.params import ControllerParams
 from deva_ros.physics.films import FilmModel
 
 MODES = ("kalman", "open_loop", "exact")
+GAIN_INTERVALS = 8  # gains are precomputed for intervals of 1 .. 8 control periods
 
 
 def linear_model(films: FilmModel, mass: float, S_c: float) -> tuple[np.ndarray, np.ndarray]:
@@ -88,10 +89,15 @@ class StateObserver:
         if self.mode == "open_loop":  # Kalman on [delta, delta', d]; gamma from measurements
             keep = [0, 1, 4]
             a, g, q = a[np.ix_(keep, keep)], g[np.ix_(keep, [0, 3])], q[np.ix_([0, 3], [0, 3])]
-        gain = kalman_gain(a, g, q, params.position_noise**2, self.period)
-        if self.mode == "open_loop":
-            gain = np.array([gain[0], gain[1], 0.0, 0.0, gain[2]])
-        self.gain = tuple(float(k) for k in gain)
+        # steady-state gains for measurement intervals of 1 .. GAIN_INTERVALS periods (real-time
+        # measurements may arrive late or be lost; the nearest multiple's gain is used)
+        self._gains = []
+        for n in range(1, GAIN_INTERVALS + 1):
+            gain = kalman_gain(a, g, q, params.position_noise**2, n * self.period)
+            if self.mode == "open_loop":
+                gain = np.array([gain[0], gain[1], 0.0, 0.0, gain[2]])
+            self._gains.append(tuple(float(k) for k in gain))
+        self.gain = self._gains[0]
         self._hold = films.gamma_hold_coefficients(self.period)
         self.z: list[float] | None = None  # None until the first measurement
         self._last_delta = 0.0
@@ -102,8 +108,9 @@ class StateObserver:
         self.z = [delta, 0.0, *self.films.relaxed_gamma(fin), 0.0]
         self._last_delta = delta
 
-    def correct(self, delta_measured: float) -> list[float]:
-        """Fold in the measurement of this period; return the estimate z."""
+    def correct(self, delta_measured: float, h: float | None = None) -> list[float]:
+        """Fold in the measurement taken h [s] (default: one period) after the previous one;
+        return the estimate z."""
         if self.z is None:
             self.reset(delta_measured)
             return self.z  # type: ignore[return-value]
@@ -111,9 +118,12 @@ class StateObserver:
         innovation = delta_measured - z[0]
         if self.mode == "open_loop":
             fin0, fin1 = self.films.f_in(self._last_delta), self.films.f_in(delta_measured)
-            for i, (phi, b0, b1) in enumerate(self._hold):
+            hold = self._hold if h is None else self.films.gamma_hold_coefficients(h)
+            for i, (phi, b0, b1) in enumerate(hold):
                 z[2 + i] = self._gamma_prior[i] * phi + b0 * fin0 + b1 * fin1
-        for i, k in enumerate(self.gain):
+        gain = self.gain if h is None else self._gains[
+            min(max(round(h / self.period), 1), GAIN_INTERVALS) - 1]  # fmt: skip
+        for i, k in enumerate(gain):
             z[i] += k * innovation
         self._last_delta = delta_measured
         return z
@@ -129,13 +139,14 @@ class StateObserver:
         assert z is not None
         return self.films.f_ve(z[2], z[3], self.films.f_in(delta))
 
-    def predict(self, u1: float, u2: float, f_int: float) -> None:
-        """Advance the estimate over one period with inputs u [V^2] and F_int [N] held."""
+    def predict(self, u1: float, u2: float, f_int: float, h: float | None = None) -> None:
+        """Advance the estimate by h [s] (default: one period) with inputs u [V^2] and F_int
+        [N] held."""
         z = self.z
         assert z is not None
         if self.mode == "open_loop":
             self._gamma_prior = (z[2], z[3])
-        h = self.period
+        h = self.period if h is None else h
         d0, w0, g10, g20, dist = z
         f = f_int + dist
         a1, b1, c1, e1 = self._rhs(d0, w0, g10, g20, u1, u2, f)

@@ -35,8 +35,19 @@ class Period:
     command: tuple[float, float]  # V
     controller: ControllerState
     plant: PlantState  # ground truth at t_k
+    external_force: float  # N, the applied external force (part of F_int) during the period
     disturbance: float  # N, the unmeasured force applied during the period
     f_dist: float  # N, the force the controller's model does not explain at t_k (MODEL.md §6)
+
+
+def scenario_inputs(
+    scenario: ClosedLoopScenario, t: float
+) -> tuple[Reference, Impedance, float, float]:
+    """Reference, impedance, external force [N] and disturbance [N] of a scenario at t [s]."""
+    sc = scenario
+    reference = Reference(*sc.delta_d.sample(t))
+    impedance = Impedance(sc.S_d.sample(t)[0], sc.b.sample(t)[0])
+    return reference, impedance, sc.external_force.sample(t)[0], sc.disturbance.sample(t)[0]
 
 
 class ClosedLoop:
@@ -50,17 +61,10 @@ class ClosedLoop:
         self.steps = round(scenario.duration / self.period)
         self.k = 0
 
-    def inputs(self, t: float) -> tuple[Reference, Impedance, float, float]:
-        """Reference, impedance, external force and disturbance [N] of the scenario at t."""
-        sc = self.scenario
-        reference = Reference(*sc.delta_d.sample(t))
-        impedance = Impedance(sc.S_d.sample(t)[0], sc.b.sample(t)[0])
-        return reference, impedance, sc.external_force.sample(t)[0], sc.disturbance.sample(t)[0]
-
     def advance(self) -> Period:
         """Run period k and integrate the plant to t_{k+1}."""
         t = self.k * self.period
-        reference, impedance, f_ext, f_dist = self.inputs(t)
+        reference, impedance, f_ext, f_dist = scenario_inputs(self.scenario, t)
         self.plant.set_inputs(f_ext, f_dist)
         measurement = self.plant.measure()
         truth = self.plant.state
@@ -72,7 +76,7 @@ class ClosedLoop:
         model_f_em = self.controller.films.f_em(truth.delta, *u_past)
         unexplained = f_dist + (state.F_ve_hat - truth.f_ve) + (model_f_em - truth.f_em)
         return Period(
-            measurement, reference, impedance, command, state, truth, f_dist, unexplained
+            measurement, reference, impedance, command, state, truth, f_ext, f_dist, unexplained
         )
 
 

@@ -22,6 +22,7 @@ def write_bag(result: ClosedLoopResult, path: Path, *, storage: str = "mcap") ->
             bag.write("voltage_command", t, c.voltage_command(KIT, *p.command))
             bag.write("controller_state", t, c.controller_state(KIT, p.controller))
             bag.write("plant_state", t, c.plant_state(KIT, p.plant))
+            bag.write("external_force", t, c.load_cell(KIT, t, p.external_force))
 
 
 def write_csv(result: ClosedLoopResult, path: Path) -> None:

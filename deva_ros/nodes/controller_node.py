@@ -1,0 +1,256 @@
+"""``controller``: observer + impedance law + DOB as a ROS 2 node.
+
+Subscribes joint_states and load_cell and runs one control period on each measurement: in
+real time on each joint_states with the latest load-cell force, in lockstep on each pair with
+equal stamps. The plant publishes both together at the sensor rate (1 kHz by default), so the
+control rate is the sensor rate, no timer of its own adds jitter, and the observer integrates
+over the measured interval between stamps.
+Publishes voltage_command, controller_state and /diagnostics. The reference comes on
+`reference` (one point: a setpoint; several points with time_from_start: a trajectory that
+is interpolated), the impedance on `impedance` [S_d, b] and as parameters S_d, b. Parameters
+S_d, b, dob_gain (L), admissibility, u_min, dob_enabled change at run time, validated.
+Service ~/enable (std_srvs/SetBool): disabled commands 0 V.
+
+Safety: measurements older than stale_timeout (real time) make it command 0 V and report;
+non-finite measurements or references and references beyond the travel limit are handled by
+the controller (see deva_ros.control.controller).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections import deque
+from collections.abc import Sequence
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool
+from trajectory_msgs.msg import JointTrajectory
+
+from deva_ros import contract as c
+from deva_ros.contract import RclpyKit
+from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
+from deva_ros.control.trajectory import Trajectory, TrajectoryPoint
+from deva_ros.errors import ConfigError
+from deva_ros.nodes.common import (
+    ERROR,
+    OK,
+    WARN,
+    Parameters,
+    diagnostic,
+    diagnostic_array,
+    run_node,
+    to_qos,
+)
+from deva_ros.params import ControllerNodeParams
+from deva_ros.physics.plant import Measurement
+
+KIT = RclpyKit()
+RUNTIME = ("S_d", "b", "dob_gain", "admissibility", "u_min", "dob_enabled", "enabled")
+
+
+class ControllerNode(Node):
+    """Impedance controller: ``ros2 run deva_ros controller [--ros-args --params-file ...]``."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("controller", namespace=c.NAMESPACE, **kwargs)
+        self.cfg = Parameters(
+            self, ControllerNodeParams(), mutable=lambda k: k in RUNTIME, on_change=self._on_params
+        )
+        p: ControllerNodeParams = self.cfg.current
+        if p.observer == "exact":
+            raise ConfigError("observer: 'exact' needs the plant's ground truth (offline only)")
+        self.controller = Controller(p)
+        self.enabled = p.enabled
+        self.lockstep = p.time_mode == "lockstep"
+        self.trajectory = Trajectory([TrajectoryPoint(0.0, 0.0)])
+        self.impedance = Impedance(p.S_d, p.b)
+        self._force: float | None = None  # N, latest load-cell reading
+        self._joint: dict[int, float] = {}  # lockstep: stamp ns -> delta, awaiting its force
+        self._load: dict[int, float] = {}  # stamp ns -> force
+        self._references: dict[int, Reference] = {}  # lockstep: setpoints by stamp
+        self._impedances: deque[Impedance] = deque()  # lockstep: one per period
+        self._last_measurement_ns = None
+        self._stale = False
+        self.last_state: ControllerState | None = None
+        self.steps = 0
+        reliable = True if self.lockstep else None
+        self.pub_cmd = self.create_publisher(
+            Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS, reliable=reliable)
+        )
+        self.pub_state = self.create_publisher(JointState, "controller_state", to_qos(c.STATE_QOS))
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        sensor = to_qos(c.SENSOR_QOS, reliable=reliable)
+        self.create_subscription(JointState, "joint_states", self._on_joint, sensor)
+        self.create_subscription(WrenchStamped, "load_cell", self._on_load, sensor)
+        self.create_subscription(
+            JointTrajectory, "reference", self._on_reference, to_qos(c.SETPOINT_QOS)
+        )
+        self.create_subscription(
+            Float64MultiArray, "impedance", self._on_impedance, to_qos(c.SETPOINT_QOS)
+        )
+        self.create_service(SetBool, "~/enable", self._on_enable)
+        self.create_timer(1.0, self._publish_diagnostics)
+        if not self.lockstep:
+            self.create_timer(min(p.stale_timeout / 2.0, 0.01), self._check_stale)
+        self.get_logger().info(
+            f"controller up: {p.time_mode}, S_d = {p.S_d:g} N/m, b = {p.b:g} N s/m, "
+            f"{p.admissibility}, DOB {'on' if p.dob_enabled else 'off'}"
+        )
+
+    # --- parameters and services -----------------------------------------------------------
+
+    def _on_params(self, params: ControllerNodeParams) -> None:
+        old = self.controller.params
+        self.controller.reconfigure(params)
+        if (params.S_d, params.b) != (old.S_d, old.b):
+            self.impedance = Impedance(params.S_d, params.b)
+        self.enabled = params.enabled
+
+    def _on_enable(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
+        self.enabled = bool(req.data)
+        if not self.enabled:
+            self._publish_command(0.0, 0.0)
+        res.success, res.message = True, "enabled" if self.enabled else "disabled: 0 V"
+        return res
+
+    # --- inputs ----------------------------------------------------------------------------
+
+    def _on_reference(self, msg: JointTrajectory) -> None:
+        now = self.get_clock().now().nanoseconds * 1e-9
+        try:
+            points = c.trajectory_points(msg, now)
+            if self.lockstep and self.cfg.current.lockstep_sync_setpoints:
+                t, delta, vel, acc = points[0]
+                self._references[round(t * 1e9)] = Reference(delta, vel, acc)
+                self._try_lockstep()
+                return
+            self.trajectory = Trajectory([TrajectoryPoint(*pt) for pt in points])
+        except ValueError as err:
+            self.get_logger().error(f"reference refused: {err}", throttle_duration_sec=1.0)
+
+    def _on_impedance(self, msg: Float64MultiArray) -> None:
+        values = list(msg.data)
+        if len(values) != 2:
+            self.get_logger().error(
+                f"impedance refused: need [S_d, b], got {values}", throttle_duration_sec=1.0
+            )
+            return
+        impedance = Impedance(values[0], values[1])  # validated by the controller
+        if self.lockstep and self.cfg.current.lockstep_sync_setpoints:
+            self._impedances.append(impedance)
+            self._try_lockstep()
+        else:
+            self.impedance = impedance
+
+    def _on_joint(self, msg: JointState) -> None:
+        t, delta = c.stamp_seconds(msg), c.joint_position(msg)
+        if not self.lockstep:  # real time: step on each position with the latest load cell
+            if self._force is not None:
+                measurement = Measurement(t, delta, self._force)
+                self._step(measurement, self.trajectory.sample(t), self.impedance)
+            return
+        ns = round(t * 1e9)
+        self._joint[ns] = delta
+        self._pair(ns)
+
+    def _on_load(self, msg: WrenchStamped) -> None:
+        self._force = c.axial_force(msg)
+        if self.lockstep:
+            ns = round(c.stamp_seconds(msg) * 1e9)
+            self._load[ns] = self._force
+            self._pair(ns)
+
+    def _pair(self, ns: int) -> None:
+        """Lockstep: step when joint_states and load_cell of one stamp are both in (reliable
+        QoS: none is lost)."""
+        if self.cfg.current.lockstep_sync_setpoints:
+            self._try_lockstep()
+        elif ns in self._joint and ns in self._load:
+            measurement = Measurement(ns * 1e-9, self._joint.pop(ns), self._load.pop(ns))
+            self._step(measurement, self.trajectory.sample(measurement.t), self.impedance)
+
+    def _try_lockstep(self) -> None:
+        """Lockstep with setpoints: step period k once its measurement, its reference and
+        its impedance message are all in."""
+        ready = sorted(set(self._joint) & set(self._load))
+        if not ready or not self._impedances:
+            return
+        ns = ready[0]
+        if ns not in self._references:
+            return
+        measurement = Measurement(ns * 1e-9, self._joint.pop(ns), self._load.pop(ns))
+        self.impedance = self._impedances.popleft()
+        self._step(measurement, self._references.pop(ns), self.impedance)
+
+    # --- the period ------------------------------------------------------------------------
+
+    def _step(self, measurement: Measurement, reference: Reference, impedance: Impedance) -> None:
+        self._last_measurement_ns = self.get_clock().now().nanoseconds
+        self._stale = False
+        (v1, v2), state = self.controller.step(
+            measurement, reference, impedance, enabled=self.enabled
+        )
+        self._publish_command(v1, v2)
+        self.pub_state.publish(c.controller_state(KIT, state))
+        self.steps += 1
+        previous, self.last_state = self.last_state, state
+        if previous is None or (previous.fault, previous.infeasible) != (
+            state.fault,
+            state.infeasible,
+        ):
+            self._publish_diagnostics()
+
+    def _publish_command(self, v1: float, v2: float) -> None:
+        self.pub_cmd.publish(c.voltage_command(KIT, v1, v2))
+
+    def _check_stale(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        last = self._last_measurement_ns
+        timeout = self.cfg.current.stale_timeout
+        if last is not None and not self._stale and (now - last) * 1e-9 > timeout:
+            self._stale = True
+            self.controller.reset()  # the estimates are worthless after a gap
+            self._publish_command(0.0, 0.0)
+            self.get_logger().error(f"measurements stale (> {timeout * 1e3:g} ms): 0 V commanded")
+            self._publish_diagnostics()
+
+    # --- diagnostics -----------------------------------------------------------------------
+
+    def _publish_diagnostics(self) -> None:
+        s = self.last_state
+        name = f"{self.get_fully_qualified_name()}: control"
+        if self._stale:
+            level, msg = ERROR, "measurements stale: 0 V commanded"
+        elif not self.enabled:
+            level, msg = WARN, "disabled: 0 V commanded"
+        elif s is not None and s.fault:
+            level, msg = WARN, s.fault
+        elif s is not None and s.infeasible:
+            level, msg = WARN, "no admissible input: saturated"
+        else:
+            level, msg = OK, "ok"
+        values: dict[str, object] = {"periods": self.steps, "enabled": self.enabled}
+        if s is not None:
+            values |= {
+                "S_d": s.S_d,
+                "S_c": f"{s.S_c:.3f}",
+                "stiffness_raised": s.S_c > s.S_d * (1 + 1e-9),
+                "infeasible": s.infeasible,
+                "e_m": f"{s.e:.6g}" if math.isfinite(s.e) else "nan",
+            }
+        status = diagnostic(name, level, msg, values, self.get_namespace())
+        self.pub_diag.publish(diagnostic_array(self, [status]))
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``controller``."""
+    return run_node(ControllerNode, "controller", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
