@@ -1,6 +1,6 @@
 # Developer and CI entry points. Everything installs into $(VENV) from the pinned files.
 #   make test                       all tests (PYTEST_ARGS='-m "not slow"' to pass options)
-#   make run                        the Fig. 5 scenario of the simulator into out/fig5
+#   make run                        Fig 5 offline, then fig8 over ROS 2 in real time (out/)
 #   make figures                    re-simulate the paper scenarios, refresh doc/*.png
 #   make config                     regenerate config/plant.yaml from the parameter declarations
 #   make lock                       regenerate constraints.txt from a fresh temporary venv
@@ -22,8 +22,15 @@ $(STAMP): requirements.txt requirements-dev.txt constraints.txt setup.py setup.c
 
 venv: $(STAMP)
 
+# The main job: the Fig 5 curves offline, then the whole closed loop over ROS 2 (fig8, real
+# time, 60 s): plant, controller and reference as processes, recorded into out/run/.
+# Localhost-only discovery and a domain of its own: no cross-talk with other runs or hosts.
+RUN_DOMAIN ?= 42
 run: $(STAMP)
 	$(VENV)/bin/sim --scenario fig5 --out out/fig5
+	rm -rf out/run/fig8_bag
+	ROS_DOMAIN_ID=$(RUN_DOMAIN) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
+		$(VENV)/bin/bringup --scenario fig8 --mode realtime --out out/run
 
 # pytest exits 5 when it collected no test: that is a failure here, loudly.
 test: $(STAMP)

@@ -12,11 +12,11 @@ PACKAGE_NAME = "deva_ros"
 # The executables (``ros2 run deva_ros <name>``); tests read this list, keep it a plain literal.
 CONSOLE_SCRIPTS = [
     "sim = deva_ros.cli.sim:main",
-    "plant = deva_ros.cli.pending:plant",
-    "controller = deva_ros.cli.pending:controller",
-    "reference = deva_ros.cli.pending:reference",
+    "plant = deva_ros.nodes.plant_node:main",
+    "controller = deva_ros.nodes.controller_node:main",
+    "reference = deva_ros.nodes.reference_node:main",
     "recorder = deva_ros.cli.pending:recorder",
-    "bringup = deva_ros.cli.pending:bringup",
+    "bringup = deva_ros.cli.bringup:main",
     "analyze = deva_ros.cli.pending:analyze",
     "replay = deva_ros.cli.pending:replay",
     "rerun = deva_ros.cli.pending:rerun",
@@ -47,6 +47,7 @@ setup(
         (f"share/{PACKAGE_NAME}", ["package.xml"]),
         *_share_tree("config"),
         (f"share/{PACKAGE_NAME}/msg_docs", sorted(glob("msg_docs/*.md"))),
+        (f"share/{PACKAGE_NAME}/launch", sorted(glob("launch/*.launch.py"))),
     ],
     install_requires=["numpy", "scipy", "pyyaml", "rosbags", "matplotlib"],
     zip_safe=True,

@@ -2,7 +2,7 @@
 # (§6); films and mass are the controller's model of the plant.
 # Generated from the parameter declarations by `make config`; edit a copy, not this file.
 # Load with `--ros-args --params-file` or `sim --set`; SI units (REP-103).
-controller:
+/**/controller:
   ros__parameters:
     control_rate_hz: 1000.0  # fixed controller rate (voltages held between) [Hz]; >= 1, <= 100000
     mass: 0.1  # model inertial load m (p = m delta', Eq 33) [kg]; > 0
@@ -16,7 +16,8 @@ controller:
     dob_enabled: false  # disturbance observer on (Eq 33-39)
     dob_gain: 100.0  # disturbance observer bandwidth L (Eq 37) [1/s]; > 0
     dob_variant: momentum  # momentum: MODEL.md §6 (binding); paper_eq38: Eq 38 verbatim (counts F_dist twice); one of momentum, paper_eq38
-    observer: kalman  # kalman: steady-state Kalman on the model; open_loop: gamma copy driven by measured delta (baseline); exact: plant ground truth (offline analysis only); one of kalman, open_loop, exact
+    observer: kalman  # kalman: steady-state Kalman gain (default: robust to model mismatch); luenberger: pole placement (fast exact-model convergence, fragile under mismatch); open_loop: gamma copy driven by measured delta (baseline); exact: plant truth (offline only); one of kalman, luenberger, open_loop, exact
+    observer_bandwidth: 30.0  # luenberger: slowest error pole; the others up to twice as fast [1/s]; > 0
     position_noise: 1e-06  # observer: position measurement noise std (R) [m]; > 0
     force_noise: 0.05  # observer: process force noise std on delta'' [N]; > 0
     gamma_noise: 0.05  # observer: process noise std on each gamma [N]; > 0

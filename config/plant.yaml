@@ -1,7 +1,7 @@
 # Plant parameters: DE films (MODEL.md §1), HV supplies (§8), environment, sensors.
 # Generated from the parameter declarations by `make config`; edit a copy, not this file.
 # Load with `--ros-args --params-file` or `sim --set`; SI units (REP-103).
-plant:
+/**/plant:
   ros__parameters:
     mass: 0.1  # inertial load m on the output (0 = quasi-static) [kg]; >= 0
     physics_rate_hz: 5000.0  # integrator sub-step rate [Hz]; >= 10

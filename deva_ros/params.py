@@ -259,10 +259,14 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
 
 
 def ros_parameters(data: Mapping[str, Any], node_name: str) -> dict[str, Any]:
-    """Unwrap ``{node_name: {ros__parameters: {...}}}`` (ROS params-file form) if present."""
-    section = data.get(node_name)
-    if isinstance(section, dict) and "ros__parameters" in section:
-        return dict(section["ros__parameters"] or {})
+    """Unwrap the ROS params-file form ``{KEY: {ros__parameters: {...}}}`` if present, with
+    KEY ``/**/NODE`` (any namespace), ``NODE``, ``/NODE``, ``/NS/NODE`` or ``/**``."""
+    for key, section in data.items():
+        matches = key in ("/**", node_name, f"/**/{node_name}") or (
+            isinstance(key, str) and key.startswith("/") and key.rsplit("/", 1)[-1] == node_name
+        )
+        if matches and isinstance(section, dict) and "ros__parameters" in section:
+            return dict(section["ros__parameters"] or {})
     return dict(data)
 
 
@@ -409,9 +413,13 @@ class ControllerParams(Validated):
     observer: str = param(
         "kalman",
         "",
-        "kalman: steady-state Kalman on the model; open_loop: gamma copy driven by measured "
-        "delta (baseline); exact: plant ground truth (offline analysis only)",
-        choices=("kalman", "open_loop", "exact"),
+        "kalman: steady-state Kalman gain (default: robust to model mismatch); luenberger: "
+        "pole placement (fast exact-model convergence, fragile under mismatch); open_loop: "
+        "gamma copy driven by measured delta (baseline); exact: plant truth (offline only)",
+        choices=("kalman", "luenberger", "open_loop", "exact"),
+    )
+    observer_bandwidth: float = positive(
+        30.0, "1/s", "luenberger: slowest error pole; the others up to twice as fast"
     )
     position_noise: float = positive(1e-6, "m", "observer: position measurement noise std (R)")
     force_noise: float = positive(0.05, "N", "observer: process force noise std on delta''")
@@ -511,7 +519,7 @@ def to_ros_yaml(obj: Any, node_name: str, header: str = "") -> str:
     """A ROS params file (``node: ros__parameters:``) of a parameter set, one commented line
     per parameter (description, unit, range), nested like the dataclasses."""
     lines = [f"# {line}".rstrip() for line in header.splitlines()]
-    lines += [f"{node_name}:", "  ros__parameters:"]
+    lines += [f"/**/{node_name}:", "  ros__parameters:"]  # the node in any namespace
     last_groups: list[str] = []
     for key, value, spec in iter_specs(obj):
         *groups, name = key.split(".")

@@ -90,7 +90,8 @@ def plot_closed_loop(
     ax.set_ylabel("error [mm]")
     ax = axes[2, 1]
     ax.plot(t, columns["controller_F_dist_hat"], "C1", label="F_dist_hat (DOB)")
-    ax.plot(t, columns["F_dist"], "k:", label="F_dist (unexplained by the model)")
+    if "F_dist" in columns:  # known offline only
+        ax.plot(t, columns["F_dist"], "k:", label="F_dist (unexplained by the model)")
     ax.set_ylabel("disturbance [N]")
     for a in axes.ravel():
         a.grid(True, alpha=0.3)

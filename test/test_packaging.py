@@ -77,9 +77,11 @@ def test_package_xml() -> None:
 
 
 def test_console_scripts_list() -> None:
-    assert "sim" in CONSOLE_SCRIPTS
-    expected = ["plant", "controller", "reference", "recorder", "bringup"]
-    expected += ["analyze", "replay", "rerun", "repair"]
+    assert CONSOLE_SCRIPTS["sim"] == "deva_ros.cli.sim:main"
+    for node in ("plant", "controller", "reference"):
+        assert CONSOLE_SCRIPTS[node] == f"deva_ros.nodes.{node}_node:main"
+    assert CONSOLE_SCRIPTS["bringup"] == "deva_ros.cli.bringup:main"
+    expected = ["recorder", "analyze", "replay", "rerun", "repair"]
     assert sorted(expected) == PENDING
     for name in PENDING:
         assert CONSOLE_SCRIPTS[name] == f"deva_ros.cli.pending:{name}"
@@ -224,3 +226,17 @@ def test_colcon_build(tmp_path: Path) -> None:
         )
         assert ran.returncode == 0, f"{exe} --help: {ran.returncode}\n{ran.stdout}{ran.stderr}"
         assert "usage" in ran.stdout.lower(), f"{exe} --help printed:\n{ran.stdout}"
+
+    # The installed package finds its scenarios through the ament index (share/deva_ros).
+    located = subprocess.run(
+        [sys.executable, "-c", "from deva_ros.scenarios import scenario_path;"
+         "print(scenario_path('fig8'))"],
+        cwd=tmp_path,
+        env=run_env,
+        capture_output=True,
+        text=True,
+        timeout=_EXE_TIMEOUT_S,
+        check=False,
+    )  # fmt: skip
+    assert located.returncode == 0, located.stderr
+    assert Path(located.stdout.strip()) == share / "config" / "scenarios" / "fig8.yaml"

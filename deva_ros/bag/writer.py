@@ -80,3 +80,7 @@ class ContractBagWriter:
         """Serialise and write a message of contract topic ``topic`` with log time t [s]."""
         conn = self._connections[topic]
         self._writer.write(conn, round(t * 1e9), TYPESTORE.serialize_cdr(msg, conn.msgtype))
+
+    def write_raw(self, topic: str, log_ns: int, data: bytes) -> None:
+        """Write an already serialised (CDR) message of contract topic ``topic``."""
+        self._writer.write(self._connections[topic], log_ns, data)

@@ -43,26 +43,6 @@ def _pending(name: str, description: str, issue: int) -> PendingMain:
     return main
 
 
-plant = _pending(
-    "plant",
-    "ROS 2 node simulating the DE films and HV supplies; publishes joint_states and load_cell",
-    4,
-)
-controller = _pending(
-    "controller",
-    "ROS 2 node closing the position and stiffness loops; commands the HV supply voltages",
-    4,
-)
-reference = _pending(
-    "reference",
-    "ROS 2 node publishing the position and stiffness reference trajectories",
-    4,
-)
-bringup = _pending(
-    "bringup",
-    "Starts plant, controller, reference and recorder together and stops them cleanly",
-    4,
-)
 recorder = _pending(
     "recorder",
     "ROS 2 node recording the run topics into a rosbag2 MCAP bag",

@@ -23,11 +23,12 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
+import scipy.signal
 
 from deva_ros.params import ControllerParams
 from deva_ros.physics.films import FilmModel
 
-MODES = ("kalman", "open_loop", "exact")
+MODES = ("luenberger", "kalman", "open_loop", "exact")
 GAIN_INTERVALS = 8  # gains are precomputed for intervals of 1 .. 8 control periods
 
 
@@ -75,6 +76,16 @@ def kalman_gain(
     return (p @ h.T / (h @ p @ h.T + r)).ravel()
 
 
+def placed_gain(a: np.ndarray, period: float, poles: np.ndarray) -> np.ndarray:
+    """A posteriori observer gain L placing the eigenvalues of (I - L H) Phi at exp(poles T),
+    with Phi = exp(A T) and y = z[0] (Luenberger design by pole placement)."""
+    phi = scipy.linalg.expm(a * period)
+    h = np.zeros((1, a.shape[0]))
+    h[0, 0] = 1.0
+    placed = scipy.signal.place_poles(phi.T, (h @ phi).T, np.exp(poles * period))
+    return placed.gain_matrix.ravel()
+
+
 class StateObserver:
     """Estimates z = [delta, delta', gamma1, gamma2] once per control period."""
 
@@ -92,8 +103,12 @@ class StateObserver:
         # steady-state gains for measurement intervals of 1 .. GAIN_INTERVALS periods (real-time
         # measurements may arrive late or be lost; the nearest multiple's gain is used)
         self._gains = []
+        poles = -params.observer_bandwidth * np.linspace(1.0, 2.0, a.shape[0])
         for n in range(1, GAIN_INTERVALS + 1):
-            gain = kalman_gain(a, g, q, params.position_noise**2, n * self.period)
+            if self.mode == "luenberger":
+                gain = placed_gain(a, n * self.period, poles)
+            else:
+                gain = kalman_gain(a, g, q, params.position_noise**2, n * self.period)
             if self.mode == "open_loop":
                 gain = np.array([gain[0], gain[1], 0.0, 0.0, gain[2]])
             self._gains.append(tuple(float(k) for k in gain))

@@ -39,7 +39,7 @@ def to_qos(spec: QosSpec, *, reliable: bool | None = None) -> QoSProfile:
     is_reliable = spec.reliable if reliable is None else reliable
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=max(spec.depth, 100) if reliable else spec.depth,
+        depth=max(spec.depth, 1000) if reliable else spec.depth,  # lockstep: room to catch up
         reliability=ReliabilityPolicy.RELIABLE if is_reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL
         if spec.transient_local

@@ -184,29 +184,37 @@ class PlantNode(Node):
         return round(self.plant.t * 1e9)
 
     def _lockstep_watch(self) -> None:
-        """Start once the controller listens; warn when a period takes too long."""
+        """Start once the controller (and the input player) listen; resend a tick that may
+        have been missed; complain when a period takes too long."""
         if self._phase == "start":
-            if self.pub_joint.get_subscription_count() and self.count_publishers(
-                "voltage_command"
+            sync = self.cfg.current.lockstep_sync_inputs
+            if (
+                self.pub_joint.get_subscription_count()
+                and self.count_publishers("voltage_command")
+                and (not sync or self.count_publishers("external_force"))
             ):
                 self.get_logger().info("lockstep: controller found, starting the clock")
                 self._lockstep_period()
             return
-        if time.monotonic() - self._since > self.cfg.current.lockstep_timeout:
+        waited = time.monotonic() - self._since
+        if self._phase == "input" and waited > 0.2:
+            self._publish_clock()
+        if waited > self.cfg.current.lockstep_timeout:
             self.get_logger().error(
                 f"lockstep: waiting for {self._phase} at t = {self.plant.t:.3f} s",
                 throttle_duration_sec=5.0,
             )
 
+    def _publish_clock(self) -> None:
+        ns = self._k_ns
+        stamp = KIT("builtin_interfaces/msg/Time")(
+            sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000
+        )
+        self.pub_clock.publish(Clock(clock=stamp))
+
     def _lockstep_period(self) -> None:
         ns = self._k_ns
-        self.pub_clock.publish(
-            Clock(
-                clock=KIT("builtin_interfaces/msg/Time")(
-                    sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000
-                )
-            )
-        )
+        self._publish_clock()
         self._since = time.monotonic()
         if self.cfg.current.lockstep_sync_inputs:
             self._phase = "input"

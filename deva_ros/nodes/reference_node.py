@@ -49,6 +49,7 @@ class ReferenceNode(Node):
         self.pub_force = self.create_publisher(
             WrenchStamped, "external_force", to_qos(c.COMMAND_QOS, reliable=self.lockstep or None)
         )
+        self._last_tick = -1
         if self.lockstep:
             self.create_subscription(
                 Clock, "/clock", self._on_clock, to_qos(c.COMMAND_QOS, reliable=True)
@@ -59,7 +60,10 @@ class ReferenceNode(Node):
         self.get_logger().info(f"playing {p.scenario} ({scenario.duration:g} s, {p.time_mode})")
 
     def _on_clock(self, msg: Clock) -> None:
-        self._publish(msg.clock.sec + msg.clock.nanosec * 1e-9)
+        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        if ns != self._last_tick:  # a resent tick is not published twice
+            self._last_tick = ns
+            self._publish(ns * 1e-9)
 
     def _tick(self) -> None:
         self._publish(time.monotonic() - self._start)

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import csv
+from collections.abc import Mapping
 from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
 
 from deva_ros import contract as c
 from deva_ros.bag.writer import KIT, ContractBagWriter
@@ -25,13 +29,18 @@ def write_bag(result: ClosedLoopResult, path: Path, *, storage: str = "mcap") ->
             bag.write("external_force", t, c.load_cell(KIT, t, p.external_force))
 
 
-def write_csv(result: ClosedLoopResult, path: Path) -> None:
-    """All columns of the run, one row per control period (SI units)."""
-    names = list(result.columns)
+def write_columns_csv(columns: Mapping[str, NDArray[np.float64]], path: Path) -> None:
+    """Named columns as CSV, one row per sample (SI units)."""
+    names = list(columns)
     with path.open("w", newline="", encoding="utf-8") as stream:
         writer = csv.writer(stream)
         writer.writerow(names)
-        writer.writerows(zip(*(result.columns[n].tolist() for n in names), strict=True))
+        writer.writerows(zip(*(columns[n].tolist() for n in names), strict=True))
+
+
+def write_csv(result: ClosedLoopResult, path: Path) -> None:
+    """All columns of the run, one row per control period (SI units)."""
+    write_columns_csv(result.columns, path)
 
 
 def write_outputs(result: ClosedLoopResult, out: Path, name: str) -> list[Path]:
