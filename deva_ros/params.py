@@ -473,7 +473,7 @@ class ControllerNodeParams(ControllerParams):
         False, "", "lockstep: wait each period for the reference stamped with that period and "
         "one impedance message (set when a reference node plays a scenario)",
     )  # fmt: skip
-    stale_timeout: float = positive(0.02, "s", "measurements older than this: 0 V and a report")
+    stale_timeout: float = positive(0.05, "s", "measurements older than this: 0 V and a report")
     enabled: bool = param(True, "", "start enabled (disabled commands 0 V)")
 
 

@@ -147,6 +147,8 @@ def run(args: argparse.Namespace) -> str:
             recorder.destroy_node()
     finally:
         _stop(procs)
+        executor.shutdown()  # also on errors, or the spinning thread keeps the process alive
+        spinner.join(timeout=5.0)
         rclpy.try_shutdown()
     return _finish(bag_path, out, name, scenario, recorder.counts)
 

@@ -213,8 +213,7 @@ class ControllerNode(Node):
         last = self._last_measurement_ns
         timeout = self.cfg.current.stale_timeout
         if last is not None and not self._stale and (now - last) * 1e-9 > timeout:
-            self._stale = True
-            self.controller.reset()  # the estimates are worthless after a gap
+            self._stale = True  # (after a gap of MAX_GAP periods the estimates restart)
             self._publish_command(0.0, 0.0)
             self.get_logger().error(f"measurements stale (> {timeout * 1e3:g} ms): 0 V commanded")
             self._publish_diagnostics()

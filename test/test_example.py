@@ -1,0 +1,48 @@
+"""The README's example of driving the actuator from another node is real and works."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / "examples" / "drive_actuator.py"
+
+
+def test_readme_shows_the_example_verbatim() -> None:
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert f"```python\n{EXAMPLE.read_text(encoding='utf-8')}```" in readme
+
+
+@pytest.mark.integration
+def test_example_moves_the_output_by_force_over_stiffness() -> None:
+    """Plant and controller as processes; the example sets S_d = 40 N/m, delta_d = 2 mm and
+    pushes 0.04 N: the output settles at 2 mm + F / S_d = 3 mm."""
+    env = {**os.environ, "ROS_DOMAIN_ID": "61", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    nodes = [
+        subprocess.Popen([sys.executable, "-m", f"deva_ros.nodes.{name}_node"], env=env,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for name in ("plant", "controller")
+    ]  # fmt: skip
+    try:
+        ran = subprocess.run([sys.executable, str(EXAMPLE)], env=env, capture_output=True,
+                             text=True, timeout=60, check=False)  # fmt: skip
+    finally:
+        for proc in nodes:
+            proc.send_signal(signal.SIGINT)
+        for proc in nodes:
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    assert ran.returncode == 0, ran.stderr
+    found = re.search(r"delta = (-?[\d.]+) mm", ran.stdout)
+    assert found, ran.stdout
+    assert float(found.group(1)) == pytest.approx(3.0, rel=0.03)
