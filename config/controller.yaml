@@ -40,3 +40,7 @@
       c2: -0.05  # relaxation coefficient c2 = 1 - c0 - c1 (Eq 4)
       v1: 4.3  # relaxation rate v1 (Eq 4) [1/s]; > 0
       v2: 0.7  # relaxation rate v2 (Eq 4) [1/s]; > 0
+    time_mode: realtime  # realtime: answer each measurement; lockstep: same, with sim time; one of realtime, lockstep
+    lockstep_sync_setpoints: false  # lockstep: wait each period for the reference stamped with that period and one impedance message (set when a reference node plays a scenario)
+    stale_timeout: 0.05  # measurements older than this: 0 V and a report [s]; > 0
+    enabled: true  # start enabled (disabled commands 0 V)

@@ -46,3 +46,7 @@
       force_resolution: 0.0  # load-cell step (0 = ideal) [N]; >= 0
       force_noise: 0.0  # load-cell noise standard deviation [N]; >= 0
       seed: 0  # seed of the noise generator; >= 0
+    time_mode: realtime  # realtime: wall-clock timer; lockstep: publish /clock, advance one period per controller answer; one of realtime, lockstep
+    sensor_rate_hz: 1000.0  # measurement rate (the period in lockstep) [Hz]; >= 1, <= 20000
+    lockstep_sync_inputs: false  # lockstep: wait each period for external_force stamped with that period (set when a reference node plays the force profile)
+    lockstep_timeout: 10.0  # lockstep: give up waiting after this long [s]; > 0

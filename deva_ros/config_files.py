@@ -10,7 +10,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from deva_ros.params import ControllerParams, PlantParams, to_ros_yaml
+from deva_ros.params import (
+    ControllerNodeParams,
+    PlantNodeParams,
+    ReferenceNodeParams,
+    to_ros_yaml,
+)
 
 HEADER = (
     "Generated from the parameter declarations by `make config`; edit a copy, not this file.\n"
@@ -19,15 +24,20 @@ HEADER = (
 
 GENERATED: dict[str, tuple[Any, str, str]] = {
     "plant.yaml": (
-        PlantParams(),
+        PlantNodeParams(),
         "plant",
         "Plant parameters: DE films (MODEL.md §1), HV supplies (§8), environment, sensors.\n",
     ),
     "controller.yaml": (
-        ControllerParams(),
+        ControllerNodeParams(),
         "controller",
         "Controller parameters: observer, impedance law and admissibility (MODEL.md §5), DOB\n"
         "(§6); films and mass are the controller's model of the plant.\n",
+    ),
+    "reference.yaml": (
+        ReferenceNodeParams(),
+        "reference",
+        "Reference node: which scenario's reference, impedance and force profiles it plays.\n",
     ),
 }
 

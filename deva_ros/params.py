@@ -490,13 +490,19 @@ class ReferenceNodeParams(Validated):
     play_external_force: bool = param(True, "", "publish the scenario's external force")
 
 
-def load_plant_params(path: str | Path, node_name: str = "plant") -> PlantParams:
-    """Load PlantParams from a YAML file (plain mapping or ROS params-file form)."""
+def load_params(cls: type[T], path: str | Path, node_name: str) -> T:
+    """Load a parameter set from a YAML file (plain mapping or ROS params-file form)."""
     data = ros_parameters(read_yaml(path), node_name)
+    data.pop("use_sim_time", None)  # rclpy's own
     try:
-        return from_mapping(PlantParams, data)
+        return from_mapping(cls, data)
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from err
+
+
+def load_plant_params(path: str | Path, node_name: str = "plant") -> PlantParams:
+    """Load PlantParams (the model only) from a YAML file."""
+    return load_params(PlantParams, path, node_name)
 
 
 def _range_text(spec: Spec) -> str:

@@ -7,7 +7,12 @@ from pathlib import Path
 import pytest
 
 from deva_ros import config_files
-from deva_ros.params import PlantParams, load_plant_params
+from deva_ros.params import (
+    ControllerNodeParams,
+    PlantNodeParams,
+    ReferenceNodeParams,
+    load_params,
+)
 from deva_ros.scenarios import load_scenario, scenario_names
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
@@ -19,8 +24,13 @@ def test_generated_config_matches_declarations(name: str) -> None:
     assert committed == config_files.render(name), f"config/{name} is stale: run `make config`"
 
 
-def test_plant_yaml_loads_to_the_defaults() -> None:
-    assert load_plant_params(CONFIG / "plant.yaml") == PlantParams()
+@pytest.mark.parametrize(
+    ("name", "cls"),
+    [("plant", PlantNodeParams), ("controller", ControllerNodeParams),
+     ("reference", ReferenceNodeParams)],
+)  # fmt: skip
+def test_node_yaml_loads_to_the_defaults(name: str, cls: type) -> None:
+    assert load_params(cls, CONFIG / f"{name}.yaml", name) == cls()
 
 
 def test_plant_yaml_documents_every_parameter() -> None:
