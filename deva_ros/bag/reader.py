@@ -87,6 +87,9 @@ def aligned_columns(topics: dict[str, Series], base: str = "plant_state") -> Ser
         raise BagError(f"the bag has no {base} topic")
     t = topics[base]["t"]
     columns: Series = {"t": t}
+    for topic, names in NAMES.items():  # a topic the bag lacks gives NaN columns
+        if topic not in topics:
+            columns |= {name: np.full(len(t), np.nan) for name in names}
     for series in topics.values():
         idx = np.searchsorted(series["t"], t + 1e-12, side="right") - 1
         for name, values in series.items():

@@ -13,14 +13,14 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import rclpy
+import yaml
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from deva_ros.contract import NAMESPACE
 from deva_ros.errors import BagError, DevaError
@@ -29,6 +29,7 @@ from deva_ros.params import (
     ControllerNodeParams,
     PlantNodeParams,
     parse_override,
+    to_mapping,
     to_ros_yaml,
 )
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
@@ -82,6 +83,15 @@ def node_params(scenario: ClosedLoopScenario, mode: str, ns: str) -> dict[str, s
     return texts
 
 
+def _plain(value: object) -> object:
+    """Tuples to lists, recursively, for YAML."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
 def _spawn(name: str, params: Path, ns: str, extra: Sequence[str], log: Path) -> subprocess.Popen:
     cmd = [sys.executable, "-m", f"deva_ros.nodes.{name}_node", "--ros-args",
            "--params-file", str(params), "-r", f"__ns:={ns}", *extra]  # fmt: skip
@@ -104,8 +114,6 @@ def _stop(procs: dict[str, subprocess.Popen]) -> None:
 
 def run(args: argparse.Namespace) -> str:
     """Run the scenario; return a report of where everything is."""
-    import rclpy
-
     from deva_ros.bag.writer import ContractBagWriter
 
     scenario = load_scenario(args.scenario, dict(map(parse_override, args.overrides)))
@@ -123,46 +131,52 @@ def run(args: argparse.Namespace) -> str:
     for node, text in node_params(scenario, args.mode, args.ns).items():
         files[node] = out / "params" / f"{node}.yaml"
         files[node].write_text(text, encoding="utf-8")
-    extra = {"reference": ["-p", f"scenario:={scenario_path(args.scenario).resolve()}"]}
+    played = out / "params" / "scenario.yaml"  # the scenario with the --set overrides applied
+    played.write_text(yaml.safe_dump(_plain(to_mapping(scenario)), sort_keys=False), "utf-8")
+    extra = {"reference": ["-p", f"scenario:={played.resolve()}"]}
     lockstep = args.mode == "lockstep"
     period = scenario.controller.period
     rclpy.init(args=["bringup", "--ros-args", "-p", f"use_sim_time:={str(lockstep).lower()}"])
     procs: dict[str, subprocess.Popen] = {}
-    executor = EventsExecutor()
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    executor = SingleThreadedExecutor()
     try:
         with ContractBagWriter(bag_path, namespace=args.ns) as bag:
             recorder = ContractRecorder(bag, namespace=args.ns, reliable=lockstep)
             executor.add_node(recorder)
-            spinner.start()
             for node in ("controller", "reference", "plant"):  # the plant (clock) last
                 procs[node] = _spawn(
                     node, files[node], args.ns, extra.get(node, []), out / "logs" / f"{node}.log"
                 )
-            _wait(recorder, procs, scenario.duration - 0.5 * period, lockstep)
+            _wait(executor, recorder, procs, scenario.duration - 0.5 * period, lockstep)
             _stop(procs)
-            time.sleep(0.5)  # let the recorder drain what is still in flight
-            executor.shutdown()
-            spinner.join(timeout=5.0)
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:  # drain what is still in flight
+                executor.spin_once(timeout_sec=0.05)
             recorder.destroy_node()
     finally:
         _stop(procs)
-        executor.shutdown()  # also on errors, or the spinning thread keeps the process alive
-        spinner.join(timeout=5.0)
+        executor.shutdown()
         rclpy.try_shutdown()
     return _finish(bag_path, out, name, scenario, recorder.counts)
 
 
 def _wait(
+    executor: SingleThreadedExecutor,
     recorder: ContractRecorder,
     procs: dict[str, subprocess.Popen],
     duration: float,
     lockstep: bool,
 ) -> None:
-    """Supervise until the plant's time reaches the scenario's end (or a node dies)."""
+    """Record until the plant's time reaches the scenario's end (or a node dies)."""
     start = None
+    checked = time.monotonic()
     while True:
-        time.sleep(0.05)
+        executor.spin_once(timeout_sec=0.01)
+        if time.monotonic() - checked < 0.05:
+            continue
+        checked = time.monotonic()
+        if not rclpy.ok():
+            raise KeyboardInterrupt
         for name, proc in procs.items():
             if proc.poll() is not None:
                 raise DevaError(f"{name} exited with status {proc.returncode} (see its log)")
@@ -185,7 +199,9 @@ def _finish(bag_path: Path, out: Path, name: str, scenario: ClosedLoopScenario,
     columns = aligned_columns(read_topics(bag_path))
     write_columns_csv(columns, out / f"{name}.csv")
     needed = ("delta_d", "delta_d_dot", "delta_d_ddot", "S_d_command", "b_command", "plant_F_int")
-    complete = len(columns["t"]) > 2 and all(np.isfinite(columns[n]).all() for n in needed)
+    complete = len(columns["t"]) > 2 and all(
+        n in columns and np.isfinite(columns[n]).all() for n in needed
+    )
     ideal = ideal_response(columns, mass=scenario.controller.mass) if complete else None
     plot_closed_loop(columns, out / f"{name}.png", scenario.description + " (over ROS)", ideal)
     recorded = ", ".join(f"{k} {v}" for k, v in counts.items())
