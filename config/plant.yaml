@@ -49,4 +49,5 @@
     time_mode: realtime  # realtime: wall-clock timer; lockstep: publish /clock, advance one period per controller answer; one of realtime, lockstep
     sensor_rate_hz: 1000.0  # measurement rate (the period in lockstep) [Hz]; >= 1, <= 20000
     lockstep_sync_inputs: false  # lockstep: wait each period for external_force stamped with that period (set when a reference node plays the force profile)
-    lockstep_timeout: 10.0  # lockstep: give up waiting after this long [s]; > 0
+    lockstep_timeout: 10.0  # lockstep: complain after waiting this long [s]; > 0
+    lockstep_subscribers: 1  # lockstep: start the clock once joint_states has this many subscribers (bringup: 2, the controller and its recorder); >= 1

@@ -458,7 +458,11 @@ class PlantNodeParams(PlantParams):
         False, "", "lockstep: wait each period for external_force stamped with that period "
         "(set when a reference node plays the force profile)",
     )  # fmt: skip
-    lockstep_timeout: float = positive(10.0, "s", "lockstep: give up waiting after this long")
+    lockstep_timeout: float = positive(10.0, "s", "lockstep: complain after waiting this long")
+    lockstep_subscribers: int = param(
+        1, "", "lockstep: start the clock once joint_states has this many subscribers "
+        "(bringup: 2, the controller and its recorder)", low=1,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)

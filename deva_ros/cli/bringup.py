@@ -63,6 +63,7 @@ def node_params(scenario: ClosedLoopScenario, mode: str, ns: str) -> dict[str, s
         time_mode=mode,
         sensor_rate_hz=scenario.controller.control_rate_hz,
         lockstep_sync_inputs=lockstep,
+        lockstep_subscribers=2,  # the controller and bringup's recorder
     )
     controller = ControllerNodeParams(
         **vars(scenario.controller), time_mode=mode, lockstep_sync_setpoints=lockstep

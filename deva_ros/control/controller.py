@@ -15,7 +15,7 @@ from dataclasses import dataclass, fields
 
 from deva_ros.control.dob import DisturbanceObserver
 from deva_ros.control.impedance import ImpedanceLaw, LawOutput
-from deva_ros.control.observer import StateObserver
+from deva_ros.control.observer import GAIN_INTERVALS, StateObserver
 from deva_ros.params import ControllerParams
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.plant import Measurement, PlantState
@@ -61,7 +61,7 @@ class ControllerState:
     fault: str  # why the last input was refused ('' when all is well)
 
 
-MAX_GAP = 50  # periods without measurement after which the estimates restart
+MAX_GAP = GAIN_INTERVALS  # periods without a measurement after which the estimates restart
 STATE_FIELDS = tuple(f.name for f in fields(ControllerState) if f.name not in ("t", "fault"))
 
 
@@ -143,7 +143,10 @@ class Controller:
             return self._coast(h, measurement.t, reference, "non-finite measurement")
         if not _finite(reference.delta, reference.velocity, reference.acceleration):
             return self._coast(h, measurement.t, reference, "non-finite reference")
-        z = self._estimate(measurement, truth, h)
+        try:
+            z = self._estimate(measurement, truth, h)
+        except (OverflowError, ZeroDivisionError):  # a diverging estimate overflowed
+            z = [math.nan] * 5
         if not _finite(*z):
             self.observer.z = None
             self.dob.reset()

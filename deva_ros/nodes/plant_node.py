@@ -189,7 +189,7 @@ class PlantNode(Node):
         if self._phase == "start":
             sync = self.cfg.current.lockstep_sync_inputs
             if (
-                self.pub_joint.get_subscription_count()
+                self.pub_joint.get_subscription_count() >= self.cfg.current.lockstep_subscribers
                 and self.count_publishers("voltage_command")
                 and (not sync or self.count_publishers("external_force"))
             ):
