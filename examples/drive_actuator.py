@@ -24,6 +24,10 @@ def main() -> None:
         JointState, "/deva/joint_states", lambda m: positions.append(m.position[0]),
         qos_profile_sensor_data,
     )  # fmt: skip
+    controlling: list[bool] = []  # the controller reports once per control period
+    node.create_subscription(
+        JointState, "/deva/controller_state", lambda m: controlling.append(True), 10
+    )
 
     impedance.publish(Float64MultiArray(data=[40.0, 10.0]))  # S_d [N/m], b [N s/m]
     setpoint = JointTrajectoryPoint(positions=[0.002])  # delta_d = 2 mm
@@ -31,7 +35,7 @@ def main() -> None:
     force = WrenchStamped()
     force.wrench.force.z = 0.04  # N, pushes delta positive; the load cell sees it
 
-    while not positions:  # wait for the actuator to come up
+    while not (positions and controlling):  # wait for the actuator and its controller
         rclpy.spin_once(node, timeout_sec=0.1)
     end = node.get_clock().now().nanoseconds + 4_000_000_000  # then push for 4 s
     while node.get_clock().now().nanoseconds < end:
