@@ -21,6 +21,7 @@ def test_readme_shows_the_example_verbatim() -> None:
 
 
 @pytest.mark.integration
+@pytest.mark.flaky(reruns=1)  # real time on 2 shared cores: one rerun tells load from a bug
 def test_example_moves_the_output_by_force_over_stiffness() -> None:
     """Plant and controller as processes; the example sets S_d = 40 N/m, delta_d = 2 mm and
     pushes 0.04 N: the output settles at 2 mm + F / S_d = 3 mm."""

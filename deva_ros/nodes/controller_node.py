@@ -85,6 +85,8 @@ class ControllerNode(Node):
         self.pub_state = self.create_publisher(JointState, "controller_state", to_qos(c.STATE_QOS))
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         sensor = to_qos(c.SENSOR_QOS, reliable=reliable)
+        if not self.lockstep:
+            sensor.depth = 1  # real time: act on the newest measurement, never on a backlog
         self.create_subscription(JointState, "joint_states", self._on_joint, sensor)
         self.create_subscription(WrenchStamped, "load_cell", self._on_load, sensor)
         self.create_subscription(
