@@ -26,10 +26,14 @@ def test_example_moves_the_output_by_force_over_stiffness() -> None:
     """Plant and controller as processes; the example sets S_d = 40 N/m, delta_d = 2 mm and
     pushes 0.04 N: the output settles at 2 mm + F / S_d = 3 mm."""
     env = {**os.environ, "ROS_DOMAIN_ID": "61", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    # 500 Hz instead of 1 kHz halves the CPU the loop needs on this 2-core machine; the
+    # steady state F / S_d does not depend on the rate
+    rates = {"plant": "sensor_rate_hz:=500.0", "controller": "control_rate_hz:=500.0"}
     nodes = [
-        subprocess.Popen([sys.executable, "-m", f"deva_ros.nodes.{name}_node"], env=env,
+        subprocess.Popen([sys.executable, "-m", f"deva_ros.nodes.{name}_node", "--ros-args",
+                          "-p", rate], env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        for name in ("plant", "controller")
+        for name, rate in rates.items()
     ]  # fmt: skip
     try:
         ran = subprocess.run([sys.executable, str(EXAMPLE)], env=env, capture_output=True,
