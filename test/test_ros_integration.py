@@ -561,7 +561,7 @@ def test_lockstep_nodes_equal_offline(ros: Ros, tmp_path: Path) -> None:
     path = write_scenario(tmp_path / "fig8_short.yaml", LOCKSTEP_OVERRIDES)
     assert load_scenario(str(path)) == scenario
     files = {}
-    for name, text in node_params(scenario, "lockstep", NS).items():
+    for name, text in node_params(scenario, "lockstep").items():
         files[name] = tmp_path / f"{name}.yaml"
         files[name].write_text(text, encoding="utf-8")
     ps = plant_state(ros)

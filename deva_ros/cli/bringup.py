@@ -55,7 +55,7 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def node_params(scenario: ClosedLoopScenario, mode: str, ns: str) -> dict[str, str]:
+def node_params(scenario: ClosedLoopScenario, mode: str) -> dict[str, str]:
     """ROS params-file texts for plant, controller and reference from the scenario."""
     lockstep = mode == "lockstep"
     plant = PlantNodeParams(
@@ -80,7 +80,6 @@ def node_params(scenario: ClosedLoopScenario, mode: str, ns: str) -> dict[str, s
     if lockstep:  # sim time from the plant's /clock
         for name in ("controller", "reference"):
             texts[name] += "    use_sim_time: true\n"
-    del ns
     return texts
 
 
@@ -129,7 +128,7 @@ def run(args: argparse.Namespace) -> str:
     (out / "logs").mkdir(exist_ok=True)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     files = {}
-    for node, text in node_params(scenario, args.mode, args.ns).items():
+    for node, text in node_params(scenario, args.mode).items():
         files[node] = out / "params" / f"{node}.yaml"
         files[node].write_text(text, encoding="utf-8")
     played = out / "params" / "scenario.yaml"  # the scenario with the --set overrides applied
