@@ -43,7 +43,9 @@ SENSOR_QOS = QosSpec(
     "sensor", reliable=False, transient_local=False, depth=5
 )  # rclpy's sensor data
 COMMAND_QOS = QosSpec("command", reliable=True, transient_local=False, depth=10)
-STATE_QOS = QosSpec("state", reliable=True, transient_local=False, depth=10)
+STATE_QOS = QosSpec(
+    "state", reliable=True, transient_local=False, depth=1000
+)  # 1 s at 1 kHz: a lagging recorder loses nothing
 SETPOINT_QOS = QosSpec(
     "setpoint", reliable=True, transient_local=True, depth=1
 )  # latched: late joiners
