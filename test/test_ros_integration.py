@@ -1,490 +1,55 @@
 """Multi-process ROS 2 integration tests: the plant, controller and reference nodes (and
-``bringup``) as separate processes over real DDS, observed by a test node.
-
-Each test has its own ROS domain (claimed: see DOMAINS) and rclpy context, localhost discovery
-only, and stops every process it started (SIGINT, SIGKILL after 5 s; logs in the test's
-tmp_path/logs). Nothing waits on a fixed sleep: the test node spins until a condition on the
-received messages holds or a deadline passes, then fails saying what it saw. Timing assertions
-are tolerant (a loaded 2-core machine delays and drops real-time periods); physics ones strict.
-Environment: DEVA_TEST_RT_RATE_HZ (real-time loop rate, default 250), DEVA_TEST_DOMAIN_BASE
-(first domain tried), DEVA_TEST_EXECUTOR=single (the test node on rclpy's
-SingleThreadedExecutor instead of the cheaper EventsExecutor).
+``bringup``) as separate processes over real DDS, observed by a test node (harness:
+test/ros_harness.py). Timing assertions are tolerant (a loaded 2-core machine delays and drops
+real-time periods); physics ones strict.
 """
 
 from __future__ import annotations
 
-import bisect
-import contextlib
-import fcntl
-import itertools
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.experimental import EventsExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
-from rclpy.qos import QoSProfile  # noqa: E402
-from rclpy.signals import SignalHandlerOptions  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from deva_ros import contract as c  # noqa: E402
 from deva_ros.cli.bringup import node_params  # noqa: E402
-from deva_ros.contract import RclpyKit  # noqa: E402
 from deva_ros.nodes.common import to_qos  # noqa: E402
-from deva_ros.params import read_yaml  # noqa: E402
-from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path  # noqa: E402
-from deva_ros.sim.closed_loop import run_closed_loop  # noqa: E402
+from deva_ros.scenarios import ClosedLoopScenario, load_scenario  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
 
-REPO = Path(__file__).resolve().parent.parent
-NS = c.NAMESPACE
-KIT = RclpyKit()
-STOP_GRACE = 5.0  # s a process gets after SIGINT before SIGKILL
-# One ROS domain per test, from DOMAINS. A domain is claimed with a lock file (other runs of
-# this file at the same time skip it) and only if no ROS node is found in it (other test
-# suites, leftover processes): cross-talk would make nodes of two tests drive each other.
-DOMAINS = range(100, 231)
-_START = int(os.environ.get("DEVA_TEST_DOMAIN_BASE", 100 + 16 * (os.getpid() % 8)))
-_CANDIDATES = itertools.cycle([*range(_START, DOMAINS.stop), *range(DOMAINS.start, _START)])
-LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp"))
-
-# The real-time closed loop of the tests runs at RT_RATE_HZ (plant sensor rate = controller
-# rate): 250 Hz by default, so that a loaded 2-core machine (three 1 kHz Python processes plus
-# this one) keeps the loop real time; DEVA_TEST_RT_RATE_HZ=1000 tests the default rate.
-RT_RATE_HZ = float(os.environ.get("DEVA_TEST_RT_RATE_HZ", "250"))
-RT_PLANT = {"sensor_rate_hz": RT_RATE_HZ}
-RT_CONTROLLER = {"control_rate_hz": RT_RATE_HZ}
-PLANT_IDX = {name: i for i, name in enumerate(c.PLANT_STATE_NAMES)}
-CONTROLLER_IDX = {name: i for i, name in enumerate(c.CONTROLLER_STATE_NAMES)}
-
-
-# --- the harness ----------------------------------------------------------------------------
-
-
-def ros_value(value: object) -> str:
-    """A ``-p name:=value`` literal that ROS types like the declaration (doubles with a '.')."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        text = repr(value)
-        return text if ("." in text or "inf" in text or "nan" in text) else f"{value:.17e}"
-    if isinstance(value, (list, tuple)):
-        return "[" + ",".join(ros_value(v) for v in value) + "]"
-    return str(value)
-
-
-class Series:
-    """Rows (stamp [s], *values) of a named-vector topic, in arrival order, plus wall times."""
-
-    def __init__(self, names: Sequence[str]) -> None:
-        self.names = tuple(names)
-        self.t: list[float] = []
-        self.rows: list[tuple[float, ...]] = []
-        self.wall: list[float] = []
-        self.sub: Any = None
-
-    def add(self, msg: JointState) -> None:
-        if tuple(msg.name) == self.names:
-            values = tuple(msg.position)
-        else:
-            values = tuple(c.vector_values(msg, self.names).values())
-        self.t.append(c.stamp_seconds(msg))
-        self.rows.append(values)
-        self.wall.append(time.monotonic())
-
-    def __len__(self) -> int:
-        return len(self.rows)
-
-    def last(self, name: str) -> float:
-        return self.rows[-1][self.names.index(name)] if self.rows else math.nan
-
-    def since(self, t0: float) -> tuple[np.ndarray, np.ndarray]:
-        """Stamps and rows (as arrays) from stamp t0 on (stamps are increasing)."""
-        i = bisect.bisect_left(self.t, t0)
-        rows = np.array(self.rows[i:], dtype=float).reshape(-1, len(self.names))
-        return np.array(self.t[i:], dtype=float), rows
-
-    def window(self, seconds: float) -> tuple[np.ndarray, np.ndarray]:
-        """The last ``seconds`` of stamps."""
-        return self.since(self.t[-1] - seconds) if self.t else self.since(math.inf)
-
-
-class Ros:
-    """A ROS domain for one test: its processes, and a test node to observe and drive them."""
-
-    def __init__(self, domain: int, logs: Path) -> None:
-        self.domain = domain
-        self.logs = logs
-        logs.mkdir(parents=True, exist_ok=True)
-        self.env = dict(
-            os.environ,
-            ROS_DOMAIN_ID=str(domain),
-            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-            PYTHONUNBUFFERED="1",
-        )
-        self.procs: dict[str, subprocess.Popen] = {}
-        self.watched: set[str] = set()  # processes that must stay alive
-        self._files: list[Any] = []
-        self.ctx = rclpy.Context()
-        rclpy.init(
-            context=self.ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO
-        )
-        self.node = Node("integration_test", namespace=NS, context=self.ctx)
-        # the events executor costs ~1/3 of the CPU per message (the machine is small);
-        # it is spun from this (the main) thread only
-        single = os.environ.get("DEVA_TEST_EXECUTOR") == "single"
-        executor = SingleThreadedExecutor if single else EventsExecutor
-        self.executor = executor(context=self.ctx)
-        self.executor.add_node(self.node)
-
-    # processes
-
-    def start(self, name: str, cmd: Sequence[str], *, watch: bool = True) -> subprocess.Popen:
-        """Start ``cmd`` in its own process group, stdout/stderr to logs/NAME.out/.err."""
-        out = (self.logs / f"{name}.out").open("w", encoding="utf-8")
-        err = (self.logs / f"{name}.err").open("w", encoding="utf-8")
-        self._files += [out, err]
-        proc = subprocess.Popen(
-            list(cmd),
-            cwd=REPO,
-            env=self.env,
-            stdout=out,
-            stderr=err,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-        self.procs[name] = proc
-        if watch:
-            self.watched.add(name)
-        return proc
-
-    def start_node(
-        self,
-        kind: str,
-        params: Mapping[str, object] | None = None,
-        *,
-        params_file: Path | None = None,
-        name: str | None = None,
-    ) -> subprocess.Popen:
-        """``python -m deva_ros.nodes.KIND_node --ros-args [--params-file F] -p k:=v ...``."""
-        cmd = [sys.executable, "-m", f"deva_ros.nodes.{kind}_node", "--ros-args"]
-        if params_file is not None:
-            cmd += ["--params-file", str(params_file)]
-        for key, value in (params or {}).items():
-            cmd += ["-p", f"{key}:={ros_value(value)}"]
-        return self.start(name or kind, cmd)
-
-    def log_tail(self, name: str, lines: int = 8) -> str:
-        text = ""
-        for ext in ("err", "out"):
-            path = self.logs / f"{name}.{ext}"
-            if path.exists():
-                kept = [x for x in path.read_text(errors="replace").splitlines() if x.strip()]
-                text += f"\n  [{name}.{ext}] " + "\n  ".join(kept[-lines:])
-        return text
-
-    def check_alive(self) -> None:
-        for name in sorted(self.watched):
-            proc = self.procs[name]
-            if proc.poll() is not None:
-                self.watched.discard(name)
-                pytest.fail(f"{name} exited with status {proc.returncode}{self.log_tail(name)}")
-
-    def stop(self, names: Iterable[str] | None = None) -> dict[str, int]:
-        """SIGINT to each process group, SIGKILL after STOP_GRACE s; their exit statuses."""
-        chosen = [n for n in (self.procs if names is None else names) if n in self.procs]
-        for name in chosen:
-            self.watched.discard(name)
-            proc = self.procs[name]
-            if proc.poll() is None:
-                _signal_group(proc, signal.SIGINT)
-        deadline = time.monotonic() + STOP_GRACE
-        codes = {}
-        for name in chosen:
-            proc = self.procs[name]
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                _signal_group(proc, signal.SIGKILL)
-                proc.wait(timeout=10)
-            _signal_group(proc, signal.SIGKILL)  # leftovers of the group (bringup's nodes)
-            codes[name] = proc.returncode
-        return codes
-
-    def close(self) -> None:
-        try:
-            self.stop()
-        finally:
-            for f in self._files:
-                f.close()
-            self.executor.shutdown()
-            self.node.destroy_node()
-            self.ctx.try_shutdown()
-
-    # observing
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while (left := end - time.monotonic()) > 0:
-            self.executor.spin_once(timeout_sec=left)
-
-    def spin_until(
-        self,
-        cond: Callable[[], object],
-        timeout: float,
-        what: str,
-        detail: Callable[[], str] = lambda: "",
-    ) -> None:
-        """Spin until cond() is true; fail after ``timeout`` s (or when a watched process
-        dies) saying what was awaited and ``detail()``."""
-        deadline = time.monotonic() + timeout
-        while True:
-            self.spin_for(0.05)
-            if cond():
-                return
-            self.check_alive()
-            if time.monotonic() > deadline:
-                pytest.fail(f"timed out after {timeout:g} s waiting for {what}; {detail()}")
-
-    def vector(self, topic: str, names: Sequence[str], qos: c.QosSpec) -> Series:
-        """Record a named-vector topic (plant_state, controller_state)."""
-        series = Series(names)
-        profile = to_qos(qos)
-        profile.depth = 1000  # the test node may lag; nothing reliable is lost
-        series.sub = self.node.create_subscription(JointState, topic, series.add, profile)
-        return series
-
-    def messages(self, msgtype: Any, topic: str, qos: QoSProfile | int) -> list[Any]:
-        """Record every message of a topic (low-rate topics)."""
-        received: list[Any] = []
-        self.node.create_subscription(msgtype, topic, received.append, qos)
-        return received
-
-    def wait_matched(self, publisher: Any, what: str, timeout: float = 30.0) -> None:
-        self.spin_until(lambda: publisher.get_subscription_count() > 0, timeout, what)
-
-    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 20.0) -> Any:
-        client = self.node.create_client(srv_type, name)
-        self.spin_until(client.service_is_ready, timeout, f"service {name}")
-        future = client.call_async(request)
-        self.spin_until(future.done, timeout, f"the answer of {name}")
-        return future.result()
-
-
-def _signal_group(proc: subprocess.Popen, sig: int) -> None:
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(proc.pid, sig)
-
-
-def _domain_in_use(number: int, listen: float = 0.6) -> list[str]:
-    """Names of the ROS nodes found in a domain within ``listen`` s (localhost)."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=number, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        probe = Node("domain_probe", context=ctx)
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(probe)
-        end = time.monotonic() + listen
-        names: list[str] = []
-        while time.monotonic() < end and not names:
-            executor.spin_once(timeout_sec=0.05)
-            names = [n for n in probe.get_node_names() if n != "domain_probe"]
-        executor.shutdown()
-        probe.destroy_node()
-        return names
-    finally:
-        ctx.try_shutdown()
-
-
-@pytest.fixture
-def domain(monkeypatch: pytest.MonkeyPatch) -> Iterable[int]:
-    """A ROS domain of this test alone, also set in this process's environment (before
-    rclpy.init)."""
-    busy = []
-    for _ in range(len(DOMAINS)):
-        number = next(_CANDIDATES)
-        lock = (LOCK_DIR / f"deva_ros_test_domain_{number}.lock").open("w")
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            lock.close()
-            continue
-        found = _domain_in_use(number)
-        if not found:
-            break
-        busy.append(f"{number}: {', '.join(found[:3])}")
-        lock.close()
-    else:
-        pytest.fail(f"no free ROS domain in {DOMAINS}; in use: {'; '.join(busy)}")
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(number))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    try:
-        yield number
-    finally:
-        lock.close()  # releases the lock
-
-
-@pytest.fixture
-def ros(domain: int, tmp_path: Path) -> Iterable[Ros]:
-    harness = Ros(domain, tmp_path / "logs")
-    try:
-        yield harness
-    finally:
-        harness.close()
-
-
-# --- helpers --------------------------------------------------------------------------------
-
-
-def plant_state(ros: Ros) -> Series:
-    return ros.vector("plant_state", c.PLANT_STATE_NAMES, c.STATE_QOS)
-
-
-def controller_state(ros: Ros) -> Series:
-    return ros.vector("controller_state", c.CONTROLLER_STATE_NAMES, c.STATE_QOS)
-
-
-def force_publisher(ros: Ros, force: list[float], rate_hz: float = 20.0) -> Any:
-    """Publish external_force = force[0] [N] at rate_hz (a timer of the test node)."""
-    pub = ros.node.create_publisher(WrenchStamped, "external_force", to_qos(c.COMMAND_QOS))
-
-    def tick() -> None:
-        now = ros.node.get_clock().now().nanoseconds * 1e-9
-        pub.publish(c.load_cell(KIT, now, force[0]))
-
-    ros.node.create_timer(1.0 / rate_hz, tick)
-    return pub
-
-
-def settled(
-    ps: Series,
-    force: float,
-    S_d: float,
-    *,
-    delta_d: float = 0.0,
-    rtol: float = 0.02,
-    atol: float = 0.0,
-    window: float = 0.5,
-) -> tuple[bool, str]:
-    """Whether, over the last ``window`` s of plant_state, F_int == force and the mean of
-    e = delta - delta_d is within rtol of force / S_d (+ atol [m]), every sample within
-    twice that; and a summary of the window."""
-    if not ps.t:
-        return False, "no plant_state yet"
-    t, rows = ps.window(window)
-    target = force / S_d
-    e = rows[:, PLANT_IDX["delta"]] - delta_d
-    f_int = rows[:, PLANT_IDX["F_int"]]
-    span = t[-1] - t[0]
-    tripped = rows[:, PLANT_IDX["fault"]] != 0.0
-    volts = rows[:, [PLANT_IDX["V1"], PLANT_IDX["V2"]]]
-    text = (
-        f"last {span:.3f} s ({len(t)} samples, t = {t[-1]:.3f}): F_int in "
-        f"[{f_int.min():.6g}, {f_int.max():.6g}] N, e = {e.mean() * 1e3:.5f} mm "
-        f"(range {e.min() * 1e3:.5f}..{e.max() * 1e3:.5f}), target F/S_d = {target * 1e3:.5f} mm"
-        f"; V1, V2 in [{volts.min():.0f}, {volts.max():.0f}] V"
-        + ("; A SUPPLY IS TRIPPED (breakdown fault latched)" if tripped.any() else "")
-    )
-    ok = (
-        span >= 0.9 * window
-        and len(t) >= 50
-        and np.all(np.abs(f_int - force) <= 1e-9)
-        and abs(e.mean() - target) <= rtol * abs(target) + atol
-        and np.all(np.abs(e - target) <= 2.0 * (rtol * abs(target) + atol))
-    )
-    return bool(ok), text
-
-
-def wait_settled(
-    ros: Ros, ps: Series, force: float, S_d: float, timeout: float, **kw: Any
-) -> float:
-    """Spin until settled(); return the window's mean error [m]."""
-    state = {"text": ""}
-
-    def check() -> bool:
-        ok, state["text"] = settled(ps, force, S_d, **kw)
-        return ok
-
-    ros.spin_until(
-        check,
-        timeout,
-        f"e = F_int / S_d = {force:g} / {S_d:g} N/m to {100 * kw.get('rtol', 0.02):g} %",
-        lambda: state["text"],
-    )
-    _, rows = ps.window(kw.get("window", 0.5))
-    return float(np.mean(rows[:, PLANT_IDX["delta"]])) - kw.get("delta_d", 0.0)
-
-
-def write_scenario(path: Path, overrides: Mapping[str, Any], base: str = "fig8") -> Path:
-    """A YAML copy of a scenario with dotted-key overrides applied (for the reference node)."""
-    data = read_yaml(scenario_path(base))
-    for key, value in overrides.items():
-        *groups, name = key.split(".")
-        target = data
-        for g in groups:
-            target = target.setdefault(g, {})
-        target[name] = value
-    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
-    return path
-
-
-def compare_to_offline(
-    scenario: ClosedLoopScenario,
-    stamps: np.ndarray,
-    delta: np.ndarray,
-    tol: float = 1e-9,
-    source: str = "over ROS",
-) -> str:
-    """Assert the plant's delta over ROS equals the offline closed loop at every control
-    period (matched by stamp); return a summary."""
-    offline = run_closed_loop(scenario).columns
-    live = {round(float(t) * 1e9): float(d) for t, d in zip(stamps, delta, strict=True)}
-    wanted = [round(float(t) * 1e9) for t in offline["t"]]
-    missing = [ns for ns in wanted if ns not in live]
-    present = [k for k, ns in enumerate(wanted) if ns in live]
-    common = max(
-        (abs(live[wanted[k]] - offline["plant_delta"][k]) for k in present), default=math.nan
-    )
-    assert not missing, (
-        f"{len(missing)} of {len(wanted)} offline periods missing {source}, first at "
-        f"t = {missing[0] * 1e-9:.4f} s, last at t = {missing[-1] * 1e-9:.4f} s (stamps "
-        f"{min(live) * 1e-9:.4f}..{max(live) * 1e-9:.4f} s, {len(live)} periods; the "
-        f"{len(present)} present equal the offline run to {common:.2e} m)"
-    )
-    ours = np.array([live[ns] for ns in wanted])
-    diff = np.abs(ours - offline["plant_delta"])
-    worst = int(np.argmax(diff))
-    assert diff.max() <= tol, (
-        f"delta {source} differs from the offline run by up to {diff.max():.3e} m at "
-        f"t = {offline['t'][worst]:.4f} s (ROS {ours[worst]:.12g}, offline "
-        f"{offline['plant_delta'][worst]:.12g}); first difference > {tol:g} m at t = "
-        f"{offline['t'][int(np.argmax(diff > tol))]:.4f} s"
-    )
-    return (
-        f"{len(wanted)} periods equal to {diff.max():.2e} m; "
-        f"|delta| up to {np.abs(ours).max() * 1e3:.3f} mm"
-    )
-
+from ros_harness import (  # noqa: E402
+    CONTROLLER_IDX,
+    KIT,
+    NS,
+    PLANT_IDX,
+    REPO,
+    RT_CONTROLLER,
+    RT_PLANT,
+    Ros,
+    compare_to_offline,
+    controller_state,
+    force_publisher,
+    plant_state,
+    wait_settled,
+    write_scenario,
+)
 
 # --- 1. lockstep exactness ------------------------------------------------------------------
 
