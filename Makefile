@@ -3,6 +3,7 @@
 #   make run                        Fig 5 offline, then fig8 over ROS 2 in real time (out/)
 #   make figures                    re-simulate the paper scenarios, refresh doc/*.png
 #   make config                     regenerate config/plant.yaml from the parameter declarations
+#   make bench                      run bench/bench_*.py, refresh bench/RESULTS.md
 #   make lock                       regenerate constraints.txt from a fresh temporary venv
 
 PYTHON ?= python3
@@ -10,7 +11,7 @@ VENV := .venv
 STAMP := $(VENV)/.stamp
 PYTEST_ARGS ?=
 
-.PHONY: all venv run test lint config figures lock clean
+.PHONY: all venv run test lint config figures bench lock clean
 
 all: test
 
@@ -50,6 +51,11 @@ figures: $(STAMP)
 		rm -rf out/figures/$$s && $(VENV)/bin/sim --scenario $$s --out out/figures/$$s \
 		&& cp out/figures/$$s/$$s.png doc/$$s.png || exit 1; \
 	done
+
+# benchmarks against same-run baselines (BENCH='offline recorder' picks some)
+BENCH ?=
+bench: $(STAMP)
+	$(VENV)/bin/python bench/run.py $(BENCH)
 
 # config/*.yaml that mirror the parameter declarations (a test keeps them in sync)
 config: $(STAMP)
