@@ -115,8 +115,8 @@ def test_fig8_writes_bag_csv_and_png(fig8_out: Output) -> None:
     """Exit 0; DIR/fig8_bag (MCAP + metadata.yaml), DIR/fig8.csv, DIR/fig8.png (a real PNG)."""
     assert fig8_out.rc == 0
     bag = fig8_out.out / "fig8_bag"
-    assert sorted(p.name for p in bag.iterdir()) == ["fig8_bag.mcap", "metadata.yaml"]
-    with (bag / "fig8_bag.mcap").open("rb") as stream:
+    assert sorted(p.name for p in bag.iterdir()) == ["fig8_bag_0.mcap", "metadata.yaml"]
+    with (bag / "fig8_bag_0.mcap").open("rb") as stream:
         assert stream.read(8) == b"\x89MCAP0\r\n"
     assert (fig8_out.out / "fig8.csv").stat().st_size > 0
     png = (fig8_out.out / "fig8.png").read_bytes()
