@@ -15,12 +15,12 @@ CONSOLE_SCRIPTS = [
     "plant = deva_ros.nodes.plant_node:main",
     "controller = deva_ros.nodes.controller_node:main",
     "reference = deva_ros.nodes.reference_node:main",
-    "recorder = deva_ros.cli.pending:recorder",
+    "recorder = deva_ros.nodes.recorder_node:main",
     "bringup = deva_ros.cli.bringup:main",
     "analyze = deva_ros.cli.pending:analyze",
     "replay = deva_ros.cli.pending:replay",
     "rerun = deva_ros.cli.pending:rerun",
-    "repair = deva_ros.cli.pending:repair",
+    "repair = deva_ros.cli.repair:main",
 ]
 
 

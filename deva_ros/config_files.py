@@ -13,6 +13,7 @@ from typing import Any
 from deva_ros.params import (
     ControllerNodeParams,
     PlantNodeParams,
+    RecorderNodeParams,
     ReferenceNodeParams,
     to_ros_yaml,
 )
@@ -38,6 +39,11 @@ GENERATED: dict[str, tuple[Any, str, str]] = {
         ReferenceNodeParams(),
         "reference",
         "Reference node: which scenario's reference, impedance and force profiles it plays.\n",
+    ),
+    "recorder.yaml": (
+        RecorderNodeParams(),
+        "recorder",
+        "Recorder node: the topics it records into a rosbag2 bag, storage, flushing, splits.\n",
     ),
 }
 

@@ -494,6 +494,42 @@ class ReferenceNodeParams(Validated):
     play_external_force: bool = param(True, "", "publish the scenario's external force")
 
 
+STORAGE_IDS = ("mcap", "sqlite3")
+
+
+@dataclass(frozen=True)
+class RecorderNodeParams(Validated):
+    """The recorder node: which topics go into which bag, and how it is written."""
+
+    output: str = param("", "", "bag folder to create; empty: deva_YYYYmmdd-HHMMSS here")
+    overwrite: bool = param(False, "", "replace an existing bag of that name")
+    namespaces: str = param(
+        "", "", "comma-separated namespaces to record; empty: the node's own (/deva)"
+    )  # fmt: skip
+    topics: str = param(
+        "", "", "comma-separated topics (relative: in each namespace); empty: every contract "
+        "topic of each namespace",
+    )  # fmt: skip
+    diagnostics: bool = param(True, "", "also record /diagnostics")
+    storage: str = param("mcap", "", "storage format", choices=STORAGE_IDS)
+    compression: str = param(
+        "none", "", "zstd: compressed MCAP chunks / sqlite3 messages", choices=("none", "zstd")
+    )  # fmt: skip
+    flush_period: float = param(
+        0.25, "s", "write everything received to disk this often: at most this much (plus the "
+        "queue) is lost if the recorder is killed", low=0.01, high=1.0,
+    )  # fmt: skip
+    split_size_mib: float = non_negative(0.0, "MiB", "start a new file at this size; 0: never")
+    split_duration: float = non_negative(0.0, "s", "start a new file after this span; 0: never")
+    queue_size: int = param(
+        200000, "", "messages buffered between the subscriptions and the writer thread; when "
+        "full, new messages are dropped and counted", low=100,
+    )  # fmt: skip
+    discovery_period: float = param(
+        0.2, "s", "how often the graph is searched for the topics' publishers", low=0.01, high=10.0
+    )  # fmt: skip
+
+
 def load_params(cls: type[T], path: str | Path, node_name: str) -> T:
     """Load a parameter set from a YAML file (plain mapping or ROS params-file form)."""
     data = ros_parameters(read_yaml(path), node_name)

@@ -78,10 +78,11 @@ def test_package_xml() -> None:
 
 def test_console_scripts_list() -> None:
     assert CONSOLE_SCRIPTS["sim"] == "deva_ros.cli.sim:main"
-    for node in ("plant", "controller", "reference"):
+    for node in ("plant", "controller", "reference", "recorder"):
         assert CONSOLE_SCRIPTS[node] == f"deva_ros.nodes.{node}_node:main"
-    assert CONSOLE_SCRIPTS["bringup"] == "deva_ros.cli.bringup:main"
-    expected = ["recorder", "analyze", "replay", "rerun", "repair"]
+    for tool in ("bringup", "repair"):
+        assert CONSOLE_SCRIPTS[tool] == f"deva_ros.cli.{tool}:main"
+    expected = ["analyze", "replay", "rerun"]
     assert sorted(expected) == PENDING
     for name in PENDING:
         assert CONSOLE_SCRIPTS[name] == f"deva_ros.cli.pending:{name}"

@@ -43,11 +43,6 @@ def _pending(name: str, description: str, issue: int) -> PendingMain:
     return main
 
 
-recorder = _pending(
-    "recorder",
-    "ROS 2 node recording the run topics into a rosbag2 MCAP bag",
-    5,
-)
 analyze = _pending(
     "analyze",
     "Computes tracking and stiffness metrics and plots from a recorded bag",
@@ -61,10 +56,5 @@ replay = _pending(
 rerun = _pending(
     "rerun",
     "Runs a recorded bag's reference through the simulator again and compares the results",
-    5,
-)
-repair = _pending(
-    "repair",
-    "Makes a bag left unfinished by a crash readable again (rewrites metadata.yaml)",
     5,
 )

@@ -21,7 +21,7 @@ from rclpy.exceptions import (
     InvalidParameterValueException,
     ParameterUninitializedException,
 )
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -138,20 +138,28 @@ def diagnostic_array(node: Node, statuses: Sequence[DiagnosticStatus]) -> Diagno
     return msg
 
 
-def run_node(make_node: Callable[[], Node], prog: str, args: Sequence[str] | None = None) -> int:
-    """Jazzy-style main: init, spin until Ctrl-C / SIGTERM, clean up. A bad parameter is one
-    clear line on stderr and exit status 2."""
+def run_node(
+    make_node: Callable[[], Node],
+    prog: str,
+    args: Sequence[str] | None = None,
+    *,
+    executor: Callable[[], Executor] = SingleThreadedExecutor,
+    on_exit: Callable[[], None] | None = None,
+) -> int:
+    """Jazzy-style main: init, spin until Ctrl-C / SIGTERM, clean up (``on_exit`` first, with
+    the node still alive). A bad parameter is one clear line on stderr and exit status 2."""
     argv = list(sys.argv if args is None else args)
     if "-h" in argv[1:] or "--help" in argv[1:]:
         print(f"usage: {prog} [--ros-args ...]\n\n{make_node.__doc__ or ''}".rstrip())
         return 0
     rclpy.init(args=argv)
     node = None
-    executor = SingleThreadedExecutor()
+    spinner = executor()
     try:
         node = make_node()
-        executor.add_node(node)
-        executor.spin()
+        spinner.add_node(node)
+        while rclpy.ok():  # not spin(): rclpy 7.1's EventsExecutor.spin() never runs timers
+            spinner.spin_once(timeout_sec=0.1)
     except ConfigError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
@@ -161,8 +169,12 @@ def run_node(make_node: Callable[[], Node], prog: str, args: Sequence[str] | Non
         if rclpy.ok():  # a real failure, not a callback cut short by the shutdown
             raise
     finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            if on_exit is not None:
+                on_exit()
+        finally:
+            spinner.shutdown()
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
     return 0

@@ -1,0 +1,17 @@
+# Recorder node: the topics it records into a rosbag2 bag, storage, flushing, splits.
+# Generated from the parameter declarations by `make config`; edit a copy, not this file.
+# Load with `--ros-args --params-file` or `sim --set`; SI units (REP-103).
+/**/recorder:
+  ros__parameters:
+    output: ''  # bag folder to create; empty: deva_YYYYmmdd-HHMMSS here
+    overwrite: false  # replace an existing bag of that name
+    namespaces: ''  # comma-separated namespaces to record; empty: the node's own (/deva)
+    topics: ''  # comma-separated topics (relative: in each namespace); empty: every contract topic of each namespace
+    diagnostics: true  # also record /diagnostics
+    storage: mcap  # storage format; one of mcap, sqlite3
+    compression: none  # zstd: compressed MCAP chunks / sqlite3 messages; one of none, zstd
+    flush_period: 0.25  # write everything received to disk this often: at most this much (plus the queue) is lost if the recorder is killed [s]; >= 0.01, <= 1
+    split_size_mib: 0.0  # start a new file at this size; 0: never [MiB]; >= 0
+    split_duration: 0.0  # start a new file after this span; 0: never [s]; >= 0
+    queue_size: 200000  # messages buffered between the subscriptions and the writer thread; when full, new messages are dropped and counted; >= 100
+    discovery_period: 0.2  # how often the graph is searched for the topics' publishers [s]; >= 0.01, <= 10

@@ -1,0 +1,332 @@
+"""``recorder``: record the actuator's topics into a rosbag2 bag (rosbags; MCAP by default).
+
+``ros2 run deva_ros recorder [-o BAG] [--overwrite] [--ros-args -p key:=value ...]``
+
+- Topics: every contract topic of each namespace (parameter ``namespaces``, default the node's
+  own, /deva) plus /diagnostics, or the list in ``topics``. A topic is subscribed as soon as a
+  publisher of it is seen (the graph is searched every ``discovery_period``), with that
+  publisher's reliability and durability, and recorded with the QoS profiles its publishers
+  offer, as ``ros2 bag record`` does.
+- The subscription callbacks only stamp the message with the node's clock (sim time with
+  ``use_sim_time``) and queue its CDR bytes (raw subscriptions: no deserialisation); a writer
+  thread writes them and flushes the bag every ``flush_period`` s, so a kill -9 loses at most
+  that much (``repair BAG`` then rebuilds the index and metadata.yaml). When the queue is full,
+  messages are dropped and counted; drops are reported in /diagnostics and at exit.
+- Ctrl-C / SIGTERM close the bag cleanly (metadata.yaml, MCAP summary).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import queue
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.topic_endpoint_info import TopicEndpointInfo
+from rosbags.interfaces import (
+    Connection,
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+
+from deva_ros import contract as c
+from deva_ros.bag.writer import TYPESTORE, BagWriter
+from deva_ros.errors import BagError, ConfigError
+from deva_ros.nodes.common import (
+    ERROR,
+    OK,
+    WARN,
+    Parameters,
+    diagnostic,
+    diagnostic_array,
+    run_node,
+)
+from deva_ros.params import RecorderNodeParams
+
+DIAGNOSTICS_TOPIC = "/diagnostics"
+DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+_STOP = object()
+_ADD: Any = object()  # queue item (_ADD, topic, (msgtype, offered QoS)): a new connection
+
+
+def wanted_topics(p: RecorderNodeParams, own_namespace: str) -> dict[str, str | None]:
+    """Full topic name -> message type (None: learn it from the graph)."""
+    namespaces = _split(p.namespaces) or [own_namespace]
+    names = _split(p.topics)
+    wanted: dict[str, str | None] = {}
+    for ns in namespaces:
+        for rel in names or list(c.TOPICS):
+            full = rel if rel.startswith("/") else c.full_name(rel, ns)
+            topic = c.TOPICS.get(rel)
+            wanted[full] = topic.msgtype if topic and not rel.startswith("/") else None
+    if p.diagnostics:
+        wanted[DIAGNOSTICS_TOPIC] = DIAGNOSTICS_TYPE
+    return wanted
+
+
+def _split(text: str) -> list[str]:
+    return [part.strip() for part in text.replace(" ", ",").split(",") if part.strip()]
+
+
+def default_bag_name() -> Path:
+    return Path(time.strftime("deva_%Y%m%d-%H%M%S"))
+
+
+def message_class(msgtype: str) -> Any:
+    """The rclpy class of ``pkg/msg/Name``."""
+    package, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+# --- QoS ---------------------------------------------------------------------------------------
+
+
+def _duration(d: Any) -> QosTime:
+    ns = d.nanoseconds if hasattr(d, "nanoseconds") else 0
+    if ns >= 2**63 - 1 or ns < 0:  # "infinite" in rclpy
+        return QosTime(0, 0)
+    return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def offered_qos(info: TopicEndpointInfo) -> Qos:
+    """A publisher's offered QoS as rosbag2 records it."""
+    q = info.qos_profile
+    return Qos(
+        history=QosHistory.KEEP_ALL if q.history == HistoryPolicy.KEEP_ALL
+        else QosHistory.KEEP_LAST,
+        depth=q.depth,
+        reliability=QosReliability.RELIABLE if q.reliability == ReliabilityPolicy.RELIABLE
+        else QosReliability.BEST_EFFORT,
+        durability=QosDurability.TRANSIENT_LOCAL if q.durability ==
+        DurabilityPolicy.TRANSIENT_LOCAL else QosDurability.VOLATILE,
+        deadline=_duration(q.deadline),
+        lifespan=_duration(q.lifespan),
+        liveliness=QosLiveliness.MANUAL_BY_TOPIC
+        if q.liveliness == LivelinessPolicy.MANUAL_BY_TOPIC else QosLiveliness.AUTOMATIC,
+        liveliness_lease_duration=_duration(q.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=False,
+    )  # fmt: skip
+
+
+def subscription_qos(publishers: Sequence[TopicEndpointInfo]) -> QoSProfile:
+    """Reliable / transient local only if every publisher offers it (else nothing matches);
+    a deep queue so that a burst is never lost in the middleware."""
+    reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
+    latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=1000,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+# --- the node ----------------------------------------------------------------------------------
+
+
+@dataclass
+class TopicCounts:
+    """Per-topic figures of the recording."""
+
+    received: int = 0
+    dropped: int = 0
+
+
+class RecorderNode(Node):
+    """Records the actuator's topics into a bag: ``ros2 run deva_ros recorder [-o BAG]``."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("recorder", namespace=c.NAMESPACE, **kwargs)
+        self.cfg = Parameters(self, RecorderNodeParams())
+        p: RecorderNodeParams = self.cfg.current
+        self.wanted = wanted_topics(p, self.get_namespace())
+        path = Path(p.output) if p.output else default_bag_name()
+        try:
+            self.bag = BagWriter(
+                path, storage=p.storage, compression=p.compression, overwrite=p.overwrite,
+                split_bytes=round(p.split_size_mib * 2**20), split_seconds=p.split_duration,
+            )  # fmt: skip
+        except BagError as err:
+            raise ConfigError(str(err)) from err
+        self.flush_period = p.flush_period
+        self.queue: queue.Queue[Any] = queue.Queue(maxsize=p.queue_size)
+        self.counts: dict[str, TopicCounts] = {}
+        self.written = 0
+        self.failure = ""
+        self._subs: dict[str, Any] = {}
+        self.writer = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
+        self.writer.start()
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.create_timer(p.discovery_period, self._discover)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._discover()
+        self.get_logger().info(
+            f"recording {len(self.wanted)} topics into {path} ({p.storage}); "
+            f"flush every {p.flush_period:g} s"
+        )
+
+    # subscriptions (executor thread)
+
+    def _discover(self) -> None:
+        missing = [t for t in self.wanted if t not in self._subs]
+        if not missing:
+            return
+        graph = dict(self.get_topic_names_and_types())
+        for topic in missing:
+            publishers = self.get_publishers_info_by_topic(topic) if topic in graph else []
+            if publishers:
+                self._subscribe(topic, self.wanted[topic] or graph[topic][0], publishers)
+
+    def _subscribe(self, topic: str, msgtype: str, publishers: list[TopicEndpointInfo]) -> None:
+        # the writer thread owns the bag (sqlite3 objects are bound to their thread): it adds
+        # the connection when it reaches this request, before any message of the topic
+        self.queue.put((_ADD, topic, (msgtype, [offered_qos(p) for p in publishers])))
+        counts = self.counts.setdefault(topic, TopicCounts())
+        clock = self.get_clock()
+        put = self.queue.put_nowait
+
+        def on_message(data: bytes) -> None:
+            counts.received += 1
+            try:
+                put((topic, clock.now().nanoseconds, data))
+            except queue.Full:
+                counts.dropped += 1
+
+        self._subs[topic] = self.create_subscription(
+            message_class(msgtype), topic, on_message, subscription_qos(publishers), raw=True
+        )
+        self.get_logger().info(f"subscribed {topic} [{msgtype}]")
+
+    # writing (writer thread)
+
+    def _write_loop(self) -> None:
+        next_flush = time.monotonic() + self.flush_period
+        connections: dict[str, Connection] = {}
+        try:
+            self.bag.open()
+            while True:
+                try:
+                    item = self.queue.get(timeout=min(0.05, self.flush_period))
+                except queue.Empty:
+                    item = None
+                if item is _STOP:
+                    break
+                if item is not None:
+                    self._write(item, connections)
+                if time.monotonic() >= next_flush:
+                    self.bag.flush()
+                    next_flush = time.monotonic() + self.flush_period
+        except Exception as err:  # reported in diagnostics and at exit; the bag is closed
+            self.failure = f"{type(err).__name__}: {err}"
+        finally:
+            self.bag.close()
+
+    def _write(self, item: tuple[Any, Any, Any], connections: dict[str, Connection]) -> None:
+        topic, ns, data = item
+        if topic is _ADD:  # (_ADD, topic, (msgtype, offered QoS))
+            msgtype, offered = data
+            connections[ns] = self.bag.add_connection(
+                ns, msgtype, typestore=TYPESTORE, offered_qos_profiles=offered
+            )
+            return
+        self.bag.write(connections[topic], ns, data)
+        self.written += 1
+
+    def finish(self, timeout: float = 30.0) -> str:
+        """Write what is queued, close the bag; the summary line."""
+        for sub in self._subs.values():
+            self.destroy_subscription(sub)
+        self._subs.clear()
+        if self.writer.is_alive():
+            self.queue.put(_STOP)
+            self.writer.join(timeout)
+        return self.summary()
+
+    def summary(self) -> str:
+        received = sum(x.received for x in self.counts.values())
+        dropped = sum(x.dropped for x in self.counts.values())
+        text = (
+            f"{self.bag.path}: {self.written} messages written on {len(self.counts)} topics, "
+            f"{received} received, {dropped} dropped"
+        )
+        return text + (f"; WRITER FAILED: {self.failure}" if self.failure else "")
+
+    # diagnostics
+
+    def _publish_diagnostics(self) -> None:
+        dropped = sum(x.dropped for x in self.counts.values())
+        level = ERROR if self.failure else WARN if dropped else OK
+        message = self.failure or (f"{dropped} messages dropped" if dropped else "recording")
+        values: dict[str, object] = {
+            "bag": str(self.bag.path), "written": self.written, "dropped": dropped,
+            "queued": self.queue.qsize(), "files": len(self.bag.files),
+            "topics_subscribed": f"{len(self._subs)} of {len(self.wanted)}",
+        }  # fmt: skip
+        for topic, n in sorted(self.counts.items()):
+            values[topic] = f"{n.received} received, {n.dropped} dropped"
+        status = diagnostic(f"{self.get_fully_qualified_name()}: bag", level, message, values,
+                            "deva_ros recorder")  # fmt: skip
+        self.pub_diag.publish(diagnostic_array(self, [status]))
+
+
+def _cli_overrides(argv: list[str]) -> tuple[list[str], list[Parameter]]:
+    """``-o BAG`` / ``--overwrite`` (before ``--ros-args``) as parameter overrides."""
+    ros_at = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    parser = argparse.ArgumentParser(prog="recorder", add_help=False)
+    parser.add_argument("-o", "--output")
+    parser.add_argument("--overwrite", action="store_true")
+    known, rest = parser.parse_known_args(argv[1:ros_at])
+    overrides = []
+    if known.output:
+        overrides.append(Parameter("output", value=known.output))
+    if known.overwrite:
+        overrides.append(Parameter("overwrite", value=True))
+    return [argv[0], *rest, *argv[ros_at:]], overrides
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Entry point of ``recorder``."""
+    argv, overrides = _cli_overrides(list(sys.argv if args is None else args))
+    holder: dict[str, RecorderNode] = {}
+
+    def make() -> RecorderNode:
+        holder["node"] = RecorderNode(parameter_overrides=overrides)
+        return holder["node"]
+
+    make.__doc__ = (
+        "Record the actuator's topics into a rosbag2 bag.\n\n"
+        "  -o, --output BAG   bag folder to create (parameter 'output')\n"
+        "  --overwrite        replace an existing bag (parameter 'overwrite')\n"
+        "Parameters: config/recorder.yaml. Ctrl-C closes the bag."
+    )
+
+    def finish() -> None:
+        if "node" in holder:
+            print(f"recorder: {holder['node'].finish()}", file=sys.stderr)
+
+    return run_node(make, "recorder", argv, executor=EventsExecutor, on_exit=finish)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

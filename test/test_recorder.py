@@ -1,0 +1,144 @@
+"""The recorder node over real DDS: every contract topic at 1 kHz without loss, clean close on
+SIGINT / SIGTERM, a kill -9 bounded by the flush period (after ``repair``), no overwrite."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from mcap.reader import make_reader
+from rosbags.highlevel import AnyReader
+
+from deva_ros import contract as c
+from deva_ros.bag.repair import repair
+from deva_ros.bag.writer import TYPESTORE
+
+rclpy = pytest.importorskip("rclpy")
+
+from ros_flood import first_value  # noqa: E402
+from ros_harness import REPO, Ros  # noqa: E402
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
+FLOOD = [sys.executable, str(REPO / "test" / "ros_flood.py")]
+RECORDER = [sys.executable, "-m", "deva_ros.nodes.recorder_node"]
+
+
+def start_recorder(ros: Ros, bag: Path, *params: str) -> subprocess.Popen:
+    cmd = [*RECORDER, "-o", str(bag), "--ros-args", "-p", "diagnostics:=false"]
+    for p in params:
+        cmd += ["-p", p]
+    return ros.start("recorder", cmd)
+
+
+def run_flood(ros: Ros, rate: float, duration: float) -> dict[str, int]:
+    proc = ros.start("flood", [*FLOOD, "--rate", str(rate), "--duration", str(duration)])
+    ros.spin_until(lambda: proc.poll() is not None, duration + 90, "the flood to finish",
+                   lambda: ros.log_tail("recorder") + ros.log_tail("flood"))  # fmt: skip
+    ros.watched.discard("flood")
+    out = (ros.logs / "flood.out").read_text().strip().splitlines()
+    result = json.loads(out[-1]) if out else {}
+    assert "published" in result, f"flood failed: {result}{ros.log_tail('flood')}"
+    return result["published"]
+
+
+def sequences(bag: Path) -> dict[str, list[float]]:
+    """The k of every message per contract topic (relative name), in bag order."""
+    seqs: dict[str, list[float]] = {}
+    with AnyReader([bag], default_typestore=TYPESTORE) as reader:
+        for conn, _, raw in reader.messages():
+            name = conn.topic.rsplit("/", 1)[-1]
+            seqs.setdefault(name, []).append(
+                first_value(name, reader.deserialize(raw, conn.msgtype))
+            )
+    return seqs
+
+
+def stop(ros: Ros, sig: int) -> tuple[int, str]:
+    proc = ros.procs["recorder"]
+    ros.watched.discard("recorder")
+    proc.send_signal(sig)
+    code = proc.wait(timeout=60)
+    return code, (ros.logs / "recorder.err").read_text()
+
+
+def test_all_topics_at_1khz_lose_nothing(ros: Ros, tmp_path: Path) -> None:
+    bag = tmp_path / "flood_bag"
+    start_recorder(ros, bag)
+    published = run_flood(ros, rate=1000.0, duration=10.0)
+    code, err = stop(ros, signal.SIGINT)
+    assert code == 0, err
+    assert "0 dropped" in err, err
+    seqs = sequences(bag)
+    assert set(seqs) == set(c.TOPICS)
+    for topic, n in published.items():
+        assert n == 10000
+        assert seqs[topic] == [float(k) for k in range(n)], (
+            f"{topic}: {len(seqs[topic])} of {n} recorded"
+        )
+    # the same bag through the independent mcap reader, and the recorded QoS
+    total = 0
+    for path in bag.glob("*.mcap"):
+        with path.open("rb") as stream:
+            total += sum(1 for _ in make_reader(stream).iter_messages())
+    assert total == 8 * 10000
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0]
+           for t in info["topics_with_message_count"]}  # fmt: skip
+    assert qos["/deva/joint_states"]["reliability"] == "best_effort"
+    assert qos["/deva/reference"]["durability"] == "transient_local"
+    assert qos["/deva/plant_state"]["reliability"] == "reliable"  # (DDS does not tell depth)
+
+
+def test_kill_9_loses_at_most_one_second(ros: Ros, tmp_path: Path) -> None:
+    bag = tmp_path / "killed_bag"
+    start_recorder(ros, bag, "flush_period:=0.25")
+    flood = ros.start("flood", [*FLOOD, "--rate", "1000", "--duration", "30", "--progress"])
+    k_kill = -1
+
+    def progressed() -> bool:
+        nonlocal k_kill
+        lines = (ros.logs / "flood.out").read_text().strip().splitlines()
+        k_kill = json.loads(lines[-1]).get("k", -1) if lines else -1
+        return k_kill >= 3000
+
+    ros.spin_until(progressed, 90, "3 s of flood", lambda: ros.log_tail("flood"))
+    ros.procs["recorder"].send_signal(signal.SIGKILL)
+    ros.watched.discard("recorder")
+    ros.procs["recorder"].wait(timeout=10)
+    flood.send_signal(signal.SIGINT)
+    ros.watched.discard("flood")
+    with pytest.raises(Exception, match="magic"):
+        sequences(bag)
+    repair(bag)
+    seqs = sequences(bag)
+    for topic in c.TOPICS:
+        got = seqs.get(topic, [])
+        assert got == [float(k) for k in range(len(got))], f"{topic}: gaps or disorder"
+        lost = (k_kill + 1 - len(got)) * 1e-3
+        assert lost <= 1.0, f"{topic}: {lost:.3f} s lost before the kill at k = {k_kill}"
+
+
+def test_sigterm_closes_a_sqlite3_bag(ros: Ros, tmp_path: Path) -> None:
+    bag = tmp_path / "sql_bag"
+    start_recorder(ros, bag, "storage:=sqlite3", "compression:=zstd")
+    published = run_flood(ros, rate=500.0, duration=2.0)
+    code, err = stop(ros, signal.SIGTERM)
+    assert code == 0, err
+    seqs = sequences(bag)
+    assert {t: len(s) for t, s in seqs.items()} == published
+
+
+def test_refuses_to_overwrite(ros: Ros, tmp_path: Path) -> None:
+    bag = tmp_path / "existing"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("precious")
+    proc = subprocess.run([*RECORDER, "-o", str(bag)], env=ros.env, capture_output=True,
+                          text=True, timeout=60, check=False)  # fmt: skip
+    assert proc.returncode == 2
+    assert "refusing to overwrite" in proc.stderr and "Traceback" not in proc.stderr
+    assert (bag / "metadata.yaml").read_text() == "precious"
