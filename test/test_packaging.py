@@ -30,6 +30,7 @@ EXEC_DEPENDS = [
     "ament_index_python",
     "python3-numpy",
     "python3-scipy",
+    "python3-numba",
     "python3-yaml",
     "python3-matplotlib",
     "python3-rosbags",
@@ -80,9 +81,9 @@ def test_console_scripts_list() -> None:
     assert CONSOLE_SCRIPTS["sim"] == "deva_ros.cli.sim:main"
     for node in ("plant", "controller", "reference", "recorder"):
         assert CONSOLE_SCRIPTS[node] == f"deva_ros.nodes.{node}_node:main"
-    for tool in ("bringup", "repair"):
+    for tool in ("bringup", "repair", "replay", "rerun"):
         assert CONSOLE_SCRIPTS[tool] == f"deva_ros.cli.{tool}:main"
-    expected = ["analyze", "replay", "rerun"]
+    expected = ["analyze"]
     assert sorted(expected) == PENDING
     for name in PENDING:
         assert CONSOLE_SCRIPTS[name] == f"deva_ros.cli.pending:{name}"

@@ -25,8 +25,11 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
+from deva_ros.control import kernels
 from deva_ros.params import ControllerParams
+from deva_ros.physics import kernels as physics_kernels
 from deva_ros.physics.films import FilmModel
+from deva_ros.physics.plant import film_constants
 
 MODES = ("luenberger", "kalman", "open_loop", "exact")
 GAIN_INTERVALS = 8  # gains are precomputed for intervals of 1 .. 8 control periods
@@ -114,6 +117,7 @@ class StateObserver:
             self._gains.append(tuple(float(k) for k in gain))
         self.gain = self._gains[0]
         self._hold = films.gamma_hold_coefficients(self.period)
+        self._film = film_constants(films)
         self.z: list[float] | None = None  # None until the first measurement
         self._last_delta = 0.0
 
@@ -152,7 +156,7 @@ class StateObserver:
         """F_ve_hat = C gamma_hat + D Fin(delta) [N] (Eq 15) at position delta [m]."""
         z = self.z
         assert z is not None
-        return self.films.f_ve(z[2], z[3], self.films.f_in(delta))
+        return self.films.f_ve(z[2], z[3], physics_kernels.f_in(delta, self._film))
 
     def predict(self, u1: float, u2: float, f_int: float, h: float | None = None) -> None:
         """Advance the estimate by h [s] (default: one period) with inputs u [V^2] and F_int
@@ -162,34 +166,7 @@ class StateObserver:
         if self.mode == "open_loop":
             self._gamma_prior = (z[2], z[3])
         h = self.period if h is None else h
-        d0, w0, g10, g20, dist = z
-        f = f_int + dist
-        a1, b1, c1, e1 = self._rhs(d0, w0, g10, g20, u1, u2, f)
-        hh = 0.5 * h
-        a2, b2, c2, e2 = self._rhs(d0 + hh * a1, w0 + hh * b1, g10 + hh * c1, g20 + hh * e1,
-                                   u1, u2, f)  # fmt: skip
-        a3, b3, c3, e3 = self._rhs(d0 + hh * a2, w0 + hh * b2, g10 + hh * c2, g20 + hh * e2,
-                                   u1, u2, f)  # fmt: skip
-        a4, b4, c4, e4 = self._rhs(d0 + h * a3, w0 + h * b3, g10 + h * c3, g20 + h * e3,
-                                   u1, u2, f)  # fmt: skip
-        s = h / 6.0
-        nxt = [
-            d0 + s * (a1 + 2.0 * (a2 + a3) + a4),
-            w0 + s * (b1 + 2.0 * (b2 + b3) + b4),
-            g10 + s * (c1 + 2.0 * (c2 + c3) + c4),
-            g20 + s * (e1 + 2.0 * (e2 + e3) + e4),
-            dist,
-        ]
+        nxt = list(kernels.predict(tuple(z), u1, u2, f_int, h, self.mass, self._film))
         if self.mode == "open_loop":
             nxt[2], nxt[3] = z[2], z[3]  # gamma is advanced from measurements in correct()
         self.z = nxt
-
-    def _rhs(
-        self, delta: float, velocity: float, g1: float, g2: float, u1: float, u2: float, f: float
-    ) -> tuple[float, float, float, float]:
-        """Model right-hand side z' for F_int = f [N] and inputs u [V^2] (Eq 14, 21)."""
-        films = self.films
-        fin = films.f_in(delta)
-        accel = (f - films.f_ve(g1, g2, fin) - films.f_em(delta, u1, u2)) / self.mass
-        (b1, b2), (v1, v2) = films.B, films.v_rates
-        return velocity, accel, -v1 * g1 + b1 * fin, -v2 * g2 + b2 * fin

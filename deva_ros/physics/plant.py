@@ -8,7 +8,8 @@ SDIRK method of order 3 (Alexander 1977). Each stage reduces to one scalar Newto
 because gamma and delta' are explicit in delta inside a stage. Dividing the stage equation by the
 step makes m enter only as m / h^2, so m = 0 (the quasi-static, force-balanced case) is the same
 code: the stage then solves F_int = F_ve + F_em exactly. The supplies are advanced exactly
-(first-order response) per sub-step and interpolated linearly inside it.
+(first-order response) per sub-step and evaluated exactly at the stage times. The arithmetic
+is in ``deva_ros.physics.kernels`` (pure floats, compiled by numba when it is installed).
 """
 
 from __future__ import annotations
@@ -21,20 +22,11 @@ from numpy.typing import NDArray
 
 from deva_ros.errors import ConfigError, SimulationError
 from deva_ros.params import PlantParams
+from deva_ros.physics import kernels
 from deva_ros.physics.environment import Environment
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.sensors import Sensors
 from deva_ros.physics.supply import HVSupply, Verdict
-
-# Alexander's SDIRK3: gamma is the root of x^3 - 3x^2 + 3x/2 - 1/6 in (1/6, 1/2).
-_G = 0.43586652150845899942
-_C = (_G, (1.0 + _G) / 2.0, 1.0)
-_A = (
-    (),
-    ((1.0 - _G) / 2.0,),
-    (-(6.0 * _G**2 - 16.0 * _G + 1.0) / 4.0, (6.0 * _G**2 - 20.0 * _G + 5.0) / 4.0),
-)
-_NEWTON_MAX = 30  # Newton iterations per stage before giving up
 
 
 @dataclass(frozen=True)
@@ -89,6 +81,9 @@ class Plant:
         self.environment = Environment(params.environment)
         self.sensors = Sensors(params.sensors)
         self.supplies = (HVSupply(params.supply, "supply1"), HVSupply(params.supply, "supply2"))
+        self._film = film_constants(self.films)
+        self._sup = self.supplies[0].kernel_constants()
+        self._env: tuple[Environment, tuple[float, ...]] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -149,10 +144,7 @@ class Plant:
             self.command(*command)
         self.set_inputs(external_force, disturbance)
         n = max(1, math.ceil(dt * self.params.physics_rate_hz - 1e-9))
-        h = dt / n
-        t0 = self.t
-        for i in range(1, n + 1):
-            self._substep(h, t0 + i * h)
+        self._advance(n, dt / n)
         return self.measure()
 
     def measure(self) -> Measurement:
@@ -211,66 +203,41 @@ class Plant:
 
     # --- integrator ------------------------------------------------------------------------
 
-    def _substep(self, h: float, t_end: float) -> None:
-        """One SDIRK3 step of length h [s] ending at t_end."""
+    def _env_constants(self) -> tuple[float, ...]:
+        """ENV of the kernels for the current environment (which a node may replace)."""
+        if self._env is None or self._env[0] is not self.environment:
+            p = self.environment.params
+            sign = 1.0 if p.wall_side == "positive" else -1.0
+            consts = (p.external_force, float(p.contact_enabled), sign, p.wall_position,
+                      p.wall_stiffness, p.wall_damping)  # fmt: skip
+            self._env = (self.environment, consts)
+        return self._env[1]
+
+    def _advance(self, n: int, h: float) -> None:
+        """n SDIRK3 sub-steps of h [s] (kernels.advance), then the state is taken back."""
         s1, s2 = self.supplies
-        va = s1.advance(h, t_end, _C)
-        vb = s2.advance(h, t_end, _C)
-        x0 = (self.delta, self.velocity, self.gamma[0], self.gamma[1])
-        slopes: list[tuple[float, ...]] = []
-        x = x0
-        hg = h * _G
-        for i in range(3):
-            r = list(x0)
-            for a, k in zip(_A[i], slopes, strict=True):
-                for j in range(4):
-                    r[j] += h * a * k[j]
-            u1, u2 = va[i] * va[i], vb[i] * vb[i]
-            x = self._solve_stage(r, hg, u1, u2, x[0])
-            slopes.append(tuple((xj - rj) / hg for xj, rj in zip(x, r, strict=True)))
-        self.delta, self.velocity, g1, g2 = x
-        self.gamma = [g1, g2]
-        self.t = t_end
+        y = kernels.advance(
+            n, h, self.t, (self.delta, self.velocity, self.gamma[0], self.gamma[1]),
+            s1.kernel_state(), s2.kernel_state(), self.params.mass, (self.f_input, self.f_dist),
+            self._film, self._env_constants(), self._sup,
+        )  # fmt: skip
+        self.t, self.delta, self.velocity = y[1], y[2], y[3]
+        self.gamma = [y[4], y[5]]
+        s1.set_kernel_state(y[6], y[7], (y[9], y[10]))
+        s2.set_kernel_state(y[11], y[12], (y[14], y[15]))
         self._f_int = self.environment.force(self.delta, self.velocity, self.f_input)[0]
-        d = self.films.d
-        s1.check_breakdown(self.films.thickness(d + self.delta))
-        s2.check_breakdown(self.films.thickness(d - self.delta))
-
-    def _solve_stage(
-        self, r: list[float], hg: float, u1: float, u2: float, guess: float
-    ) -> tuple[float, float, float, float]:
-        """Solve X = r + hg f(X) for X = (delta, velocity, gamma1, gamma2) by Newton in delta.
-
-        Inside the stage  gamma_k = (r_gk + hg B_k Fin) / (1 + hg v_k),  w = (delta - r_d) / hg,
-        and the residual  m (delta - r_d - hg r_w) / hg^2 - F(delta) = 0  with the net force
-        F = F_int + F_dist - F_ve - F_em.
-        """
-        films, env = self.films, self.environment
-        m = self.params.mass
-        (b1, b2), (v1, v2) = films.B, films.v_rates
-        q1, q2 = 1.0 / (1.0 + hg * v1), 1.0 / (1.0 + hg * v2)
-        rd, rw, rg1, rg2 = r
-        alpha_u = films.alpha * (u1 + u2)
-        f_em0 = films.alpha * films.d * (u2 - u1)
-        inertia = m / (hg * hg)
-        delta = guess
-        for _ in range(_NEWTON_MAX):
-            fin, kin = films.f_in_with_slope(delta)
-            g1 = (rg1 + hg * b1 * fin) * q1
-            g2 = (rg2 + hg * b2 * fin) * q2
-            w = (delta - rd) / hg
-            f_int, k_int, c_int = env.force(delta, w, self.f_input)
-            net = f_int + self.f_dist - (g1 + g2 + films.D * fin) - (f_em0 - delta * alpha_u)
-            residual = inertia * (delta - rd - hg * rw) - net
-            slope_ve = hg * (b1 * q1 + b2 * q2) * kin + films.D * kin
-            jac = inertia - (k_int + c_int / hg - slope_ve + alpha_u)
-            step = residual / jac
-            delta -= step
-            if abs(step) <= 1e-15 + 1e-13 * abs(delta):
-                break
-        else:
+        if y[0] == 0.0:
             raise SimulationError(f"implicit stage did not converge at t = {self.t:.6f} s")
-        fin -= kin * step  # Fin at the converged delta, to O(step^2)
-        g1 = (rg1 + hg * b1 * fin) * q1
-        g2 = (rg2 + hg * b2 * fin) * q2
-        return delta, (delta - rd) / hg, g1, g2
+
+
+def film_constants(films: FilmModel) -> tuple[float, ...]:
+    """FILM of the kernels (deva_ros.physics.kernels) for a film model."""
+    p = films.params
+    s = p.r_M - p.r_m
+    l2 = p.lambda_p / p.lambda_r
+    (b1, b2), (v1, v2) = films.B, films.v_rates
+    return (
+        films.d, s, s * s, l2, 1.0 / l2, l2 * l2, films._k, p.C1, 2.0 * p.C2, 3.0 * p.C3,
+        6.0 * p.C3, films.D, b1, b2, v1, v2, films.alpha, films.alpha * films.d, p.t0,
+        p.lambda_r**2,
+    )  # fmt: skip

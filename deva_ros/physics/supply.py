@@ -117,12 +117,40 @@ class HVSupply:
             return self.tripped
         field = self.voltage / thickness
         if field > p.breakdown_field:
-            self.fault = (
-                f"{self.name}: breakdown, field {field / 1e6:.1f} MV/m > "
-                f"{p.breakdown_field / 1e6:.1f} MV/m at {self.voltage:.0f} V"
-            )
-            self.voltage = 0.0
+            self.trip(field, self.voltage)
         return self.tripped
+
+    def trip(self, field: float, voltage: float) -> None:
+        """Latch a breakdown trip at ``field`` [V/m] and output ``voltage`` [V]; output 0 V."""
+        self.fault = (
+            f"{self.name}: breakdown, field {field / 1e6:.1f} MV/m > "
+            f"{self.params.breakdown_field / 1e6:.1f} MV/m at {voltage:.0f} V"
+        )
+        self.voltage = 0.0
+
+    # --- the plant's kernel (deva_ros.physics.kernels) ------------------------------------
+
+    def kernel_constants(self) -> tuple[float, ...]:
+        """SUP of the kernels: rates, limits and switches as floats."""
+        p = self.params
+        return (
+            self._decay, p.slew_rate, p.slew_rate / self._decay, float(p.watchdog_enabled),
+            p.watchdog_timeout, min(p.watchdog_ramp_rate, p.slew_rate),
+            float(p.breakdown_check), p.breakdown_field,
+        )  # fmt: skip
+
+    def kernel_state(self) -> tuple[float, float, float, float, float]:
+        """(voltage, target, last command time, watchdog active, tripped) as floats."""
+        return (self.voltage, self.target, self.last_command_time,
+                float(self.watchdog_active), float(self.tripped))  # fmt: skip
+
+    def set_kernel_state(self, voltage: float, watchdog: float, trip: tuple[float, float]) -> None:
+        """Take the kernel's output back: voltage [V], watchdog flag, a new trip's
+        (field [V/m], voltage [V]) or (0, 0)."""
+        self.voltage = voltage
+        self.watchdog_active = watchdog != 0.0
+        if trip[0] > 0.0:
+            self.trip(*trip)
 
     def clear_fault(self) -> None:
         """Clear a latched trip; the output restarts from 0 V and waits for a new command."""
