@@ -123,6 +123,9 @@ class Controller:
 
         Safe reactions (the reason is in ``ControllerState.fault``):
         - non-finite measurement or reference: the last output is kept, estimates coast;
+        - a measured |delta| >= d (no film geometry can be there: a sensor fault) or a law
+          output that is not finite (e.g. an absurd reference velocity): 0 V, estimates
+          restart;
         - |delta_d| beyond ``travel_limit``: 0 V;
         - non-finite or negative S_d or b: refused, the last valid impedance is kept.
         - not ``enabled``: 0 V (the estimates keep running).
@@ -143,15 +146,14 @@ class Controller:
             return self._coast(h, measurement.t, reference, "non-finite measurement")
         if not _finite(reference.delta, reference.velocity, reference.acceleration):
             return self._coast(h, measurement.t, reference, "non-finite reference")
+        if abs(measurement.delta) >= self.films.d:
+            return self._safe_stop(measurement.t, reference, "measured delta beyond the films")
         try:
             z = self._estimate(measurement, truth, h)
         except (OverflowError, ZeroDivisionError):  # a diverging estimate overflowed
             z = [math.nan] * 5
         if not _finite(*z):
-            self.observer.z = None
-            self.dob.reset()
-            self.command, self._u = (0.0, 0.0), (0.0, 0.0)
-            return self._coast(None, measurement.t, reference, "estimate diverged: restarted, 0 V")
+            return self._safe_stop(measurement.t, reference, "estimate diverged: restarted, 0 V")
         self._f_int = measurement.force
         # position terms use the measured delta (unbiased under model mismatch); the observer
         # supplies delta' and gamma
@@ -176,6 +178,8 @@ class Controller:
                 b=self.impedance.b,
                 u_max=self._input_caps(x[0]),
             )
+        if not _finite(out.u1, out.u2):
+            return self._safe_stop(measurement.t, reference, "law output not finite: 0 V")
         self._apply(out.u1, out.u2, x, f_ve_hat, reference)
         return self.command, self._report(measurement.t, z, x[0], f_ve_hat, out, reference, fault)
 
@@ -245,6 +249,15 @@ class Controller:
 
     def _dob_estimate(self) -> float:
         return self.dob.estimate if self.params.dob_enabled else 0.0
+
+    def _safe_stop(
+        self, t: float, reference: Reference, why: str
+    ) -> tuple[tuple[float, float], ControllerState]:
+        """0 V and restart the estimates (the next valid measurement starts them afresh)."""
+        self.observer.z = None
+        self.dob.reset()
+        self.command, self._u = (0.0, 0.0), (0.0, 0.0)
+        return self._coast(None, t, reference, why)
 
     def _coast(
         self, h: float | None, t: float, reference: Reference, why: str

@@ -28,6 +28,8 @@ from deva_ros.physics.films import FilmModel
 from deva_ros.physics.sensors import Sensors
 from deva_ros.physics.supply import HVSupply, Verdict
 
+FORCE_LIMIT = 1e4  # N: an input force beyond this (far beyond any load of a DE film) is refused
+
 
 @dataclass(frozen=True)
 class Measurement:
@@ -114,8 +116,9 @@ class Plant:
         also acts on the output but is not measured (an unmodelled force, for DOB studies).
         """
         for name, value in (("external_force", external_force), ("disturbance", disturbance)):
-            if value is not None and not math.isfinite(value):
-                raise ConfigError(f"{name}: must be finite, got {value!r}")
+            if value is not None and not abs(value) <= FORCE_LIMIT:
+                raise ConfigError(f"{name}: must be finite and within +-{FORCE_LIMIT:g} N, "
+                                  f"got {value!r}")  # fmt: skip
         if external_force is not None:
             self.f_input = external_force
             self._f_int = self.environment.force(self.delta, self.velocity, external_force)[0]
