@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 from baseline_lsoda import run_lsoda_loop
-from common import machine, table, write_section
+from common import best_of, machine, table, write_section
 
 from deva_ros.physics import jit
 from deva_ros.scenarios import load_scenario
@@ -28,10 +28,11 @@ def wall(fn) -> float:  # type: ignore[no-untyped-def]
     return time.perf_counter() - t0
 
 
-def fast(duration: float, rate: float = 1000.0) -> float:
-    """Wall time [s] of run_closed_loop(fig8) for ``duration`` s at ``rate`` Hz."""
+def fast(duration: float, rate: float = 1000.0, *, fused_loop: bool = True) -> float:
+    """Wall time [s] of run_closed_loop(fig8) (what ``sim --scenario fig8`` runs, with its
+    progress callback) for ``duration`` s at ``rate`` Hz; the best of two runs."""
     sc = load_scenario("fig8", {"duration": duration, "controller.control_rate_hz": rate})
-    return wall(lambda: run_closed_loop(sc))
+    return best_of(lambda: run_closed_loop(sc, lambda _: None, fused_loop=fused_loop), 2)
 
 
 def main() -> None:
@@ -39,15 +40,18 @@ def main() -> None:
     base_s = 10.0
     t_base = wall(lambda: run_lsoda_loop(load_scenario("fig8", {"duration": base_s})))
     t_60 = fast(60.0)
-    rt_base, rt_fast = base_s / t_base, 60.0 / t_60
+    t_class = fast(10.0, fused_loop=False)
+    rt_base, rt_fast, rt_class = base_s / t_base, 60.0 / t_60, 10.0 / t_class
     mode = "numba-compiled kernels" if jit.ENABLED else "pure-Python kernels (numba absent)"
     head = table(
         ["path", "simulated s", "wall s", "x real time", "periods/s", "ratio to baseline"],
         [
             ["baseline: LSODA restarted each period (ZOH)", base_s, t_base, rt_base,
              1000 * rt_base, 1.0],
-            [f"run_closed_loop, SDIRK3 5 kHz, {mode}", 60.0, t_60, rt_fast, 1000 * rt_fast,
-             rt_fast / rt_base],
+            [f"run_closed_loop class path (ClosedLoop, as the nodes), {mode}", 10.0, t_class,
+             rt_class, 1000 * rt_class, rt_class / rt_base],
+            [f"run_closed_loop (sim's path: fused loop), SDIRK3 5 kHz, {mode}", 60.0, t_60,
+             rt_fast, 1000 * rt_fast, rt_fast / rt_base],
         ],
     )  # fmt: skip
     rates = []
@@ -69,6 +73,9 @@ def main() -> None:
                          ("LSODA rtol 1e-11, atol 1e-14", lsoda_tight))],
     )  # fmt: skip
     body = f"""{machine()}; kernels: {mode}. Target: >= 100x real time and >= 5x the baseline.
+The fused loop (`deva_ros/control/loop.py`) runs the plant and controller kernels of the class
+path in one compiled loop (equal results, `test/test_fused_loop.py`); the class path is the
+per-period `ClosedLoop` (Plant, Controller objects, as the ROS nodes run them).
 
 {head}
 
@@ -76,8 +83,8 @@ Cost against the control rate (fig8, 5 s):
 
 {table(["control rate", "periods/s", "x real time", "us per period"], rates)}
 
-Cost against the run length (fig8, 1 kHz; per-period cost should be flat, growth shows the
-recorded Period objects and the garbage collector):
+Cost against the run length (fig8, 1 kHz, fused loop; the fixed part is the set-up, mostly
+the observer's gains: 8 Riccati solves):
 
 {table(["length", "x real time", "us per period"], lengths)}
 

@@ -12,6 +12,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from deva_ros.errors import ConfigError
 from deva_ros.params import (
     ControllerParams,
@@ -142,6 +145,30 @@ class Profile(Validated):
             first += self.sine_amplitude * w * math.cos(phase)
             second -= self.sine_amplitude * w * w * math.sin(phase)
         return value, first, second
+
+    def sample_array(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`sample` at every time of ``t`` [s], vectorised: shape (3, len(t)) for
+        (value, first, second derivative); the same arithmetic, term for term."""
+        t = np.asarray(t, dtype=float)
+        value, first, second = np.full(t.shape, self.offset), np.zeros(t.shape), np.zeros(t.shape)
+        previous = 0.0
+        for t_i, v_i in zip(self.step_times, self.step_values, strict=True):
+            on = t >= t_i  # step_times increase: the times sample() reaches step i
+            jump, previous = v_i - previous, v_i
+            x = (t - t_i) / self.ramp_time if self.ramp_time > 0.0 else np.ones(t.shape)
+            value[on & (x >= 1.0)] += jump
+            ramp = on & (x < 1.0)
+            x = x[ramp]
+            value[ramp] += jump * x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
+            first[ramp] += jump * 30.0 * x * x * (1.0 - x) ** 2 / self.ramp_time
+            second[ramp] += jump * 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / self.ramp_time**2
+        if self.sine_amplitude:
+            w = 2.0 * math.pi * self.sine_frequency_hz
+            phase = w * t + self.sine_phase
+            value += self.sine_amplitude * np.sin(phase)
+            first += self.sine_amplitude * w * np.cos(phase)
+            second -= self.sine_amplitude * w * w * np.sin(phase)
+        return np.stack([value, first, second])
 
 
 @dataclass(frozen=True)

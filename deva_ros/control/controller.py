@@ -13,12 +13,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from deva_ros.control import kernels
 from deva_ros.control.dob import DisturbanceObserver
 from deva_ros.control.impedance import ImpedanceLaw, LawOutput
 from deva_ros.control.observer import GAIN_INTERVALS, StateObserver
 from deva_ros.params import ControllerParams
 from deva_ros.physics.films import FilmModel
-from deva_ros.physics.plant import Measurement, PlantState
+from deva_ros.physics.plant import Measurement, PlantState, film_constants
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,7 @@ class Controller:
     def __init__(self, params: ControllerParams) -> None:
         self.params = params
         self.films = FilmModel(params.films)
+        self._film = film_constants(self.films)  # FILM of the kernels
         self.law = ImpedanceLaw(
             alpha=self.films.alpha,
             d=self.films.d,
@@ -104,6 +106,11 @@ class Controller:
         kept = (self.observer.z, self.command, self._u, self._f_int, self._t_last)
         self.__init__(params)  # type: ignore[misc]
         self.observer.z, self.command, self._u, self._f_int, self._t_last = kept
+
+    @property
+    def kernel_film(self) -> tuple[float, ...]:
+        """FILM of the kernels for the controller's film model."""
+        return self._film
 
     @property
     def applied_inputs(self) -> tuple[float, float]:
@@ -187,12 +194,7 @@ class Controller:
 
     def _input_caps(self, delta: float) -> tuple[float, float]:
         """Largest u_i [V^2]: v_max, and field_limit times the stretched film thickness."""
-        films, p = self.films, self.params
-        caps = (
-            min(p.v_max, p.field_limit * films.thickness(films.d + delta)),
-            min(p.v_max, p.field_limit * films.thickness(films.d - delta)),
-        )
-        return caps[0] ** 2, caps[1] ** 2
+        return kernels.input_caps(delta, self.params.v_max, self.params.field_limit, self._film)
 
     def _interval(self, t: float) -> float | None:
         """Time since the last measurement [s]; None (and the estimates restart) at the first
@@ -217,14 +219,11 @@ class Controller:
 
     def _known_force(self, z: list[float], f_ve_hat: float, reference: Reference) -> float:
         """F_known of the DOB (MODEL.md §6) for the inputs in self._u."""
-        if self.params.dob_variant == "paper_eq38":
-            e, e_dot = z[0] - reference.delta, z[1] - reference.velocity
-            imp = self.impedance
-            return (
-                self.params.mass * reference.acceleration - imp.b * e_dot - imp.S_d * e
-                + self._f_int
-            )  # fmt: skip
-        return self._f_int - f_ve_hat - self.films.f_em(z[0], *self._u)
+        ref = (reference.delta, reference.velocity, reference.acceleration)
+        return kernels.known_force(
+            self.params.dob_variant == "paper_eq38", z[0], z[1], f_ve_hat, self._f_int,
+            *self._u, ref, self.impedance.S_d, self.impedance.b, self.params.mass, self._film,
+        )  # fmt: skip
 
     def _end_dob_period(
         self, z: list[float], f_ve_hat: float, reference: Reference, h: float | None
@@ -241,7 +240,8 @@ class Controller:
         """Emit V = sqrt(u) and start the next period of the DOB."""
         v_max = self.params.v_max
         self.command = (min(math.sqrt(u1), v_max), min(math.sqrt(u2), v_max))  # u <= v_max^2
-        self._u = (self.command[0] ** 2, self.command[1] ** 2)
+        v1, v2 = self.command
+        self._u = (v1 * v1, v2 * v2)  # V * V, not V ** 2: pow() is not correctly rounded
         if self.params.dob_enabled:
             self.dob.start_period(
                 self.params.mass * z[1], self._known_force(z, f_ve_hat, reference)

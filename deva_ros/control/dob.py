@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 
+from deva_ros.control import kernels
+
 VARIANTS = ("momentum", "paper_eq38")
 
 
@@ -50,7 +52,6 @@ class DisturbanceObserver:
             p0, known0 = self._start
             h = self.period if h is None else h
             phi = self._phi if h == self.period else math.exp(-self._gain * h)
-            observed = (momentum - p0) / h - 0.5 * (known + known0)
-            self.estimate = phi * self.estimate + (1.0 - phi) * observed
+            self.estimate = kernels.dob_update(self.estimate, p0, known0, momentum, known, h, phi)
             self._start = None
         return self.estimate

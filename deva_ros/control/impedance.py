@@ -11,7 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-MODES = ("co_contraction", "stiffness", "paper_sigma")
+from deva_ros.control import kernels
+
+MODES = kernels.LAW_MODES
 
 
 @dataclass(frozen=True)
@@ -38,13 +40,12 @@ class ImpedanceLaw:
         self.alpha, self.d, self.mass = alpha, d, mass
         self.u_min, self.u_max, self.mode = u_min, u_max, mode
         self._k = 2.0 * alpha * d  # 2 alpha d
+        # LAW of deva_ros.control.kernels (the arithmetic of __call__)
+        self.constants = (alpha, d, mass, u_min, self._k, float(MODES.index(mode)))
 
     def split(self, f_em_star: float, delta: float, S_c: float) -> tuple[float, float]:
         """Inputs (u1, u2) [V^2] giving F_em* at delta with common mode alpha(u1+u2) = S_c."""
-        return (
-            (S_c * (self.d - delta) - f_em_star) / self._k,
-            (S_c * (self.d + delta) + f_em_star) / self._k,
-        )
+        return kernels.split(f_em_star, delta, S_c, self.constants)
 
     def __call__(
         self,
@@ -62,42 +63,8 @@ class ImpedanceLaw:
         """Inputs for the position delta, error e = delta - delta_d and e' [m, m/s], reference
         acceleration delta_d'' [m/s^2], F_ve_hat and F_dist_hat [N]; ``u_max`` [V^2] caps each
         input below the global limit (e.g. for the breakdown field)."""
-        f0 = -f_ve_hat - self.mass * accel_d + b * e_dot + f_dist_hat  # F_em* without S e
-        f_star = f0 + S_d * e
-        u1, u2 = self.split(f_star, delta, S_d)  # Eq 26-27 (corrected): S_c = S_d
-        sigma = max(self.u_min - u1, self.u_min - u2)  # Eq 31
-        S = S_d
-        feasible = abs(delta) < self.d
-        if self.mode == "co_contraction" and feasible and sigma > 0.0:
-            S_c = max(S_d, *self._common_mode_bounds(f_star, delta))
-            u1, u2 = self.split(f_star, delta, S_c)
-        elif self.mode == "stiffness" and feasible and sigma > 0.0:
-            S, feasible = self._raised_stiffness(f0, delta, e, S_d)
-            f_star = f0 + S * e
-            u1, u2 = self.split(f_star, delta, S)
-        elif self.mode == "paper_sigma" and sigma > 0.0:
-            u1, u2 = u1 + sigma, u2 + sigma  # Eq 32 as printed (positive feedback!)
         cap1, cap2 = (self.u_max, self.u_max) if u_max is None else u_max
-        if u1 > cap1 or u2 > cap2:
-            feasible = False
-        u1 = min(max(u1, self.u_min), cap1)
-        u2 = min(max(u2, self.u_min), cap2)
-        return LawOutput(u1, u2, f_star, S, self.alpha * (u1 + u2), sigma, not feasible)
-
-    def _common_mode_bounds(self, f_star: float, delta: float) -> tuple[float, float]:
-        """Smallest S_c with u1 >= u_min and with u2 >= u_min (for |delta| < d)."""
-        floor = self._k * self.u_min
-        return (floor + f_star) / (self.d - delta), (floor - f_star) / (self.d + delta)
-
-    def _raised_stiffness(
-        self, f0: float, delta: float, e: float, S_d: float
-    ) -> tuple[float, bool]:
-        """Smallest S >= S_d with both inputs >= u_min when S replaces S_d in the law.
-
-        u1 = [S (d - delta - e) - f0] / (2 alpha d),  u2 = [S (d + delta + e) + f0] / (2 alpha d).
-        """
-        floor = self._k * self.u_min
-        rows = ((self.d - delta - e, -f0), (self.d + delta + e, f0))  # u_i 2 alpha d = S c + o
-        S = max([S_d] + [(floor - offset) / slope for slope, offset in rows if slope > 0.0])
-        # an input whose coefficient is not positive cannot be raised by S
-        return S, all(slope > 0.0 or S * slope + offset >= floor for slope, offset in rows)
+        u1, u2, f_star, S, S_c, sigma, infeasible = kernels.law(
+            delta, e, e_dot, accel_d, f_ve_hat, f_dist_hat, S_d, b, cap1, cap2, self.constants
+        )
+        return LawOutput(u1, u2, f_star, S, S_c, sigma, infeasible != 0.0)

@@ -121,9 +121,14 @@ class StateObserver:
         self.z: list[float] | None = None  # None until the first measurement
         self._last_delta = 0.0
 
+    @property
+    def gains(self) -> tuple[tuple[float, ...], ...]:
+        """The gains L for measurement intervals of 1 .. GAIN_INTERVALS periods."""
+        return tuple(self._gains)
+
     def reset(self, delta: float) -> None:
         """Start at rest at delta with relaxed films (gamma_k = B_k Fin / v_k)."""
-        fin = self.films.f_in(delta)
+        fin = physics_kernels.f_in(delta, self._film)
         self.z = [delta, 0.0, *self.films.relaxed_gamma(fin), 0.0]
         self._last_delta = delta
 
@@ -134,7 +139,6 @@ class StateObserver:
             self.reset(delta_measured)
             return self.z  # type: ignore[return-value]
         z = self.z
-        innovation = delta_measured - z[0]
         if self.mode == "open_loop":
             fin0, fin1 = self.films.f_in(self._last_delta), self.films.f_in(delta_measured)
             hold = self._hold if h is None else self.films.gamma_hold_coefficients(h)
@@ -142,8 +146,7 @@ class StateObserver:
                 z[2 + i] = self._gamma_prior[i] * phi + b0 * fin0 + b1 * fin1
         gain = self.gain if h is None else self._gains[
             min(max(round(h / self.period), 1), GAIN_INTERVALS) - 1]  # fmt: skip
-        for i, k in enumerate(gain):
-            z[i] += k * innovation
+        self.z = z = list(kernels.correct(tuple(z), delta_measured, gain))
         self._last_delta = delta_measured
         return z
 
@@ -156,7 +159,7 @@ class StateObserver:
         """F_ve_hat = C gamma_hat + D Fin(delta) [N] (Eq 15) at position delta [m]."""
         z = self.z
         assert z is not None
-        return self.films.f_ve(z[2], z[3], physics_kernels.f_in(delta, self._film))
+        return kernels.f_ve_hat(z[2], z[3], delta, self._film)
 
     def predict(self, u1: float, u2: float, f_int: float, h: float | None = None) -> None:
         """Advance the estimate by h [s] (default: one period) with inputs u [V^2] and F_int

@@ -206,6 +206,20 @@ class Plant:
 
     # --- integrator ------------------------------------------------------------------------
 
+    @property
+    def kernel_film(self) -> tuple[float, ...]:
+        """FILM of the kernels (deva_ros.physics.kernels) for the plant's films."""
+        return self._film
+
+    @property
+    def kernel_supply(self) -> tuple[float, ...]:
+        """SUP of the kernels (both supplies share their parameters)."""
+        return self._sup
+
+    def kernel_environment(self) -> tuple[float, ...]:
+        """ENV of the kernels for the current environment."""
+        return self._env_constants()
+
     def _env_constants(self) -> tuple[float, ...]:
         """ENV of the kernels for the current environment (which a node may replace)."""
         if self._env is None or self._env[0] is not self.environment:

@@ -7,8 +7,10 @@ while the plant integrates to t_{k+1} in fixed sub-steps.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 import scipy.linalg
@@ -20,8 +22,9 @@ from deva_ros.contract import (
     controller_state_values,
     plant_state_values,
 )
+from deva_ros.control import loop as fused
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
-from deva_ros.physics.plant import Measurement, Plant, PlantState
+from deva_ros.physics.plant import FORCE_LIMIT, Measurement, Plant, PlantState
 from deva_ros.scenarios import ClosedLoopScenario
 
 
@@ -85,8 +88,16 @@ class ClosedLoopResult:
     """A finished run: the periods and their values as named columns (one row per period)."""
 
     scenario: ClosedLoopScenario
-    periods: list[Period]
+    periods: Sequence[Period]  # a list, or PeriodRows (built on access) from the fused path
     columns: dict[str, NDArray[np.float64]]
+
+
+COLUMN_NAMES = (
+    "t", "delta_measured", "force_measured", "delta_d", "delta_d_dot", "delta_d_ddot",
+    "S_d_command", "b_command", "V1_command", "V2_command", "disturbance", "F_dist",
+    *(f"controller_{name}" for name in CONTROLLER_STATE_NAMES),
+    *(f"plant_{name}" for name in PLANT_STATE_NAMES),
+)  # fmt: skip
 
 
 def columns_of(periods: list[Period]) -> dict[str, NDArray[np.float64]]:
@@ -101,20 +112,100 @@ def columns_of(periods: list[Period]) -> dict[str, NDArray[np.float64]]:
             *plant_state_values(p.plant),
         ]  # fmt: skip
         rows.append(row)
-    names = [
-        "t", "delta_measured", "force_measured", "delta_d", "delta_d_dot", "delta_d_ddot",
-        "S_d_command", "b_command", "V1_command", "V2_command", "disturbance", "F_dist",
-        *(f"controller_{name}" for name in CONTROLLER_STATE_NAMES),
-        *(f"plant_{name}" for name in PLANT_STATE_NAMES),
-    ]  # fmt: skip
-    table = np.array(rows, dtype=float).reshape(len(rows), len(names))
-    return {name: table[:, i] for i, name in enumerate(names)}
+    table = np.array(rows, dtype=float).reshape(len(rows), len(COLUMN_NAMES))
+    return {name: table[:, i] for i, name in enumerate(COLUMN_NAMES)}
 
 
-def run_closed_loop(
+class PeriodRows(Sequence[Period]):
+    """The periods of a fused run, rebuilt as :class:`Period` objects from its table."""
+
+    def __init__(self, table: NDArray[np.float64]) -> None:
+        self.table = table  # rows of fused.run_periods
+
+    def __len__(self) -> int:
+        return len(self.table)
+
+    @overload
+    def __getitem__(self, k: int) -> Period: ...
+    @overload
+    def __getitem__(self, k: slice) -> list[Period]: ...
+    def __getitem__(self, k: int | slice) -> Period | list[Period]:
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        r = self.table[k].tolist()
+        t = r[0]
+        controller = ControllerState(t, *r[12:24], r[24] != 0.0, r[25], r[26], "")
+        plant = PlantState(
+            t=t, delta=r[27], velocity=r[28], gamma=(r[29], r[30]), voltage=(r[34], r[35]),
+            command=(r[40], r[41]), f_int=r[33], f_ve=r[31], f_em=r[32], field=(r[36], r[37]),
+            watchdog=(r[42] != 0.0, r[43] != 0.0), faults=(),
+        )  # fmt: skip
+        return Period(
+            Measurement(t, r[1], r[2]), Reference(r[3], r[4], r[5]), Impedance(r[6], r[7]),
+            (r[8], r[9]), controller, plant, r[39], r[10], r[11],
+        )  # fmt: skip
+
+
+def fused_inputs(scenario: ClosedLoopScenario, steps: int) -> NDArray[np.float64] | None:
+    """Rows (delta_d, delta_d', delta_d'', S_d, b, external force, disturbance) at every
+    t_k = k T, or None when a row needs the class path (a value the controller or the plant
+    refuses, a reference beyond the travel limit)."""
+    sc, t = scenario, np.arange(steps) * scenario.controller.period
+    inputs = np.empty((steps, 7))
+    inputs[:, 0:3] = sc.delta_d.sample_array(t).T
+    for i, profile in enumerate((sc.S_d, sc.b, sc.external_force, sc.disturbance)):
+        inputs[:, 3 + i] = profile.sample_array(t)[0]
+    ok = (
+        np.isfinite(inputs).all()
+        and inputs[:, 3:5].min() >= 0.0
+        and np.abs(inputs[:, 5:7]).max() <= FORCE_LIMIT
+        and np.abs(inputs[:, 0]).max() <= sc.controller.travel_limit
+    )
+    return inputs if ok else None
+
+
+def fusable(scenario: ClosedLoopScenario) -> bool:
+    """Whether the fused loop covers the scenario's options (ideal sensors; observers
+    ``kalman`` and ``luenberger``)."""
+    s = scenario.plant.sensors
+    ideal = max(s.position_noise, s.force_noise, s.position_resolution, s.force_resolution)
+    return ideal == 0.0 and scenario.controller.observer in ("kalman", "luenberger")
+
+
+def run_fused(scenario: ClosedLoopScenario) -> ClosedLoopResult | None:
+    """The run by the fused kernel (``control.loop.run_periods``); None when it does not cover
+    the scenario or stopped at a period it does not handle (the class path must run)."""
+    loop = ClosedLoop(scenario)
+    inputs = fused_inputs(scenario, loop.steps) if fusable(scenario) else None
+    if inputs is None or loop.steps < 1:
+        return None
+    plant, ctrl, cp = loop.plant, loop.controller, scenario.controller
+    n_sub = max(1, math.ceil(loop.period * plant.params.physics_rate_hz - 1e-9))
+    plant_c = (plant.params.mass, loop.period / n_sub, plant.params.supply.v_max)
+    phi = math.exp(-cp.dob_gain * cp.period)  # DisturbanceObserver: exp(-L T)
+    ctrl_c = (cp.mass, cp.period, cp.v_max, cp.field_limit, float(cp.dob_enabled), cp.dob_gain,
+              phi, float(cp.dob_variant == "paper_eq38"))  # fmt: skip
+    x = (plant.delta, plant.velocity, plant.gamma[0], plant.gamma[1])
+    s1, s2 = (s.kernel_state() for s in plant.supplies)
+    out = np.zeros((loop.steps, fused.N_COLUMNS))
+    try:
+        done = fused.run_periods(
+            inputs, out, x, s1, s2, n_sub, plant_c, plant.kernel_film, plant.kernel_environment(),
+            plant.kernel_supply, ctrl_c, np.array(ctrl.observer.gains[0]), ctrl.kernel_film,
+            ctrl.law.constants,
+        )  # fmt: skip
+    except ArithmeticError:  # e.g. a division by zero the class path reports as a fault
+        return None
+    if done < loop.steps:
+        return None
+    columns = {name: out[:, i] for i, name in enumerate(COLUMN_NAMES)}
+    return ClosedLoopResult(scenario, PeriodRows(out), columns)
+
+
+def run_class_path(
     scenario: ClosedLoopScenario, progress: Callable[[float], None] | None = None
 ) -> ClosedLoopResult:
-    """Run the whole scenario; ``progress`` is called with the fraction done."""
+    """The run period by period through :class:`ClosedLoop` (the nodes' objects)."""
     loop = ClosedLoop(scenario)
     periods = []
     every = max(1, loop.steps // 200)
@@ -125,6 +216,24 @@ def run_closed_loop(
     if progress is not None:
         progress(1.0)
     return ClosedLoopResult(scenario, periods, columns_of(periods))
+
+
+def run_closed_loop(
+    scenario: ClosedLoopScenario,
+    progress: Callable[[float], None] | None = None,
+    *,
+    fused_loop: bool = True,
+) -> ClosedLoopResult:
+    """Run the whole scenario; ``progress`` is called with the fraction done.
+
+    The fused kernel runs it when it covers the scenario (same kernels, same order: equal
+    results); else, or with ``fused_loop=False``, the class path does."""
+    result = run_fused(scenario) if fused_loop else None
+    if result is None:
+        return run_class_path(scenario, progress)
+    if progress is not None:
+        progress(1.0)
+    return result
 
 
 def ideal_response(
