@@ -17,9 +17,9 @@ CONSOLE_SCRIPTS = [
     "reference = deva_ros.nodes.reference_node:main",
     "recorder = deva_ros.nodes.recorder_node:main",
     "bringup = deva_ros.cli.bringup:main",
-    "analyze = deva_ros.cli.pending:analyze",
-    "replay = deva_ros.cli.pending:replay",
-    "rerun = deva_ros.cli.pending:rerun",
+    "analyze = deva_ros.cli.analyze:main",
+    "replay = deva_ros.cli.replay:main",
+    "rerun = deva_ros.cli.rerun:main",
     "repair = deva_ros.cli.repair:main",
 ]
 

@@ -22,6 +22,8 @@ _STYLES = {  # the paper's Fig 5 legend: solid {0,0}, circles {V,0}, dotted {0,V
 
 
 def _style(curve: FPCurve) -> tuple[str, dict[str, object]]:
+    if np.isnan(curve.v1) or np.isnan(curve.v2):  # a bag without voltage commands
+        return f"{curve.amplitude * 1e3:.3g} mm (voltages not recorded)", _STYLES["off"]
     if curve.v1 == 0.0 and curve.v2 == 0.0:
         return "V1 = 0, V2 = 0", _STYLES["off"]
     if curve.v2 == 0.0:

@@ -12,8 +12,6 @@ from pathlib import Path
 
 import pytest
 
-from deva_ros.cli import pending
-
 REPO_ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = "deva_ros"
 
@@ -59,10 +57,6 @@ def _console_scripts() -> dict[str, str]:
 
 
 CONSOLE_SCRIPTS = _console_scripts()
-PENDING = sorted(
-    name for name, target in CONSOLE_SCRIPTS.items() if target.startswith("deva_ros.cli.pending:")
-)
-
 
 def test_package_xml() -> None:
     root = ET.parse(REPO_ROOT / "package.xml").getroot()
@@ -81,29 +75,9 @@ def test_console_scripts_list() -> None:
     assert CONSOLE_SCRIPTS["sim"] == "deva_ros.cli.sim:main"
     for node in ("plant", "controller", "reference", "recorder"):
         assert CONSOLE_SCRIPTS[node] == f"deva_ros.nodes.{node}_node:main"
-    for tool in ("bringup", "repair", "replay", "rerun"):
+    for tool in ("bringup", "analyze", "repair", "replay", "rerun"):
         assert CONSOLE_SCRIPTS[tool] == f"deva_ros.cli.{tool}:main"
-    expected = ["analyze"]
-    assert sorted(expected) == PENDING
-    for name in PENDING:
-        assert CONSOLE_SCRIPTS[name] == f"deva_ros.cli.pending:{name}"
-
-
-@pytest.mark.parametrize("name", PENDING)
-def test_pending_executables(name: str, capsys: pytest.CaptureFixture[str]) -> None:
-    main = getattr(pending, name)
-
-    with pytest.raises(SystemExit) as exc:
-        main(["--help"])
-    assert exc.value.code == 0
-    out = capsys.readouterr().out
-    assert out.startswith(f"usage: {name}")
-
-    with pytest.raises(SystemExit) as exc:
-        main(["--ros-args", "-p", "x:=1"])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err
-    assert f"deva_ros {name}: not built yet (tracked in issue #" in err
+    assert len(CONSOLE_SCRIPTS) == 10, sorted(CONSOLE_SCRIPTS)
 
 
 def _source_files(root: Path) -> list[Path]:
@@ -192,7 +166,7 @@ def test_colcon_build(tmp_path: Path) -> None:
 
     # The installed copy of the code is the one imported, not the source tree.
     imported = subprocess.run(
-        [sys.executable, "-c", "import deva_ros.cli.pending as m; print(m.__file__)"],
+        [sys.executable, "-c", "import deva_ros.cli.repair as m; print(m.__file__)"],
         cwd=tmp_path,
         env=run_env,
         capture_output=True,

@@ -1,19 +1,72 @@
-"""Read contract bags (from ``sim``, ``bringup`` or the recorder) into aligned columns."""
+"""Read contract bags (from ``sim``, ``bringup`` or the recorder) into columns, fast.
+
+Opening is checked first, so a missing path, a bag a crash left without ``metadata.yaml`` or
+MCAP summary, and garbage give one clear :class:`BagError` each. Messages come from rosbags'
+``AnyReader``; their CDR bytes are decoded in blocks with numpy (the float64 fields sit at
+fixed byte offsets once a topic's layout is known, found by serialising a probe message), so a
+1-hour 1 kHz bag costs little more than iterating it. A message whose bytes do not match its
+topic's layout is deserialised one by one: the result is the same either way.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import gc
+import math
+import struct
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag1 import ReaderError as Rosbag1ReaderError
+from rosbags.rosbag2.errors import ReaderError as Rosbag2ReaderError
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_typestore
 
 from deva_ros import contract as c
 from deva_ros.errors import BagError
 
 Series = dict[str, NDArray[np.float64]]
+
+DIAGNOSTICS_TOPIC = "/diagnostics"
+DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+BLOCK = 32768  # messages per topic decoded at once
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)  # for bags without message definitions
+
+# What rosbags raises on a damaged file (beyond its own error classes).
+READ_ERRORS = (
+    AnyReaderError, Rosbag1ReaderError, Rosbag2ReaderError, SerdeError, OSError, ValueError,
+    AssertionError, struct.error, EOFError, LookupError, ArithmeticError, MemoryError,
+)  # fmt: skip
+
+
+class BagDamagedError(BagError):
+    """The bag is corrupt or truncated (``repair BAG`` may make it readable)."""
+
+
+class BagContentError(BagError):
+    """The bag reads, but lacks the topics (or the namespace) that were asked for."""
+
+
+NAMES = {
+    "joint_states": ("delta_measured",),
+    "load_cell": ("force_measured",),
+    "external_force": ("external_force",),
+    "voltage_command": ("V1_command", "V2_command"),
+    "impedance": ("S_d_command", "b_command"),
+    "reference": ("delta_d", "delta_d_dot", "delta_d_ddot"),
+    "controller_state": tuple(f"controller_{n}" for n in c.CONTROLLER_STATE_NAMES),
+    "plant_state": tuple(f"plant_{n}" for n in c.PLANT_STATE_NAMES),
+}
+
+
+# --- one message at a time (the reference decoding) ---------------------------------------
 
 
 def _time(msg: Any, log_ns: int) -> float:
@@ -23,6 +76,7 @@ def _time(msg: Any, log_ns: int) -> float:
 
 
 def _values(topic: str, msg: Any) -> Sequence[float]:
+    """The columns NAMES[topic] of one deserialised message."""
     if topic in ("joint_states",):
         return (c.joint_position(msg),)
     if topic in ("load_cell", "external_force"):
@@ -44,57 +98,552 @@ def _values(topic: str, msg: Any) -> Sequence[float]:
     raise KeyError(topic)
 
 
-NAMES = {
-    "joint_states": ("delta_measured",),
-    "load_cell": ("force_measured",),
-    "external_force": ("external_force",),
-    "voltage_command": ("V1_command", "V2_command"),
-    "impedance": ("S_d_command", "b_command"),
-    "reference": ("delta_d", "delta_d_dot", "delta_d_ddot"),
-    "controller_state": tuple(f"controller_{n}" for n in c.CONTROLLER_STATE_NAMES),
-    "plant_state": tuple(f"plant_{n}" for n in c.PLANT_STATE_NAMES),
-}
+# --- byte layouts: where the float64 columns sit in a topic's CDR messages -------------------
+
+_SENTINEL = 2.0**900  # probe values (1 + k/2^20) * 2^900: finite, never in real data
+
+
+def _sentinels(n: int, first: int) -> NDArray[np.float64]:
+    return (1.0 + np.arange(first, first + n) / 2.0**20) * _SENTINEL
+
+
+Slot = int | float  # the sentinel index of a column, or the constant it takes (NaN, 0.0)
+Probe = tuple[Any, list[Slot], list[int]]  # probe message, column slots, sentinels placed
+
+
+def _probe_vector(msg: Any, names: Sequence[str]) -> Probe:
+    """JointState as a named vector (the last entry of a name wins, as in vector_values)."""
+    n = len(msg.position)
+    where = {name: j for j, name in enumerate(msg.name) if j < n}
+    slots: list[Slot] = [where.get(name, math.nan) for name in names]
+    return replace(msg, position=_sentinels(n, 0)), slots, list(range(n))
+
+
+def _probe(topic: str, msg: Any) -> Probe:
+    """A copy of ``msg`` with sentinel floats, where each column of NAMES[topic] comes from,
+    and which sentinels were placed."""
+    if topic == "joint_states":
+        return _probe_vector(msg, (c.JOINT_NAME,))
+    if topic == "controller_state":
+        return _probe_vector(msg, c.CONTROLLER_STATE_NAMES)
+    if topic == "plant_state":
+        return _probe_vector(msg, c.PLANT_STATE_NAMES)
+    if topic in ("load_cell", "external_force"):  # force.z
+        force = replace(msg.wrench.force, z=float(_sentinels(1, 0)[0]))
+        return replace(msg, wrench=replace(msg.wrench, force=force)), [0], [0]
+    if topic in ("voltage_command", "impedance"):  # data[0], data[1]
+        n = len(msg.data)
+        slots: list[Slot] = [k if k < n else math.nan for k in (0, 1)]
+        return replace(msg, data=_sentinels(n, 0)), slots, list(range(n))
+    if topic == "reference":  # points[0]: positions[0], velocities[0], accelerations[0]
+        if not msg.points:
+            return msg, [math.nan] * 3, []
+        point, fields, slots, placed = msg.points[0], {}, [], []
+        for k, name in enumerate(("positions", "velocities", "accelerations")):
+            n = len(getattr(point, name))
+            fields[name] = _sentinels(n, 64 * k)
+            slots.append(64 * k if n else 0.0)
+            placed += range(64 * k, 64 * k + n)
+        points = [replace(point, **fields), *msg.points[1:]]
+        return replace(msg, points=points), slots, placed
+    raise KeyError(topic)
+
+
+def _stamp_probe(msg: Any) -> tuple[Any, bytes | None]:
+    """``msg`` with a sentinel header stamp, and that stamp's bytes (None: no header)."""
+    header = getattr(msg, "header", None)
+    if header is None:
+        return msg, None
+    sec, nanosec = 0x2BADF00D, 0x1EE7C0DE
+    stamp = replace(header.stamp, sec=sec, nanosec=nanosec)
+    return replace(msg, header=replace(header, stamp=stamp)), struct.pack("<iI", sec, nanosec)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where the columns and the stamp sit in a topic's messages of one length [bytes]."""
+
+    length: int
+    spans: tuple[tuple[int, int], ...]  # byte ranges that must equal the template's
+    template: bytes
+    offsets: tuple[int | float, ...]  # byte offset of each float64 column, or its constant
+    stamp: int | None  # offset of header.stamp (int32 sec, uint32 nanosec); None: log time
+
+
+def _spans(length: int, variable: Sequence[int]) -> tuple[tuple[int, int], ...]:
+    """The byte ranges of [0, length) outside the 8-byte fields that start at ``variable``."""
+    mask = np.ones(length + 2, dtype=np.int8)
+    mask[0] = mask[-1] = 0
+    for start in variable:
+        mask[start + 1 : start + 9] = 0
+    edges = np.flatnonzero(np.diff(mask))
+    return tuple((int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True))
+
+
+def _unique_offset(data: bytes, pattern: bytes) -> int | None:
+    return data.index(pattern) if data.count(pattern) == 1 else None
+
+
+def find_layout(
+    topic: str, raw: bytes, msg: Any, serialize: Callable[[Any, str], Any]
+) -> Layout | None:
+    """The layout of ``raw`` (``msg`` deserialised), or None when the probe cannot place it."""
+    probe, slots, placed = _probe(topic, msg)
+    probe, stamp_bytes = _stamp_probe(probe)
+    data = bytes(serialize(probe, c.TOPICS[topic].msgtype))
+    if len(data) != len(raw):
+        return None
+    at = {k: _unique_offset(data, struct.pack("<d", _sentinels(1, k)[0])) for k in placed}
+    stamp = None if stamp_bytes is None else _unique_offset(data, stamp_bytes)
+    if None in at.values() or (stamp_bytes is not None and stamp is None):
+        return None
+    variable = [*at.values(), *([] if stamp is None else [stamp])]
+    spans = _spans(len(raw), variable)  # type: ignore[arg-type]
+    if any(raw[a:b] != data[a:b] for a, b in spans):
+        return None  # the probe changed more than the floats: not understood
+    offsets = tuple(slot if isinstance(slot, float) else at[slot] for slot in slots)
+    return Layout(len(raw), spans, bytes(raw), offsets, stamp)  # type: ignore[arg-type]
+
+
+def decode_block(
+    layout: Layout, raws: Sequence[bytes]
+) -> tuple[NDArray[np.bool_], NDArray[np.float64] | None, NDArray[np.float64]]:
+    """Messages of ``layout.length`` bytes: which match the layout, their stamps [s] (None
+    without a header) and their columns, shape (n, columns)."""
+    n, length = len(raws), layout.length
+    buf = b"".join(raws)
+    rows = np.frombuffer(buf, dtype=np.uint8).reshape(n, length)
+    template = np.frombuffer(layout.template, dtype=np.uint8)
+    ok = np.ones(n, dtype=bool)
+    for a, b in layout.spans:
+        ok &= (rows[:, a:b] == template[a:b]).all(axis=1)
+    values = np.empty((n, len(layout.offsets)))
+    for j, offset in enumerate(layout.offsets):
+        if isinstance(offset, float):
+            values[:, j] = offset
+        else:
+            values[:, j] = np.ndarray((n,), "<f8", buf, offset, (length,))
+    if layout.stamp is None:
+        return ok, None, values
+    sec = np.ndarray((n,), "<i4", buf, layout.stamp, (length,))
+    nanosec = np.ndarray((n,), "<u4", buf, layout.stamp + 4, (length,))
+    return ok, sec + nanosec * 1e-9, values
+
+
+# --- per-topic accumulation ------------------------------------------------------------------
+
+MAX_LAYOUTS = 4  # layouts learnt per message length (beyond: one by one)
+
+
+class ColumnStore:
+    """A topic's decoded rows (t, log time, columns), appended block by block into arrays
+    sized for the count the bag announces (grown if more arrive): no second copy."""
+
+    def __init__(self, width: int, expected: int) -> None:
+        self.n = 0
+        self.t = np.empty(max(expected, 1))
+        self.logs = np.empty(len(self.t), dtype=np.int64)
+        self.columns = [np.empty(len(self.t)) for _ in range(width)]
+
+    def _grow(self, size: int) -> None:
+        def grown(a: NDArray[Any]) -> NDArray[Any]:
+            out = np.empty(size, dtype=a.dtype)
+            out[: self.n] = a[: self.n]
+            return out
+
+        self.t, self.logs = grown(self.t), grown(self.logs)
+        self.columns = [grown(column) for column in self.columns]
+
+    def append(self, t: NDArray[np.float64], values: NDArray[np.float64],
+               logs: NDArray[np.int64]) -> None:  # fmt: skip
+        """Rows t (n,), values (n, width), log times (n,)."""
+        end = self.n + len(t)
+        if end > len(self.t):
+            self._grow(max(end, 2 * len(self.t)))
+        self.t[self.n : end], self.logs[self.n : end] = t, logs
+        for j, column in enumerate(self.columns):
+            column[self.n : end] = values[:, j]
+        self.n = end
+
+    def arrays(self) -> tuple[NDArray[np.float64], NDArray[np.int64], list[NDArray[np.float64]]]:
+        """t, log times and columns of the rows stored (views)."""
+        n = self.n
+        return self.t[:n], self.logs[:n], [column[:n] for column in self.columns]
+
+
+class TopicDecoder:
+    """Collects one contract topic's raw messages and decodes them block by block."""
+
+    def __init__(self, topic: str, reader: AnyReader, expected: int = 0) -> None:
+        self.topic = topic
+        self.msgtype = c.TOPICS[topic].msgtype
+        self.reader = reader
+        self.raws: list[bytes] = []
+        self.logs: list[int] = []
+        self._layouts: dict[int, list[Layout]] = {}
+        self._failed: set[bytes] = set()
+        self._store = ColumnStore(len(NAMES[topic]), expected)
+
+    def _deserialize(self, raw: bytes) -> Any:
+        try:
+            return self.reader.deserialize(raw, self.msgtype)
+        except READ_ERRORS as err:
+            raise BagDamagedError(f"a {self.topic} message cannot be decoded ({err})") from err
+
+    def _learn(self, raw: bytes) -> Layout | None:
+        """A new layout from ``raw``, if one can be found (and room is left)."""
+        known = self._layouts.setdefault(len(raw), [])
+        if len(known) >= MAX_LAYOUTS or raw in self._failed:
+            return None
+        layout = find_layout(
+            self.topic, raw, self._deserialize(raw), self.reader.typestore.serialize_cdr
+        )
+        if layout is None:
+            self._failed.add(raw)
+            return None
+        known.append(layout)
+        return layout
+
+    def flush(self) -> None:
+        """Decode the collected messages into a block of columns."""
+        raws, n = self.raws, len(self.raws)
+        if not n:
+            return
+        logs = np.array(self.logs, dtype=np.int64)
+        t, values = logs * 1e-9, np.empty((n, len(NAMES[self.topic])))
+        todo = np.ones(n, dtype=bool)
+        lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
+        for length in np.unique(lengths):
+            self._decode_length(int(length), lengths, raws, todo, t, values)
+        for i in np.flatnonzero(todo):
+            msg = self._deserialize(raws[i])
+            t[i], values[i] = _time(msg, int(logs[i])), _values(self.topic, msg)
+        self._store.append(t, values, logs)
+        self.raws.clear()
+        self.logs.clear()
+
+    def _decode_length(
+        self, length: int, lengths: NDArray[np.int64], raws: list[bytes],
+        todo: NDArray[np.bool_], t: NDArray[np.float64], values: NDArray[np.float64],
+    ) -> None:  # fmt: skip
+        """Vectorised decoding of the messages of one length, layout after layout."""
+        layouts = iter(self._layouts.get(length, []))
+        while True:
+            idx = np.flatnonzero((lengths == length) & todo)
+            if not len(idx):
+                return
+            layout = next(layouts, None) or self._learn(raws[idx[0]])
+            if layout is None:
+                return
+            ok, stamps, vals = decode_block(layout, [raws[i] for i in idx])
+            good = idx[ok]
+            values[good] = vals[ok]
+            if stamps is not None:
+                t[good] = stamps[ok]
+            todo[good] = False
+
+    @property
+    def has_data(self) -> bool:
+        """Whether any message was collected."""
+        return bool(self.raws or self._store.n)
+
+    def result(self) -> tuple[Series, NDArray[np.int64]]:
+        """The topic's series ('t' [s] and its columns, sorted by t) and its log times [ns]."""
+        self.flush()
+        t, logs, columns = self._store.arrays()
+        if np.any(np.diff(t) < 0):
+            order = np.argsort(t, kind="stable")
+            t, columns = t[order], [column[order] for column in columns]
+        return {"t": t} | dict(zip(NAMES[self.topic], columns, strict=True)), logs
+
+
+@dataclass(frozen=True)
+class DiagnosticRow:
+    """One DiagnosticStatus of a /diagnostics message."""
+
+    t: float  # s, the array's stamp
+    level: int  # 0 OK, 1 WARN, 2 ERROR, 3 STALE
+    name: str
+    message: str
+    hardware_id: str
+
+
+class DiagnosticsDecoder:
+    """Collects /diagnostics messages (few: 1 Hz and on change) and deserialises them."""
+
+    def __init__(self, reader: AnyReader) -> None:
+        self.reader = reader
+        self.raws: list[bytes] = []
+        self.logs: list[int] = []
+        self.rows: list[DiagnosticRow] = []
+
+    def flush(self) -> None:
+        for raw, log_ns in zip(self.raws, self.logs, strict=True):
+            try:
+                msg = self.reader.deserialize(raw, DIAGNOSTICS_TYPE)
+            except READ_ERRORS as err:
+                raise BagDamagedError(f"a /diagnostics message cannot be decoded ({err})") from err
+            t = _time(msg, log_ns)
+            for s in msg.status:
+                level = s.level if isinstance(s.level, int) else ord(s.level)
+                self.rows.append(DiagnosticRow(t, level, s.name, s.message, s.hardware_id))
+        self.raws.clear()
+        self.logs.clear()
+
+
+# --- opening ---------------------------------------------------------------------------------
+
+STORAGE_SUFFIXES = (".mcap", ".db3")
+
+
+def _repair_hint(path: Path) -> str:
+    return f"run `repair {path}` to rebuild it"
+
+
+def _check_mcap(file: Path, bag: Path) -> None:
+    """An MCAP file starts and ends with the magic; a crash leaves no end (no summary)."""
+    size = file.stat().st_size
+    with file.open("rb") as stream:
+        head = stream.read(8)
+        stream.seek(max(0, size - 8))
+        tail = stream.read(8)
+    if head != MCAP_MAGIC:
+        raise BagDamagedError(f"{bag}: {file.name} is not an MCAP file (corrupt)")
+    if size < 16 or tail != MCAP_MAGIC:
+        raise BagDamagedError(
+            f"{bag}: {file.name} is truncated (no MCAP summary: the recorder was killed?); "
+            + _repair_hint(bag)
+        )
+
+
+def _listed_files(path: Path) -> list[Path] | None:
+    """The storage files metadata.yaml lists (None if it cannot say: AnyReader will)."""
+    try:
+        meta = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
+        names = meta["rosbag2_bagfile_information"]["relative_file_paths"]
+        return [path / str(name) for name in names]
+    except (OSError, UnicodeError, yaml.YAMLError, KeyError, TypeError):
+        return None
+
+
+def check_bag_path(path: Path) -> None:
+    """Refuse, with one clear line, what AnyReader would fail on obscurely."""
+    if not path.exists():
+        raise BagError(f"{path}: no such file or directory")
+    if path.is_file():
+        if path.suffix == ".mcap":
+            _check_mcap(path, path)
+        return
+    if not (path / "metadata.yaml").is_file():
+        if any(p.suffix in STORAGE_SUFFIXES for p in path.iterdir()):
+            raise BagDamagedError(
+                f"{path}: no metadata.yaml (the recording did not finish: killed?); "
+                + _repair_hint(path)
+            )
+        raise BagError(f"{path}: not a rosbag2 bag (no metadata.yaml, no .mcap or .db3 file)")
+    for file in _listed_files(path) or []:
+        if not file.is_file():
+            raise BagDamagedError(f"{path}: {file.name}, listed in metadata.yaml, is missing")
+        if file.suffix == ".mcap":
+            _check_mcap(file, path)
+
+
+def contract_namespaces(topics: Iterable[str]) -> list[str]:
+    """Namespaces under which the bag holds contract topics (``/deva`` for /deva/joint_states)."""
+    found = set()
+    for topic in topics:
+        namespace, _, name = topic.rpartition("/")
+        if name in c.TOPICS:
+            found.add(namespace or "/")
+    return sorted(found)
+
+
+def choose_namespace(found: Sequence[str], wanted: str | None, path: Path) -> str:
+    """``wanted`` if the bag has it; by default the only namespace, else /deva."""
+    listed = ", ".join(found)
+    if not found:
+        raise BagContentError(f"{path}: no deva_ros topics (none of {', '.join(c.TOPICS)})")
+    if wanted is not None:
+        namespace = "/" + wanted.strip("/") if wanted.strip("/") else "/"
+        if namespace not in found:
+            raise BagContentError(f"{path}: no topics under {namespace} (the bag has {listed})")
+        return namespace
+    if len(found) == 1:
+        return found[0]
+    if c.NAMESPACE in found:
+        return c.NAMESPACE
+    raise BagContentError(f"{path}: several namespaces ({listed}): choose one with --namespace")
+
+
+# --- reading ---------------------------------------------------------------------------------
+
+
+@dataclass
+class BagData:
+    """A bag's contract topics of one namespace, as columns."""
+
+    path: Path
+    namespace: str
+    namespaces: list[str]  # every namespace with contract topics
+    topics: dict[str, Series]  # contract topic -> 't' [s] (stamp, else log time) and NAMES
+    log_ns: dict[str, NDArray[np.int64]]  # contract topic -> log (record) times [ns]
+    diagnostics: list[DiagnosticRow] = field(default_factory=list)  # of this namespace
+    other_topics: dict[str, int] = field(default_factory=dict)  # topic -> message count
+    notes: list[str] = field(default_factory=list)  # what was skipped, and why
+
+
+def _mine(row: DiagnosticRow, namespace: str) -> bool:
+    """A status of this namespace's nodes (hardware_id is the node's namespace)."""
+    return row.hardware_id == namespace or row.name.startswith(namespace.rstrip("/") + "/")
+
+
+def _share_times(topics: dict[str, Series]) -> None:
+    """Let the newest topic use an equal earlier topic's 't' array (one copy in memory)."""
+    *earlier, newest = topics.values()
+    for other in earlier:
+        if len(other["t"]) == len(newest["t"]) and np.array_equal(other["t"], newest["t"]):
+            newest["t"] = other["t"]
+            return
+
+
+@contextmanager
+def _no_gc() -> Iterator[None]:
+    """The cyclic garbage collector paused: the loop allocates millions of short-lived tuples,
+    and collections triggered by them cost as much as the rest of the decoding."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def _collect(reader: AnyReader, namespace: str, data: BagData) -> None:
+    """Iterate the bag once, handing every message's bytes to its topic's decoder."""
+    wanted = {c.full_name(name, namespace): name for name in c.TOPICS}
+    decoders: dict[int, TopicDecoder | DiagnosticsDecoder] = {}
+    by_topic: dict[str, TopicDecoder] = {}
+    diagnostics = DiagnosticsDecoder(reader)
+    expected: dict[str, int] = {}  # messages per topic, as the bag's index announces
+    for conn in reader.connections:
+        expected[conn.topic] = expected.get(conn.topic, 0) + conn.msgcount
+    for conn in reader.connections:
+        name = wanted.get(conn.topic)
+        if name is not None and conn.msgtype == c.TOPICS[name].msgtype:
+            if name not in by_topic:
+                by_topic[name] = TopicDecoder(name, reader, expected[conn.topic])
+            decoders[conn.id] = by_topic[name]
+        elif conn.topic == DIAGNOSTICS_TOPIC and conn.msgtype == DIAGNOSTICS_TYPE:
+            decoders[conn.id] = diagnostics
+        else:
+            if name is not None:
+                data.notes.append(
+                    f"{conn.topic}: type {conn.msgtype} skipped (not the contract's)"
+                )
+            data.other_topics[conn.topic] = data.other_topics.get(conn.topic, 0) + conn.msgcount
+    chosen = [conn for conn in reader.connections if conn.id in decoders]
+    with _no_gc():
+        for conn, log_ns, raw in reader.messages(connections=chosen):
+            decoder = decoders[conn.id]
+            decoder.raws.append(raw)
+            decoder.logs.append(log_ns)
+            if len(decoder.raws) >= BLOCK:
+                decoder.flush()
+    for name, decoder in by_topic.items():
+        if decoder.has_data:
+            data.topics[name], data.log_ns[name] = decoder.result()
+            _share_times(data.topics)
+    diagnostics.flush()
+    single = len(data.namespaces) == 1
+    data.diagnostics = [r for r in diagnostics.rows if single or _mine(r, namespace)]
+
+
+def read_bag(path: Path, namespace: str | None = None) -> BagData:
+    """Read the contract topics of one namespace (see :func:`choose_namespace`) and the
+    /diagnostics of a bag (a rosbag2 folder, or an .mcap file)."""
+    check_bag_path(path)
+    try:
+        with AnyReader([path], default_typestore=TYPESTORE) as reader:
+            found = contract_namespaces(conn.topic for conn in reader.connections)
+            chosen = choose_namespace(found, namespace, path)
+            data = BagData(path, chosen, found, {}, {})
+            _collect(reader, chosen, data)
+    except BagError as err:
+        if str(err).startswith(str(path)):
+            raise
+        raise type(err)(f"{path}: {err}") from err
+    except READ_ERRORS as err:
+        raise BagDamagedError(f"{path}: cannot read the bag ({_first_line(err)})") from err
+    if not data.topics:
+        raise BagContentError(f"{path}: no messages on the {chosen} topics")
+    return data
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
 
 
 def read_topics(path: Path, namespace: str = c.NAMESPACE) -> dict[str, Series]:
     """Per contract topic found in the bag: 't' [s] and its values by column name."""
-    if not path.exists():
-        raise BagError(f"{path}: no such bag")
-    wanted = {c.full_name(name, namespace): name for name in NAMES}
-    rows: dict[str, list[tuple[float, ...]]] = {}
-    try:
-        with AnyReader([path]) as reader:
-            conns = [x for x in reader.connections if x.topic in wanted]
-            for conn, log_ns, raw in reader.messages(connections=conns):
-                topic = wanted[conn.topic]
-                msg = reader.deserialize(raw, conn.msgtype)
-                rows.setdefault(topic, []).append((_time(msg, log_ns), *_values(topic, msg)))
-    except (AnyReaderError, OSError, ValueError, AssertionError) as err:
-        raise BagError(f"{path}: cannot read the bag ({err})") from err
-    out: dict[str, Series] = {}
-    for topic, data in rows.items():
-        table = np.array(data, dtype=float)
-        series = {"t": table[:, 0]}
-        series |= {name: table[:, i + 1] for i, name in enumerate(NAMES[topic])}
-        out[topic] = series
-    return out
+    return read_bag(path, namespace).topics
+
+
+class Aligned(Mapping[str, NDArray[np.float64]]):
+    """Every column sampled at the times of one base topic: the latest value at or before
+    each base time (NaN before a topic's first message, and for topics the bag lacks).
+    Columns are gathered when asked for, so a long bag is not copied column by column."""
+
+    def __init__(self, topics: Mapping[str, Series], base: str = "plant_state") -> None:
+        if base not in topics:
+            raise BagContentError(f"the bag has no {base} topic")
+        self.topics, self.base = topics, base
+        self.t = topics[base]["t"]
+        self._owner = {name: topic for topic, names in NAMES.items() for name in names}
+        self._index: dict[str, NDArray[np.int64] | None] = {}
+        self._gathered: dict[str, NDArray[np.float64]] = {}  # read-only, reused
+
+    def index(self, topic: str) -> NDArray[np.int64] | None:
+        """Row of ``topic`` in effect at each base time (-1: none yet); None: same times."""
+        if topic not in self._index:
+            t = self.topics[topic]["t"]
+            same = t is self.t or (len(t) == len(self.t) and np.array_equal(t, self.t))
+            self._index[topic] = (
+                None if same else np.searchsorted(t, self.t + 1e-12, side="right") - 1
+            )
+        return self._index[topic]
+
+    def __getitem__(self, name: str) -> NDArray[np.float64]:
+        if name == "t":
+            return self.t
+        topic = self._owner[name]
+        if topic in self.topics and self.index(topic) is None:
+            return self.topics[topic][name]
+        if name not in self._gathered:
+            self._gathered[name] = self._gather(topic, name)
+            self._gathered[name].flags.writeable = False
+        return self._gathered[name]
+
+    def _gather(self, topic: str, name: str) -> NDArray[np.float64]:
+        if topic not in self.topics:
+            return np.full(len(self.t), np.nan)
+        idx = self.index(topic)
+        assert idx is not None
+        picked = self.topics[topic][name][np.clip(idx, 0, None)]
+        picked[idx < 0] = np.nan
+        return picked
+
+    def __iter__(self) -> Iterator[str]:
+        yield "t"
+        for names in NAMES.values():
+            yield from names
+
+    def __len__(self) -> int:
+        return 1 + len(self._owner)
 
 
 def aligned_columns(topics: dict[str, Series], base: str = "plant_state") -> Series:
     """One row per message of ``base``; every other topic contributes its latest value at or
-    before that time (NaN before its first message)."""
-    if base not in topics:
-        raise BagError(f"the bag has no {base} topic")
-    t = topics[base]["t"]
-    columns: Series = {"t": t}
-    for topic, names in NAMES.items():  # a topic the bag lacks gives NaN columns
-        if topic not in topics:
-            columns |= {name: np.full(len(t), np.nan) for name in names}
-    for series in topics.values():
-        idx = np.searchsorted(series["t"], t + 1e-12, side="right") - 1
-        for name, values in series.items():
-            if name == "t":
-                continue
-            picked = values[np.clip(idx, 0, None)]
-            columns[name] = np.where(idx >= 0, picked, np.nan)
-    return columns
+    before that time (NaN before its first message, or for a topic the bag lacks)."""
+    return {name: np.array(values) for name, values in Aligned(topics, base).items()}

@@ -1,0 +1,132 @@
+"""``analyze BAG``: metrics, aligned CSV and figures of a recorded or simulated run."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from deva_ros.errors import BagError, DevaError
+
+if TYPE_CHECKING:
+    from deva_ros.analysis.metrics import Model
+    from deva_ros.analysis.report import Analysis
+
+EXIT_DAMAGED = 1
+EXIT_USAGE = 2
+
+EPILOG = """\
+metrics: tracking error; steady-state error against F_int/S_d per segment of constant
+reference, impedance and force (after 10 time constants of Eq 28); stiffness raises and S_c;
+voltage range and time at u_min / V_max / 0 V; observer and DOB errors against the plant's
+ground truth (plant_state); FP hysteresis loop areas of periodic motion; faults and
+/diagnostics events; message rates and gaps per topic.
+
+files (with --out DIR, NAME = the bag's name): NAME.csv (the topics aligned to plant_state, or
+joint_states, with the latest value of every other topic; SI units), NAME.png (layout of the
+paper's Figs 6-10), NAME_fp.png (Fig 5 layout, periodic motion only), NAME_metrics.json.
+
+exit status: 0 done; 1 the bag is damaged (corrupt, or truncated by a crash: `repair BAG` may
+help); 2 usage error, no such path, not a bag, no such namespace, or no topic to analyse.
+"""
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="analyze",
+        description="Analyse a deva_ros bag (from the recorder, bringup or sim): print a "
+        "metrics table, optionally write the aligned series and figures.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("bag", type=Path, help="rosbag2 folder (MCAP or sqlite3) or .mcap file")
+    parser.add_argument(
+        "--namespace",
+        help="the actuator's namespace (default: the only one in the bag, else /deva)",
+    )
+    parser.add_argument(
+        "--scenario",
+        help="scenario name or YAML the run used: its controller model (m, alpha, u_min, "
+        "V_max) is what the metrics compare against (default: the package defaults)",
+    )
+    parser.add_argument("--out", type=Path, help="folder for the CSV, PNG and JSON (created)")
+    parser.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    parser.add_argument("--no-csv", action="store_true", help="with --out: skip the CSV")
+    parser.add_argument("--no-plots", action="store_true", help="with --out: skip the PNGs")
+    parser.add_argument(
+        "--csv-every", type=int, default=1, metavar="N", help="keep every N-th row in the CSV"
+    )
+    return parser
+
+
+def _model(scenario: str | None) -> Model:
+    from deva_ros.analysis.metrics import Model
+    from deva_ros.params import ControllerParams
+    from deva_ros.scenarios import ClosedLoopScenario, load_scenario
+
+    if scenario is None:
+        return Model.of(ControllerParams())
+    loaded = load_scenario(scenario)
+    if not isinstance(loaded, ClosedLoopScenario):
+        return Model.of(ControllerParams())
+    return Model.of(loaded.controller)
+
+
+def _write_files(analysis: Analysis, args: argparse.Namespace) -> list[Path]:
+    from deva_ros.analysis.output import metrics_json, write_csv, write_plots
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    name = args.bag.name.removesuffix(".mcap") or "bag"
+    written = []
+    if not args.no_csv:
+        write_csv(analysis, args.out / f"{name}.csv", args.csv_every)
+        written.append(args.out / f"{name}.csv")
+    if not args.no_plots:
+        written += write_plots(analysis, args.out, name)
+    metrics = args.out / f"{name}_metrics.json"
+    metrics.write_text(metrics_json(analysis) + "\n", encoding="utf-8")
+    return [*written, metrics]
+
+
+def run(args: argparse.Namespace) -> str:
+    """Analyse the bag; the text to print."""
+    from deva_ros.analysis.output import metrics_json
+    from deva_ros.analysis.report import analyse, format_table
+    from deva_ros.bag.reader import read_bag
+
+    model = _model(args.scenario)
+    analysis = analyse(read_bag(args.bag, args.namespace), model)
+    written = _write_files(analysis, args) if args.out is not None else []
+    if args.json:
+        return metrics_json(analysis)
+    text = format_table(analysis.metrics)
+    return text + ("\nwrote " + ", ".join(map(str, written)) if written else "")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``analyze``; a user mistake or bad bag is one line on stderr."""
+    from deva_ros.bag.reader import BagDamagedError
+
+    args = _parser().parse_args(argv)
+    if args.csv_every < 1:
+        _parser().error("--csv-every: must be >= 1")
+    try:
+        print(run(args))
+    except BagDamagedError as err:
+        return _fail(err, EXIT_DAMAGED)
+    except (BagError, DevaError, OSError) as err:
+        return _fail(err, EXIT_USAGE)
+    return 0
+
+
+def _fail(err: Exception, status: int) -> int:
+    """Print the error as one line on stderr; return the exit status."""
+    text = " ".join(str(err).split()) or type(err).__name__
+    print(f"analyze: error: {text}", file=sys.stderr)
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())
