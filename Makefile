@@ -3,6 +3,7 @@
 #   make run                        Fig 5 offline, then fig8 over ROS 2 in real time (out/)
 #   make figures                    re-simulate the paper scenarios, refresh doc/*.png
 #   make config                     regenerate config/plant.yaml from the parameter declarations
+#   make soak                       30 min at 1 kHz, figures into RELIABILITY.md
 #   make bench                      run bench/bench_*.py, refresh bench/RESULTS.md
 #   make lock                       regenerate constraints.txt from a fresh temporary venv
 
@@ -11,7 +12,7 @@ VENV := .venv
 STAMP := $(VENV)/.stamp
 PYTEST_ARGS ?=
 
-.PHONY: all venv run test lint config figures bench lock clean
+.PHONY: all venv run test lint config figures bench soak lock clean
 
 all: test
 
@@ -56,6 +57,11 @@ figures: $(STAMP)
 BENCH ?=
 bench: $(STAMP)
 	$(VENV)/bin/python bench/run.py $(BENCH)
+
+# the reliability soak: nodes + recorder at 1 kHz for SOAK_MINUTES, stops by itself
+SOAK_MINUTES ?= 30
+soak: $(STAMP)
+	$(VENV)/bin/python test/soak.py --minutes $(SOAK_MINUTES)
 
 # config/*.yaml that mirror the parameter declarations (a test keeps them in sync)
 config: $(STAMP)
