@@ -44,3 +44,5 @@
     lockstep_sync_setpoints: false  # lockstep: wait each period for the reference stamped with that period and one impedance message (set when a reference node plays a scenario)
     stale_timeout: 0.05  # measurements older than this: 0 V and a report [s]; > 0
     enabled: true  # start enabled (disabled commands 0 V)
+    executor: events  # rclpy executor: events (rclpy.experimental.EventsExecutor, about a third of the CPU per message) or single (SingleThreadedExecutor); one of events, single
+    realtime_priority: 10  # realtime mode: SCHED_FIFO priority of the node's threads (1-99; needs CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal scheduling. Lockstep ignores it; >= 0, <= 99

@@ -4,6 +4,8 @@
 /**/reference:
   ros__parameters:
     scenario: fig8  # scenario name in config/scenarios or path to a YAML
-    time_mode: realtime  # realtime: timer; lockstep: publish on every /clock tick; one of realtime, lockstep
-    rate_hz: 100.0  # publish rate in realtime mode [Hz]; >= 1, <= 20000
+    time_mode: realtime  # realtime: timer; lockstep: publish ahead of the /clock ticks; one of realtime, lockstep
+    rate_hz: 100.0  # publish rate in realtime mode; lockstep: the control rate (the /clock grid) [Hz]; >= 1, <= 20000
     play_external_force: true  # publish the scenario's external force
+    lockstep_lookahead: 50  # lockstep: publish the inputs of this many periods ahead of /clock (0: each period's on its tick; needs 1/rate_hz a whole number of ns); >= 0, <= 500
+    executor: events  # rclpy executor: events (rclpy.experimental.EventsExecutor, about a third of the CPU per message) or single (SingleThreadedExecutor); one of events, single

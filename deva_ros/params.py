@@ -442,6 +442,24 @@ class ControllerParams(Validated):
 
 
 TIME_MODES = ("realtime", "lockstep")
+EXECUTOR_KINDS = ("events", "single")
+
+
+def realtime_priority_param() -> Any:
+    """The ``realtime_priority`` parameter of the real-time nodes."""
+    return param(
+        10, "", "realtime mode: SCHED_FIFO priority of the node's threads (1-99; needs "
+        "CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal "
+        "scheduling. Lockstep ignores it", low=0, high=99,
+    )  # fmt: skip
+
+
+def executor_param() -> Any:
+    """The ``executor`` parameter of the nodes (see bench/RESULTS.md for the choice)."""
+    return param(
+        "events", "", "rclpy executor: events (rclpy.experimental.EventsExecutor, about a third "
+        "of the CPU per message) or single (SingleThreadedExecutor)", choices=EXECUTOR_KINDS,
+    )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -463,6 +481,12 @@ class PlantNodeParams(PlantParams):
         1, "", "lockstep: start the clock once joint_states has this many subscribers "
         "(bringup: 2, the controller and its recorder)", low=1,
     )  # fmt: skip
+    realtime_schedule: str = param(
+        "deadline", "", "realtime: deadline runs each period at absolute deadlines t0 + k T from "
+        "the spin loop; timer uses an rclpy timer", choices=("deadline", "timer"),
+    )  # fmt: skip
+    executor: str = executor_param()
+    realtime_priority: int = realtime_priority_param()
 
 
 @dataclass(frozen=True)
@@ -479,6 +503,8 @@ class ControllerNodeParams(ControllerParams):
     )  # fmt: skip
     stale_timeout: float = positive(0.05, "s", "measurements older than this: 0 V and a report")
     enabled: bool = param(True, "", "start enabled (disabled commands 0 V)")
+    executor: str = executor_param()
+    realtime_priority: int = realtime_priority_param()
 
 
 @dataclass(frozen=True)
@@ -487,11 +513,19 @@ class ReferenceNodeParams(Validated):
 
     scenario: str = param("fig8", "", "scenario name in config/scenarios or path to a YAML")
     time_mode: str = param(
-        "realtime", "", "realtime: timer; lockstep: publish on every /clock tick",
+        "realtime", "", "realtime: timer; lockstep: publish ahead of the /clock ticks",
         choices=TIME_MODES,
     )  # fmt: skip
-    rate_hz: float = param(100.0, "Hz", "publish rate in realtime mode", low=1.0, high=20000.0)
+    rate_hz: float = param(
+        100.0, "Hz", "publish rate in realtime mode; lockstep: the control rate (the /clock "
+        "grid)", low=1.0, high=20000.0,
+    )  # fmt: skip
     play_external_force: bool = param(True, "", "publish the scenario's external force")
+    lockstep_lookahead: int = param(
+        50, "", "lockstep: publish the inputs of this many periods ahead of /clock (0: each "
+        "period's on its tick; needs 1/rate_hz a whole number of ns)", low=0, high=500,
+    )  # fmt: skip
+    executor: str = executor_param()
 
 
 STORAGE_IDS = ("mcap", "sqlite3")

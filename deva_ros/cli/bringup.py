@@ -20,10 +20,12 @@ from pathlib import Path
 import rclpy
 import yaml
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 
 from deva_ros.contract import NAMESPACE
 from deva_ros.errors import BagError, DevaError
+from deva_ros.nodes.common import spin_once
 from deva_ros.nodes.recording import ContractRecorder
 from deva_ros.params import (
     ControllerNodeParams,
@@ -138,7 +140,7 @@ def run(args: argparse.Namespace) -> str:
     period = scenario.controller.period
     rclpy.init(args=["bringup", "--ros-args", "-p", f"use_sim_time:={str(lockstep).lower()}"])
     procs: dict[str, subprocess.Popen] = {}
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()  # ~1/3 of the CPU per message of SingleThreadedExecutor
     try:
         with ContractBagWriter(bag_path, namespace=args.ns) as bag:
             recorder = ContractRecorder(bag, namespace=args.ns, reliable=lockstep)
@@ -151,7 +153,7 @@ def run(args: argparse.Namespace) -> str:
             _stop(procs)
             end = time.monotonic() + 0.5
             while time.monotonic() < end:  # drain what is still in flight
-                executor.spin_once(timeout_sec=0.05)
+                spin_once(executor, 0.05)
             recorder.destroy_node()
     finally:
         _stop(procs)
@@ -161,7 +163,7 @@ def run(args: argparse.Namespace) -> str:
 
 
 def _wait(
-    executor: SingleThreadedExecutor,
+    executor: Executor,
     recorder: ContractRecorder,
     procs: dict[str, subprocess.Popen],
     duration: float,
@@ -171,7 +173,7 @@ def _wait(
     start = None
     checked = time.monotonic()
     while True:
-        executor.spin_once(timeout_sec=0.01)
+        spin_once(executor, 0.01)
         if time.monotonic() - checked < 0.05:
             continue
         checked = time.monotonic()

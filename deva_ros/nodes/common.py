@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
+import os
 import sys
+import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, TypeVar
 
 import rclpy
@@ -22,16 +25,42 @@ from rclpy.exceptions import (
     ParameterUninitializedException,
 )
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from deva_ros.contract import QosSpec
+from deva_ros.contract import QosSpec, RclpyKit
 from deva_ros.errors import ConfigError
 from deva_ros.params import Spec, iter_specs, with_overrides
 
 T = TypeVar("T")
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+# parameter ``executor``: events (rclpy.experimental.EventsExecutor, ~1/3 of the CPU per
+# message, see bench/RESULTS.md) or single (rclpy's SingleThreadedExecutor)
+EXECUTORS: dict[str, Callable[[], Executor]] = {
+    "events": EventsExecutor,
+    "single": SingleThreadedExecutor,
+}
+
+
+class CachedKit(RclpyKit):
+    """RclpyKit with the class lookups cached (it imports per call: ~15 us per message)."""
+
+    def __init__(self) -> None:
+        self._classes: dict[str, Any] = {}
+
+    def __call__(self, msgtype: str) -> Any:
+        cls = self._classes.get(msgtype)
+        if cls is None:
+            cls = self._classes[msgtype] = super().__call__(msgtype)
+        return cls
+
+
+def set_stamp(msg: Any, t: float) -> None:
+    """Stamp a reused message with t [s] as contract's builders do (rounded to the ns)."""
+    sec, nanosec = divmod(round(t * 1e9), 1_000_000_000)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
 
 
 def to_qos(spec: QosSpec, *, reliable: bool | None = None) -> QoSProfile:
@@ -138,6 +167,67 @@ def diagnostic_array(node: Node, statuses: Sequence[DiagnosticStatus]) -> Diagno
     return msg
 
 
+def spin(spinner: Executor, node: Node) -> None:
+    """Spin until shutdown. A node with ``paced = (period [s], callback)`` has ``callback`` run
+    at absolute deadlines t0 + k period (missed ones are skipped, never bunched), the executor
+    spun in between; not spin(): rclpy 7.1's EventsExecutor.spin() never runs timers."""
+    paced: tuple[float, Callable[[], None]] | None = getattr(node, "paced", None)
+    if paced is None:
+        while rclpy.ok():
+            spin_once(spinner, 0.1)
+        return
+    period, callback = paced
+    due = time.monotonic() + period
+    while rclpy.ok():
+        wait = due - time.monotonic()
+        if wait > 0.0:
+            spin_once(spinner, min(wait, 0.1))
+            continue
+        callback()
+        due += period
+        behind = time.monotonic() - due
+        if behind >= 0.0:  # late by a period or more: resume the grid at the next deadline
+            due += (math.floor(behind / period) + 1) * period
+
+
+def spin_once(spinner: Executor, timeout: float) -> None:
+    """``spinner.spin_once(timeout)``, quiet when a signal's shutdown cuts it short."""
+    try:
+        spinner.spin_once(timeout_sec=timeout)
+    except RuntimeError:  # EventsExecutor, cut short by a signal's shutdown
+        if rclpy.ok():
+            raise
+
+
+def set_realtime_priority(priority: int) -> str:
+    """Put every thread of this process (DDS's included) under SCHED_FIFO ``priority``;
+    0 leaves the scheduling alone. What was done, or why not (no privilege: a warning)."""
+    if priority <= 0:
+        return ""
+    try:
+        for task in Path("/proc/self/task").iterdir():
+            os.sched_setscheduler(int(task.name), os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as err:
+        return f"realtime_priority {priority}: not granted ({err}); normal scheduling"
+    return f"SCHED_FIFO priority {priority}"
+
+
+def _realtime(node: Node) -> bool:
+    """Whether the node runs against the wall clock and has a ``realtime_priority``."""
+    if not node.has_parameter("realtime_priority"):
+        return False
+    return not node.has_parameter("time_mode") or (
+        node.get_parameter("time_mode").value == "realtime"
+    )
+
+
+def _executor_of(node: Node, default: Callable[[], Executor]) -> Executor:
+    """The executor named by the node's ``executor`` parameter, else ``default()``."""
+    if node.has_parameter("executor"):
+        return EXECUTORS[node.get_parameter("executor").value]()
+    return default()
+
+
 def run_node(
     make_node: Callable[[], Node],
     prog: str,
@@ -147,19 +237,26 @@ def run_node(
     on_exit: Callable[[], None] | None = None,
 ) -> int:
     """Jazzy-style main: init, spin until Ctrl-C / SIGTERM, clean up (``on_exit`` first, with
-    the node still alive). A bad parameter is one clear line on stderr and exit status 2."""
+    the node still alive). A bad parameter is one clear line on stderr and exit status 2.
+    The executor is the node's ``executor`` parameter if it has one, else ``executor()``; a
+    real-time node with a ``realtime_priority`` gets SCHED_FIFO (see set_realtime_priority)."""
     argv = list(sys.argv if args is None else args)
     if "-h" in argv[1:] or "--help" in argv[1:]:
         print(f"usage: {prog} [--ros-args ...]\n\n{make_node.__doc__ or ''}".rstrip())
         return 0
     rclpy.init(args=argv)
     node = None
-    spinner = executor()
+    spinner = None
     try:
         node = make_node()
+        spinner = _executor_of(node, executor)
         spinner.add_node(node)
-        while rclpy.ok():  # not spin(): rclpy 7.1's EventsExecutor.spin() never runs timers
-            spinner.spin_once(timeout_sec=0.1)
+        if _realtime(node):
+            done = set_realtime_priority(node.get_parameter("realtime_priority").value)
+            if done:
+                log = node.get_logger()
+                (log.warning if "not granted" in done else log.info)(done)
+        spin(spinner, node)
     except ConfigError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
@@ -173,7 +270,8 @@ def run_node(
             if on_exit is not None:
                 on_exit()
         finally:
-            spinner.shutdown()
+            if spinner is not None:
+                spinner.shutdown()
             if node is not None:
                 node.destroy_node()
             rclpy.try_shutdown()

@@ -32,7 +32,6 @@ from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
 from deva_ros import contract as c
-from deva_ros.contract import RclpyKit
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
 from deva_ros.control.trajectory import Trajectory, TrajectoryPoint
 from deva_ros.errors import ConfigError
@@ -40,16 +39,18 @@ from deva_ros.nodes.common import (
     ERROR,
     OK,
     WARN,
+    CachedKit,
     Parameters,
     diagnostic,
     diagnostic_array,
     run_node,
+    set_stamp,
     to_qos,
 )
 from deva_ros.params import ControllerNodeParams
 from deva_ros.physics.plant import Measurement
 
-KIT = RclpyKit()
+KIT = CachedKit()
 RUNTIME = ("S_d", "b", "dob_gain", "admissibility", "u_min", "dob_enabled", "enabled")
 
 
@@ -78,6 +79,8 @@ class ControllerNode(Node):
         self._stale = False
         self.last_state: ControllerState | None = None
         self.steps = 0
+        self._cmd_msg = c.voltage_command(KIT, 0.0, 0.0)
+        self._state_msg: JointState | None = None  # built on the first period
         reliable = True if self.lockstep else None
         self.pub_cmd = self.create_publisher(
             Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS, reliable=reliable)
@@ -89,12 +92,9 @@ class ControllerNode(Node):
             sensor.depth = 1  # real time: act on the newest measurement, never on a backlog
         self.create_subscription(JointState, "joint_states", self._on_joint, sensor)
         self.create_subscription(WrenchStamped, "load_cell", self._on_load, sensor)
-        self.create_subscription(
-            JointTrajectory, "reference", self._on_reference, to_qos(c.SETPOINT_QOS)
-        )
-        self.create_subscription(
-            Float64MultiArray, "impedance", self._on_impedance, to_qos(c.SETPOINT_QOS)
-        )
+        setpoint = to_qos(c.SETPOINT_QOS, reliable=reliable)  # lockstep: inputs sent ahead
+        self.create_subscription(JointTrajectory, "reference", self._on_reference, setpoint)
+        self.create_subscription(Float64MultiArray, "impedance", self._on_impedance, setpoint)
         self.create_service(SetBool, "~/enable", self._on_enable)
         self.create_timer(1.0, self._publish_diagnostics)
         if not self.lockstep:
@@ -198,7 +198,12 @@ class ControllerNode(Node):
             measurement, reference, impedance, enabled=self.enabled
         )
         self._publish_command(v1, v2)
-        self.pub_state.publish(c.controller_state(KIT, state))
+        if self._state_msg is None:
+            self._state_msg = c.controller_state(KIT, state)
+        else:  # refilled: building one costs ~15 us
+            set_stamp(self._state_msg, state.t)
+            self._state_msg.position = c.controller_state_values(state)
+        self.pub_state.publish(self._state_msg)
         self.steps += 1
         previous, self.last_state = self.last_state, state
         if previous is None or (previous.fault, previous.infeasible) != (
@@ -208,7 +213,8 @@ class ControllerNode(Node):
             self._publish_diagnostics()
 
     def _publish_command(self, v1: float, v2: float) -> None:
-        self.pub_cmd.publish(c.voltage_command(KIT, v1, v2))
+        self._cmd_msg.data = (v1, v2)  # the message is refilled, not rebuilt
+        self.pub_cmd.publish(self._cmd_msg)
 
     def _check_stale(self) -> None:
         now = self.get_clock().now().nanoseconds

@@ -4,10 +4,11 @@ Publishes joint_states and load_cell (sensor rate, sensor-data QoS), plant_state
 truth) and /diagnostics; subscribes voltage_command and external_force; services ~/reset and
 ~/clear_fault (std_srvs/Trigger).
 
-Real-time mode: a wall-clock timer at the sensor rate integrates the plant up to the current
-time in fixed physics sub-steps (never by the callback's jitter) and then publishes.
-Lockstep mode: the plant is the clock. Per period it publishes /clock = t_k (optionally waits
-for external_force stamped t_k), publishes the measurements and waits for the next
+Real-time mode: each period (at absolute deadlines t0 + k T from the spin loop, or from an
+rclpy timer: parameter realtime_schedule) integrates the plant up to the current time in fixed
+physics sub-steps (never by the callback's jitter) and then publishes.
+Lockstep mode: the plant is the clock. Per period it (optionally waits for external_force
+stamped t_k,) publishes the measurements and /clock = t_k and waits for the next
 voltage_command before integrating to t_{k+1}.
 """
 
@@ -27,22 +28,23 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from deva_ros import contract as c
-from deva_ros.contract import RclpyKit
 from deva_ros.nodes.common import (
     ERROR,
     OK,
     WARN,
+    CachedKit,
     Parameters,
     diagnostic,
     diagnostic_array,
     run_node,
+    set_stamp,
     to_qos,
 )
 from deva_ros.params import PlantNodeParams
 from deva_ros.physics.environment import Environment
-from deva_ros.physics.plant import Plant
+from deva_ros.physics.plant import FORCE_LIMIT, Plant
 
-KIT = RclpyKit()
+KIT = CachedKit()
 MAX_CATCH_UP = 0.05  # s of physics one real-time tick may integrate; beyond it time is dropped
 
 
@@ -64,6 +66,11 @@ class PlantNode(Node):
         self.h = 1.0 / p.physics_rate_hz
         self.counts = {"commands": 0, "rejected": 0, "overruns": 0}
         self.last_reject = ""
+        self._msgs = (  # joint_states, load_cell, plant_state: refilled every period
+            c.joint_states(KIT, 0.0, 0.0),
+            c.load_cell(KIT, 0.0, 0.0),
+            c.plant_state(KIT, self.plant.state, 0.0),
+        )
         self._last_levels: tuple[int, ...] = ()
         reliable = True if self.lockstep else None  # lockstep: nothing may be lost
         self.pub_joint = self.create_publisher(
@@ -100,7 +107,10 @@ class PlantNode(Node):
             self.create_timer(0.01, self._lockstep_watch)
         else:
             self._restart_clock()
-            self.create_timer(self.period, self._tick)
+            if p.realtime_schedule == "deadline":  # run_node's spin calls it on time
+                self.paced = (self.period, self._tick)
+            else:
+                self.create_timer(self.period, self._tick)
         self.get_logger().info(
             f"plant up: {p.time_mode}, sensor {p.sensor_rate_hz:g} Hz, "
             f"physics {p.physics_rate_hz:g} Hz, m = {p.mass:g} kg"
@@ -130,8 +140,8 @@ class PlantNode(Node):
 
     def _on_force(self, msg: WrenchStamped) -> None:
         force = c.axial_force(msg)
-        if not math.isfinite(force):
-            self._reject(f"external_force {force!r}: not finite")
+        if not abs(force) <= FORCE_LIMIT:
+            self._reject(f"external_force {force!r}: not finite or beyond +-{FORCE_LIMIT:g} N")
             return
         if self.lockstep and self.cfg.current.lockstep_sync_inputs:
             self._forces[round(c.stamp_seconds(msg) * 1e9)] = force
@@ -172,9 +182,10 @@ class PlantNode(Node):
             self.counts["overruns"] += 1
             self._start += n * self.h - MAX_CATCH_UP
             n = round(MAX_CATCH_UP / self.h)
-        if n > 0:
-            self.plant.step(n * self.h)
-            self._substeps += n
+        if n <= 0:
+            return  # not one physics step since the last tick: nothing new to publish
+        self.plant.step(n * self.h)
+        self._substeps += n
         self._publish_measurement()
 
     # --- lockstep --------------------------------------------------------------------------
@@ -213,8 +224,9 @@ class PlantNode(Node):
         self.pub_clock.publish(Clock(clock=stamp))
 
     def _lockstep_period(self) -> None:
+        """Period k: the measurement as soon as its input is in (the reference sends inputs
+        ahead), then /clock = t_k (nothing waits on it to step: off the critical path)."""
         ns = self._k_ns
-        self._publish_clock()
         self._since = time.monotonic()
         if self.cfg.current.lockstep_sync_inputs:
             self._phase = "input"
@@ -222,6 +234,7 @@ class PlantNode(Node):
                 self._lockstep_measure()
         else:
             self._lockstep_measure()
+        self._publish_clock()
 
     def _lockstep_measure(self) -> None:
         ns = self._k_ns
@@ -241,11 +254,20 @@ class PlantNode(Node):
     # --- outputs ---------------------------------------------------------------------------
 
     def _publish_measurement(self) -> None:
+        """joint_states first (the controller steps on it), then load_cell and plant_state;
+        the messages are built once and refilled (building one costs ~10 us)."""
         m = self.plant.measure()
         t = self._epoch + m.t  # ROS time in real time; the model (= sim) time in lockstep
-        self.pub_joint.publish(c.joint_states(KIT, t, m.delta))
-        self.pub_load.publish(c.load_cell(KIT, t, m.force))
-        self.pub_state.publish(c.plant_state(KIT, self.plant.state, t))
+        joint, load, state = self._msgs
+        set_stamp(joint, t)
+        joint.position[0] = m.delta
+        self.pub_joint.publish(joint)
+        set_stamp(load, t)
+        load.wrench.force.z = m.force
+        self.pub_load.publish(load)
+        set_stamp(state, t)
+        state.position = c.plant_state_values(self.plant.state)
+        self.pub_state.publish(state)
         self._publish_diagnostics_on_change()
 
     def _statuses(self) -> list[DiagnosticStatus]:

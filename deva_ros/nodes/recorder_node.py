@@ -206,10 +206,14 @@ class RecorderNode(Node):
         clock = self.get_clock()
         put = self.queue.put_nowait
 
+        wall_ns = time.time_ns
+
         def on_message(data: bytes) -> None:
             counts.received += 1
+            # ROS time is the system time unless sim time is active (time_ns: ~10x cheaper)
+            now = clock.now().nanoseconds if clock.ros_time_is_active else wall_ns()
             try:
-                put((topic, clock.now().nanoseconds, data))
+                put((topic, now, data))
             except queue.Full:
                 counts.dropped += 1
 

@@ -1,9 +1,11 @@
 """``reference``: plays a scenario's reference, impedance and external-force profiles.
 
 The same ``config/scenarios/*.yaml`` files that ``sim`` runs. Real time: a timer at rate_hz
-publishes the samples of the scenario time (since start). Lockstep: on every /clock tick t_k
-it publishes the impedance, the reference (stamped t_k) and the external force (stamped t_k)
-of that period, which a lockstep controller and plant wait for.
+publishes the samples of the scenario time (since start). Lockstep: the impedance, the
+reference (stamped t_k) and the external force (stamped t_k) of period k, which a lockstep
+controller and plant wait for, are published ahead: on the /clock tick t_k, those of every
+period up to k + lockstep_lookahead not sent yet (the period is rate_hz's), so they wait in
+the readers' queues (reliable, depth 1000) instead of costing a round trip per period.
 """
 
 from __future__ import annotations
@@ -19,14 +21,13 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from deva_ros import contract as c
-from deva_ros.contract import RclpyKit
 from deva_ros.errors import ConfigError
-from deva_ros.nodes.common import Parameters, run_node, to_qos
+from deva_ros.nodes.common import CachedKit, Parameters, run_node, to_qos
 from deva_ros.params import ReferenceNodeParams
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.closed_loop import scenario_inputs
 
-KIT = RclpyKit()
+KIT = CachedKit()
 
 
 class ReferenceNode(Node):
@@ -42,14 +43,16 @@ class ReferenceNode(Node):
         self.params = p
         self.lockstep = p.time_mode == "lockstep"
         self.published = 0
-        self.pub_ref = self.create_publisher(JointTrajectory, "reference", to_qos(c.SETPOINT_QOS))
-        self.pub_imp = self.create_publisher(
-            Float64MultiArray, "impedance", to_qos(c.SETPOINT_QOS)
-        )
+        setpoint = to_qos(c.SETPOINT_QOS, reliable=True if self.lockstep else None)
+        self.pub_ref = self.create_publisher(JointTrajectory, "reference", setpoint)
+        self.pub_imp = self.create_publisher(Float64MultiArray, "impedance", setpoint)
         self.pub_force = self.create_publisher(
             WrenchStamped, "external_force", to_qos(c.COMMAND_QOS, reliable=self.lockstep or None)
         )
         self._last_tick = -1
+        self._next_k = 0  # lockstep: the next period whose inputs are still to be sent
+        whole_ns = abs(1e9 / p.rate_hz - round(1e9 / p.rate_hz)) < 1e-6
+        self._lookahead = p.lockstep_lookahead if whole_ns else 0  # else stamps may not match
         if self.lockstep:
             self.create_subscription(
                 Clock, "/clock", self._on_clock, to_qos(c.COMMAND_QOS, reliable=True)
@@ -59,11 +62,22 @@ class ReferenceNode(Node):
             self.create_timer(1.0 / p.rate_hz, self._tick)
         self.get_logger().info(f"playing {p.scenario} ({scenario.duration:g} s, {p.time_mode})")
 
+    def _grid_ns(self, k: int) -> int:
+        """Stamp [ns] of period k (as the plant's: rounded to the ns)."""
+        return round(k / self.params.rate_hz * 1e9)
+
     def _on_clock(self, msg: Clock) -> None:
         ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-        if ns != self._last_tick:  # a resent tick is not published twice
-            self._last_tick = ns
+        if ns == self._last_tick:  # a resent tick is not published twice
+            return
+        self._last_tick = ns
+        k = round(ns * 1e-9 * self.params.rate_hz)
+        if not self._lookahead or self._grid_ns(k) != ns:  # off the grid: this tick only
             self._publish(ns * 1e-9)
+            return
+        for j in range(max(self._next_k, k), k + self._lookahead + 1):
+            self._publish(self._grid_ns(j) * 1e-9)
+        self._next_k = max(self._next_k, k + self._lookahead + 1)
 
     def _tick(self) -> None:
         self._publish(time.monotonic() - self._start)

@@ -1,0 +1,57 @@
+"""The nodes' hot-path helpers: refilled messages equal freshly built ones, the executor and
+priority choices (no DDS traffic, no timing)."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.serialization import serialize_message
+
+from deva_ros import contract as c
+from deva_ros.nodes.common import (
+    EXECUTORS,
+    CachedKit,
+    set_realtime_priority,
+    set_stamp,
+)
+from deva_ros.params import ControllerNodeParams, PlantNodeParams
+
+KIT = CachedKit()
+TIMES = [0.0, 1e-3, 0.123456789, 1.7e9 + 0.0004999, 12345.999999999]
+
+
+@pytest.mark.parametrize("t", TIMES)
+def test_refilled_messages_serialise_like_built_ones(t: float) -> None:
+    joint, load = c.joint_states(KIT, 0.0, 0.0), c.load_cell(KIT, 0.0, 0.0)
+    set_stamp(joint, t)
+    joint.position[0] = 0.25
+    set_stamp(load, t)
+    load.wrench.force.z = -3.5
+    assert serialize_message(joint) == serialize_message(c.joint_states(KIT, t, 0.25))
+    assert serialize_message(load) == serialize_message(c.load_cell(KIT, t, -3.5))
+    state = c.named_vector(KIT, 0.0, c.PLANT_STATE_NAMES, [0.0] * len(c.PLANT_STATE_NAMES))
+    values = [float(i) for i in range(len(c.PLANT_STATE_NAMES))]
+    set_stamp(state, t)
+    state.position = tuple(values)
+    built = c.named_vector(KIT, t, c.PLANT_STATE_NAMES, values)
+    assert serialize_message(state) == serialize_message(built)
+
+
+def test_cached_kit_gives_the_classes_of_the_plain_kit() -> None:
+    for msgtype in ("sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray"):
+        assert KIT(msgtype) is c.RclpyKit()(msgtype)
+        assert KIT(msgtype) is KIT(msgtype)
+
+
+def test_executor_and_priority_defaults() -> None:
+    assert EXECUTORS["events"] is EventsExecutor
+    assert EXECUTORS["single"] is SingleThreadedExecutor
+    for params in (PlantNodeParams(), ControllerNodeParams()):
+        assert params.executor == "events"
+        assert params.realtime_priority == 10
+    assert PlantNodeParams().realtime_schedule == "deadline"
+    assert set_realtime_priority(0) == ""
