@@ -2,7 +2,7 @@
 contract topics, test/ros_flood.py) written with zero loss, and received with zero loss.
 
 Each subject (the recorder writing an MCAP bag; a bare EventsExecutor process counting raw
-messages) runs alone against the flood (bench/flood.py), both one after the other at each rate
+messages) runs alone against the flood (test/ros_flood.py), both one after the other at each rate
 so that they see the same load; the rate steps up by RATE_STEP from START_RATE until a subject
 loses something twice in a row. One ROS domain (claimed) for all the runs.
 ``python bench/bench_recorder.py [--quick] [--seconds S]``.
@@ -24,7 +24,7 @@ from typing import Any
 from common import machine, table, write_section
 from ros_procs import BENCH_DIR, Procs, claimed_domain
 
-FLOOD = str(BENCH_DIR / "flood.py")  # test/ros_flood.py's messages, refilled: faster
+FLOOD = str(BENCH_DIR.parent / "test" / "ros_flood.py")
 PROBE = str(BENCH_DIR / "dds_probe.py")
 START_RATE = 1250.0  # per topic [Hz]: 10 000 msg/s
 RATE_STEP = 1.25

@@ -3,6 +3,8 @@ imported only by the tests that ask for these fixtures, so the pure tests need n
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -35,3 +37,15 @@ def ros(domain: int, tmp_path: Path) -> Iterable[Any]:
         yield harness
     finally:
         harness.close()
+
+
+@pytest.fixture(scope="session")
+def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The bag of a 3 s fig8 run of ``sim`` (every contract topic at 1 kHz), made once."""
+    out = tmp_path_factory.mktemp("sim_fig8") / "out"
+    subprocess.run(
+        [sys.executable, "-m", "deva_ros.cli.sim", "--scenario", "fig8", "--out", str(out),
+         "--set", "duration=3.0"],
+        cwd=Path(__file__).resolve().parent.parent, check=True, capture_output=True, timeout=120,
+    )  # fmt: skip
+    return out / "fig8_bag"

@@ -4,8 +4,9 @@ recorder and replay tests and the recorder benchmark.
 ``python test/ros_flood.py --rate 1000 --duration 10 [--namespace /deva] [--subscribers 1]``
 waits until every topic has ``--subscribers`` subscriptions, then publishes message k of every
 topic at t0 + k / rate (absolute deadlines), each carrying k (in its first value) so a reader
-can check completeness and order, and prints one JSON line: {"published": {topic: count}}
-(with ``--progress`` also {"k": k} every 0.1 s).
+can check completeness and order, and prints one JSON line: {"published": {topic: count},
+"seconds": s} (with ``--progress`` also {"k": k} every 0.1 s). The messages are built once
+and refilled, so one process offers well over 10 000 msg/s (bench/bench_recorder.py).
 """
 
 from __future__ import annotations
@@ -19,13 +20,13 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from deva_ros import contract as c
-from deva_ros.nodes.common import to_qos
+from deva_ros.nodes.common import set_stamp, to_qos
 from deva_ros.nodes.recorder_node import message_class
 
 KIT = c.RclpyKit()
@@ -56,6 +57,20 @@ def first_value(topic: str, msg: Any) -> float:
     return float(msg.data[0])
 
 
+def refill(topic: str, msg: Any, k: float, t: float) -> None:
+    """Put k (and the stamp t) into a message built by MAKERS, where MAKERS puts them."""
+    if hasattr(msg, "header"):
+        set_stamp(msg, t)
+    if topic in ("joint_states", "controller_state", "plant_state"):
+        msg.position = [k] * len(msg.position)
+    elif topic in ("load_cell", "external_force"):
+        msg.wrench.force.z = k
+    elif topic == "reference":
+        msg.points[0].positions[0] = k
+    else:
+        msg.data[0] = k
+
+
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--rate", type=float, default=1000.0)
@@ -66,7 +81,7 @@ def main() -> int:
     args = parser.parse_args()
     rclpy.init()
     node = Node("flood", namespace=args.namespace)
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()
     executor.add_node(node)
     pubs = {
         name: node.create_publisher(message_class(t.msgtype), name, to_qos(t.qos))
@@ -78,19 +93,25 @@ def main() -> int:
         if time.monotonic() > deadline:
             print(json.dumps({"error": "no subscribers"}), flush=True)
             return 1
+    time.sleep(0.5)  # the matches are seen here before the readers are quite ready
+    msgs = {name: MAKERS[name](0.0, 0.0) for name in pubs}
     counts = dict.fromkeys(pubs, 0)
     n = round(args.rate * args.duration)
     t0 = last_print = time.monotonic()
     for k in range(n):
-        time.sleep(max(0.0, t0 + k / args.rate - time.monotonic()))
+        wait = t0 + k / args.rate - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
         for name, pub in pubs.items():
-            pub.publish(MAKERS[name](k / args.rate, float(k)))
+            refill(name, msgs[name], float(k), k / args.rate)
+            pub.publish(msgs[name])
             counts[name] += 1
         if args.progress and time.monotonic() - last_print >= 0.1:
             print(json.dumps({"k": k}), flush=True)
             last_print = time.monotonic()
+    seconds = time.monotonic() - t0
     time.sleep(0.5)  # let reliable retransmissions finish before the publishers go
-    print(json.dumps({"published": counts, "seconds": time.monotonic() - t0}), flush=True)
+    print(json.dumps({"published": counts, "seconds": seconds}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

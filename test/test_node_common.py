@@ -3,13 +3,15 @@ priority choices (no DDS traffic, no timing)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 pytest.importorskip("rclpy")
 
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
 from deva_ros import contract as c
 from deva_ros.nodes.common import (
@@ -31,14 +33,20 @@ def test_refilled_messages_serialise_like_built_ones(t: float) -> None:
     joint.position[0] = 0.25
     set_stamp(load, t)
     load.wrench.force.z = -3.5
-    assert serialize_message(joint) == serialize_message(c.joint_states(KIT, t, 0.25))
-    assert serialize_message(load) == serialize_message(c.load_cell(KIT, t, -3.5))
+    assert _wire(joint) == _wire(c.joint_states(KIT, t, 0.25))
+    assert _wire(load) == _wire(c.load_cell(KIT, t, -3.5))
     state = c.named_vector(KIT, 0.0, c.PLANT_STATE_NAMES, [0.0] * len(c.PLANT_STATE_NAMES))
     values = [float(i) for i in range(len(c.PLANT_STATE_NAMES))]
     set_stamp(state, t)
     state.position = tuple(values)
     built = c.named_vector(KIT, t, c.PLANT_STATE_NAMES, values)
-    assert serialize_message(state) == serialize_message(built)
+    assert _wire(state) == _wire(built)
+
+
+def _wire(msg: Any) -> Any:
+    """The message as a subscriber gets it: serialised and read back (CDR padding bytes are
+    not initialised by the serialiser, so the raw bytes of equal messages may differ)."""
+    return deserialize_message(serialize_message(msg), type(msg))
 
 
 def test_cached_kit_gives_the_classes_of_the_plain_kit() -> None:

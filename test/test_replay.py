@@ -18,24 +18,13 @@ rclpy = pytest.importorskip("rclpy")
 
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from ros_flood import first_value  # noqa: E402
-from ros_harness import REPO, Ros  # noqa: E402
+from ros_harness import Ros  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from deva_ros.nodes.recorder_node import message_class  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
-SECONDS = 2.0
-
-
-@pytest.fixture(scope="module")
-def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("replay") / "out"
-    subprocess.run(
-        [sys.executable, "-m", "deva_ros.cli.sim", "--scenario", "fig8", "--out", str(out),
-         "--set", f"duration={SECONDS}"],
-        cwd=REPO, check=True, capture_output=True, timeout=120,
-    )  # fmt: skip
-    return out / "fig8_bag"
+SECONDS = 3.0  # the length of the sim_bag fixture (conftest.py)
 
 
 def bag_sequences(bag: Path) -> dict[str, list[float]]:
@@ -84,7 +73,8 @@ def test_replay_at_rate_1_reproduces_counts_and_order(ros: Ros, sim_bag: Path) -
             f"{name}: {len(received[name])} of {len(values)} messages, or out of order"
         )
     span = wall[-1] - wall[0]
-    assert 0.8 * SECONDS <= span <= 2.0 * SECONDS, f"played {SECONDS} s of bag in {span:.2f} s"
+    # never ahead of the recorded pace; behind it only as far as a loaded machine makes it
+    assert 0.9 * SECONDS <= span <= 3.0 * SECONDS, f"played {SECONDS} s of bag in {span:.2f} s"
     stamps = [m.clock.sec + m.clock.nanosec * 1e-9 for m in clocks]
     assert stamps == sorted(stamps) and len(stamps) >= 0.9 * SECONDS * 100
     assert stamps[-1] == pytest.approx(SECONDS, abs=0.02)

@@ -4,8 +4,6 @@ recorded commands; with a stiffer S_d the commanded stiffness follows the new va
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,19 +12,7 @@ import pytest
 from deva_ros.bag.reader import read_topics
 from deva_ros.cli.rerun import main
 
-REPO = Path(__file__).resolve().parent.parent
-SECONDS = 3.0
-
-
-@pytest.fixture(scope="module")
-def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("rerun") / "out"
-    subprocess.run(
-        [sys.executable, "-m", "deva_ros.cli.sim", "--scenario", "fig8", "--out", str(out),
-         "--set", f"duration={SECONDS}"],
-        cwd=REPO, check=True, capture_output=True, timeout=120,
-    )  # fmt: skip
-    return out / "fig8_bag"
+SECONDS = 3.0  # the length of the sim_bag fixture (conftest.py)
 
 
 def _report(capsys: pytest.CaptureFixture[str], *argv: str) -> dict:
