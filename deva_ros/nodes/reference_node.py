@@ -80,17 +80,20 @@ class ReferenceNode(Node):
         self._next_k = max(self._next_k, k + self._lookahead + 1)
 
     def _tick(self) -> None:
-        self._publish(time.monotonic() - self._start)
+        now = self.get_clock().now().nanoseconds * 1e-9  # stamps in ROS time, as the plant's
+        self._publish(time.monotonic() - self._start, now)
 
-    def _publish(self, t: float) -> None:
-        """The scenario's inputs of time t [s] (held at their last values after the end)."""
+    def _publish(self, t: float, stamp: float | None = None) -> None:
+        """The scenario's inputs of scenario time t [s] (held at their last values after the
+        end), stamped ``stamp`` (default t: in lockstep, sim time is scenario time)."""
+        stamp = t if stamp is None else stamp
         reference, impedance, force, _ = scenario_inputs(self.scenario, t)
         self.pub_imp.publish(c.impedance(KIT, impedance.S_d, impedance.b))
         self.pub_ref.publish(
-            c.reference(KIT, t, reference.delta, reference.velocity, reference.acceleration)
+            c.reference(KIT, stamp, reference.delta, reference.velocity, reference.acceleration)
         )
         if self.params.play_external_force:
-            self.pub_force.publish(c.load_cell(KIT, t, force))
+            self.pub_force.publish(c.load_cell(KIT, stamp, force))
         self.published += 1
 
 
