@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -29,6 +30,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from deva_ros.contract import QosSpec, RclpyKit
 from deva_ros.errors import ConfigError
@@ -167,18 +169,36 @@ def diagnostic_array(node: Node, statuses: Sequence[DiagnosticStatus]) -> Diagno
     return msg
 
 
+_stop = {"requested": False}
+
+
+def _request_stop(signum: int, frame: object) -> None:
+    """SIGINT / SIGTERM: stop spinning at the next wake-up (<= 0.1 s) instead of raising
+    inside whatever callback runs (a KeyboardInterrupt there kills EventsExecutor's spin and
+    skips the clean-up: a recorder would leave its bag without a summary). A second signal
+    raises KeyboardInterrupt."""
+    if _stop["requested"]:
+        raise KeyboardInterrupt
+    _stop["requested"] = True
+
+
+def running() -> bool:
+    """Neither a stop signal nor an rclpy shutdown yet."""
+    return rclpy.ok() and not _stop["requested"]
+
+
 def spin(spinner: Executor, node: Node) -> None:
     """Spin until shutdown. A node with ``paced = (period [s], callback)`` has ``callback`` run
     at absolute deadlines t0 + k period (missed ones are skipped, never bunched), the executor
     spun in between; not spin(): rclpy 7.1's EventsExecutor.spin() never runs timers."""
     paced: tuple[float, Callable[[], None]] | None = getattr(node, "paced", None)
     if paced is None:
-        while rclpy.ok():
+        while running():
             spin_once(spinner, 0.1)
         return
     period, callback = paced
     due = time.monotonic() + period
-    while rclpy.ok():
+    while running():
         wait = due - time.monotonic()
         if wait > 0.0:
             spin_once(spinner, min(wait, 0.1))
@@ -244,7 +264,9 @@ def run_node(
     if "-h" in argv[1:] or "--help" in argv[1:]:
         print(f"usage: {prog} [--ros-args ...]\n\n{make_node.__doc__ or ''}".rstrip())
         return 0
-    rclpy.init(args=argv)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _request_stop)
     node = None
     spinner = None
     try:
