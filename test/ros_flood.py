@@ -26,8 +26,7 @@ from rclpy.node import Node
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from deva_ros import contract as c
-from deva_ros.nodes.common import set_stamp, to_qos
-from deva_ros.nodes.recorder_node import message_class
+from deva_ros.nodes.common import message_class, set_stamp, to_qos
 
 KIT = c.RclpyKit()
 MAKERS: dict[str, Callable[[float, float], Any]] = {

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
 import signal
@@ -63,6 +64,12 @@ def set_stamp(msg: Any, t: float) -> None:
     """Stamp a reused message with t [s] as contract's builders do (rounded to the ns)."""
     sec, nanosec = divmod(round(t * 1e9), 1_000_000_000)
     msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+
+
+def message_class(msgtype: str) -> Any:
+    """The rclpy class of ``pkg/msg/Name``."""
+    package, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
 
 
 def to_qos(spec: QosSpec, *, reliable: bool | None = None) -> QoSProfile:

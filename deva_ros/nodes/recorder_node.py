@@ -18,7 +18,6 @@
 from __future__ import annotations
 
 import argparse
-import importlib
 import queue
 import sys
 import threading
@@ -60,6 +59,7 @@ from deva_ros.nodes.common import (
     Parameters,
     diagnostic,
     diagnostic_array,
+    message_class,
     run_node,
 )
 from deva_ros.params import RecorderNodeParams
@@ -91,12 +91,6 @@ def _split(text: str) -> list[str]:
 
 def default_bag_name() -> Path:
     return Path(time.strftime("deva_%Y%m%d-%H%M%S"))
-
-
-def message_class(msgtype: str) -> Any:
-    """The rclpy class of ``pkg/msg/Name``."""
-    package, _, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
 
 
 # --- QoS ---------------------------------------------------------------------------------------

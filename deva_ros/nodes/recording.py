@@ -6,20 +6,13 @@ trip), log times from the node's clock (sim time when ``use_sim_time`` is set).
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 from rclpy.node import Node
 
 from deva_ros import contract as c
 from deva_ros.bag.writer import ContractBagWriter
-from deva_ros.nodes.common import to_qos
-
-
-def message_class(msgtype: str) -> Any:
-    """The rclpy class of ``pkg/msg/Name``."""
-    package, _, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
+from deva_ros.nodes.common import message_class, to_qos
 
 
 class ContractRecorder(Node):
