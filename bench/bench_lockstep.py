@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 import rclpy
-import yaml
 from common import machine, table, write_section
 from dds_probe import cpu_seconds
 from rclpy.context import Context
@@ -31,7 +30,7 @@ from sensor_msgs.msg import JointState
 from deva_ros import contract as c
 from deva_ros.cli.bringup import node_params
 from deva_ros.nodes.common import to_qos
-from deva_ros.params import to_mapping
+from deva_ros.params import to_yaml
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.closed_loop import run_closed_loop
 
@@ -50,7 +49,7 @@ def over_ros(scenario: ClosedLoopScenario, logs: Path) -> dict[str, Any]:
     plant_state, and the plant's delta by stamp."""
     logs.mkdir(parents=True, exist_ok=True)
     scenario_file = logs / "scenario.yaml"
-    scenario_file.write_text(yaml.safe_dump(_plain(to_mapping(scenario)), sort_keys=False))
+    scenario_file.write_text(to_yaml(scenario))
     files = {}
     for name, text in node_params(scenario, "lockstep").items():
         files[name] = logs / f"{name}.yaml"
@@ -58,14 +57,6 @@ def over_ros(scenario: ClosedLoopScenario, logs: Path) -> dict[str, Any]:
     periods = round(scenario.duration / scenario.controller.period)
     with ros_run(logs) as procs:
         return _observe(procs, files, scenario_file, periods, scenario.duration)
-
-
-def _plain(value: object) -> object:
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, tuple | list):
-        return [_plain(v) for v in value]
-    return value
 
 
 PROFILE = os.environ.get("DEVA_BENCH_PROFILE")  # set: the nodes run under cProfile

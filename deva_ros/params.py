@@ -595,6 +595,20 @@ def _yaml_scalar(value: Any) -> str:
     return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
 
 
+def to_yaml(obj: Any) -> str:
+    """A parameter set (e.g. a scenario) as a plain YAML mapping that loads back to it."""
+    return yaml.safe_dump(_plain(to_mapping(obj)), sort_keys=False)
+
+
+def _plain(value: object) -> object:
+    """Tuples to lists, recursively (safe_dump writes no tuples)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
 def to_ros_yaml(obj: Any, node_name: str, header: str = "") -> str:
     """A ROS params file (``node: ros__parameters:``) of a parameter set, one commented line
     per parameter (description, unit, range), nested like the dataclasses."""

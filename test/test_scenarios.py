@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import itertools
 import sys
+from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import pytest
 from numpy.typing import NDArray
 
+from deva_ros.params import to_yaml
 from deva_ros.physics.films import FilmModel
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.closed_loop import ideal_response, run_closed_loop
@@ -350,3 +352,11 @@ def test_dob_off_reports_no_estimate(fig10_off: Run) -> None:
     """With the DOB off nothing is estimated, though the mismatch force is the same size."""
     assert not fig10_off.c["controller_F_dist_hat"].any()
     assert _rms(fig10_off.c["F_dist"]) > 5e-3
+
+
+def test_to_yaml_loads_back_to_the_same_scenario(tmp_path: Path) -> None:
+    """bringup hands the reference node the scenario it played as to_yaml's text."""
+    scenario = load_scenario("fig8", {"duration": 2.5, "b.offset": 12.0})
+    path = tmp_path / "played.yaml"
+    path.write_text(to_yaml(scenario), encoding="utf-8")
+    assert load_scenario(str(path)) == scenario

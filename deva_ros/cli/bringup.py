@@ -18,7 +18,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import rclpy
-import yaml
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.experimental import EventsExecutor
@@ -31,8 +30,8 @@ from deva_ros.params import (
     ControllerNodeParams,
     PlantNodeParams,
     parse_override,
-    to_mapping,
     to_ros_yaml,
+    to_yaml,
 )
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
 
@@ -85,15 +84,6 @@ def node_params(scenario: ClosedLoopScenario, mode: str) -> dict[str, str]:
     return texts
 
 
-def _plain(value: object) -> object:
-    """Tuples to lists, recursively, for YAML."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, tuple | list):
-        return [_plain(v) for v in value]
-    return value
-
-
 def _spawn(name: str, params: Path, ns: str, extra: Sequence[str], log: Path) -> subprocess.Popen:
     cmd = [sys.executable, "-m", f"deva_ros.nodes.{name}_node", "--ros-args",
            "--params-file", str(params), "-r", f"__ns:={ns}", *extra]  # fmt: skip
@@ -134,7 +124,7 @@ def run(args: argparse.Namespace) -> str:
         files[node] = out / "params" / f"{node}.yaml"
         files[node].write_text(text, encoding="utf-8")
     played = out / "params" / "scenario.yaml"  # the scenario with the --set overrides applied
-    played.write_text(yaml.safe_dump(_plain(to_mapping(scenario)), sort_keys=False), "utf-8")
+    played.write_text(to_yaml(scenario), "utf-8")
     extra = {"reference": ["-p", f"scenario:={played.resolve()}"]}
     lockstep = args.mode == "lockstep"
     period = scenario.controller.period
