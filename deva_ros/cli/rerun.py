@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros import contract as c
-from deva_ros.bag.reader import read_topics
+from deva_ros.bag.reader import Aligned, read_topics
 from deva_ros.bag.writer import KIT, ContractBagWriter
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
 from deva_ros.errors import DevaError
@@ -82,25 +82,19 @@ def base_params(scenario: str | None, params_file: Path | None) -> ControllerPar
     return ControllerParams()
 
 
-def _latest(series: Series, t: NDArray[np.float64], names: Sequence[str]) -> NDArray[Any]:
-    """Per time in t, the latest values of ``names`` at or before it (NaN before the first)."""
-    idx = np.searchsorted(series["t"], t + 1e-12, side="right") - 1
-    cols = [np.where(idx >= 0, series[n][np.clip(idx, 0, None)], np.nan) for n in names]
-    return np.column_stack(cols)
-
-
 def rerun(topics: dict[str, Series], params: ControllerParams, fixed: dict[str, float]) -> Rerun:
-    """Run the controller on the recorded inputs; ``fixed`` replaces impedance values."""
+    """Run the controller on the recorded inputs (each topic's latest value at every
+    measurement); ``fixed`` replaces the recorded impedance values."""
     for needed in ("joint_states", "load_cell"):
         if needed not in topics:
             raise DevaError(f"the bag has no {needed}: nothing to feed the controller")
-    t = topics["joint_states"]["t"]
-    delta = topics["joint_states"]["delta_measured"]
-    force = _latest(topics["load_cell"], t, ["force_measured"])[:, 0]
-    ref = _inputs(topics, "reference", t, ("delta_d", "delta_d_dot", "delta_d_ddot"), 0.0)
-    imp = _inputs(topics, "impedance", t, ("S_d_command", "b_command"), np.nan)
-    imp[:, 0] = np.where(np.isnan(imp[:, 0]), params.S_d, fixed.get("S_d", imp[:, 0]))
-    imp[:, 1] = np.where(np.isnan(imp[:, 1]), params.b, fixed.get("b", imp[:, 1]))
+    cols = Aligned(topics, base="joint_states")
+    t, delta, force = cols["t"], cols["delta_measured"], cols["force_measured"]
+    ref = np.column_stack(
+        [_filled(cols[name], 0.0) for name in ("delta_d", "delta_d_dot", "delta_d_ddot")]
+    )
+    S_d = _filled(cols["S_d_command"], params.S_d, fixed.get("S_d"))
+    b = _filled(cols["b_command"], params.b, fixed.get("b"))
     controller = Controller(params)
     out = np.empty((len(t), 2))
     states = []
@@ -108,18 +102,19 @@ def rerun(topics: dict[str, Series], params: ControllerParams, fixed: dict[str, 
         (v1, v2), state = controller.step(
             Measurement(float(t[k]), float(delta[k]), float(force[k])),
             Reference(*map(float, ref[k])),
-            Impedance(float(imp[k, 0]), float(imp[k, 1])),
+            Impedance(float(S_d[k]), float(b[k])),
         )
         out[k] = v1, v2
         states.append(state)
     return Rerun(t, _recorded_commands(topics, t), out, states)
 
 
-def _inputs(topics: dict[str, Series], topic: str, t: NDArray[np.float64],
-            names: Sequence[str], missing: float) -> NDArray[np.float64]:  # fmt: skip
-    if topic not in topics:
-        return np.full((len(t), len(names)), missing)
-    values = _latest(topics[topic], t, names)
+def _filled(
+    values: NDArray[np.float64], missing: float, fixed: float | None = None
+) -> NDArray[np.float64]:
+    """``values`` with NaN (no message yet) replaced by ``missing``; all ``fixed`` if set."""
+    if fixed is not None:
+        return np.full(len(values), fixed)
     return np.where(np.isnan(values), missing, values)
 
 
