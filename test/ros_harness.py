@@ -269,6 +269,10 @@ class Ros:
         self.node.create_subscription(msgtype, topic, received.append, qos)
         return received
 
+    def subscribers(self, topic: str) -> set[str]:
+        """Names of the nodes that subscribe ``topic`` (from the graph)."""
+        return {i.node_name for i in self.node.get_subscriptions_info_by_topic(topic)}
+
     def wait_matched(self, publisher: Any, what: str, timeout: float = 30.0) -> None:
         self.spin_until(lambda: publisher.get_subscription_count() > 0, timeout, what)
 

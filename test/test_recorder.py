@@ -7,6 +7,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -20,8 +21,15 @@ from deva_ros.bag.writer import TYPESTORE
 
 rclpy = pytest.importorskip("rclpy")
 
+from builtin_interfaces.msg import Time  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 from ros_flood import first_value  # noqa: E402
 from ros_harness import REPO, Ros  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from deva_ros.nodes.common import to_qos  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
 FLOOD = [sys.executable, str(REPO / "test" / "ros_flood.py")]
@@ -92,6 +100,60 @@ def test_all_topics_at_1khz_lose_nothing(ros: Ros, tmp_path: Path) -> None:
     assert qos["/deva/joint_states"]["reliability"] == "best_effort"
     assert qos["/deva/reference"]["durability"] == "transient_local"
     assert qos["/deva/plant_state"]["reliability"] == "reliable"  # (DDS does not tell depth)
+
+
+def test_reliable_contract_topics_are_subscribed_before_any_publisher(
+    ros: Ros, tmp_path: Path
+) -> None:
+    """The state, command and setpoint topics are subscribed at start-up with the contract QoS,
+    so the first messages of a publisher are not lost while the recorder discovers it."""
+    bag = tmp_path / "eager_bag"
+    start_recorder(ros, bag)
+    eager = {c.full_name(t.name) for t in c.TOPICS.values() if t.qos.reliable}
+    ros.spin_until(lambda: all("recorder" in ros.subscribers(t) for t in eager), 60,
+                   "the recorder's subscriptions", lambda: ros.log_tail("recorder"))  # fmt: skip
+    ros.spin_for(0.5)  # several discovery periods: the sensor topics have no publisher
+    sensor = [c.full_name(t) for t in ("joint_states", "load_cell")]
+    assert all("recorder" not in ros.subscribers(t) for t in sensor), "on discovery only"
+    pub = ros.node.create_publisher(JointState, "plant_state", to_qos(c.STATE_QOS))
+    ros.wait_matched(pub, "the recorder")
+    for k in range(200):  # at once, as a node starting up does
+        pub.publish(JointState(position=[float(k)]))
+    ros.spin_for(0.5)
+    code, err = stop(ros, signal.SIGINT)
+    assert code == 0, err
+    assert sequences(bag) == {"plant_state": [float(k) for k in range(200)]}
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    (topic,) = info["topics_with_message_count"]  # topics without a message are not in the bag
+    qos = topic["topic_metadata"]["offered_qos_profiles"][0]
+    assert (qos["reliability"], qos["durability"], qos["depth"]) == ("reliable", "volatile", 1000)
+
+
+def test_log_times_follow_the_sim_clock(ros: Ros, tmp_path: Path) -> None:
+    """With ``use_sim_time`` the bag's log times are /clock's, as set at start-up and after a
+    run-time switch back to the system clock."""
+    bag = tmp_path / "sim_time_bag"
+    start_recorder(ros, bag, "use_sim_time:=true")
+    clock = ros.node.create_publisher(Clock, "/clock", 10)
+    pub = ros.node.create_publisher(JointState, "plant_state", to_qos(c.STATE_QOS))
+    ros.wait_matched(pub, "the recorder")
+    ros.wait_matched(clock, "the recorder's clock")
+    clock.publish(Clock(clock=Time(sec=123, nanosec=456)))
+    ros.spin_for(0.5)
+    pub.publish(JointState(position=[0.0]))
+    ros.spin_for(0.3)
+    answer = ros.call(SetParameters, "/deva/recorder/set_parameters", SetParameters.Request(
+        parameters=[Parameter("use_sim_time", value=False).to_parameter_msg()]))  # fmt: skip
+    assert answer.results[0].successful
+    before = time.time_ns()
+    pub.publish(JointState(position=[1.0]))
+    ros.spin_for(0.3)
+    code, err = stop(ros, signal.SIGINT)
+    assert code == 0, err
+    with AnyReader([bag], default_typestore=TYPESTORE) as reader:
+        log_times = [t for _, t, _ in reader.messages()]
+    assert log_times[0] == 123 * 10**9 + 456
+    assert before <= log_times[1] <= time.time_ns()
 
 
 def test_kill_9_loses_at_most_one_second(ros: Ros, tmp_path: Path) -> None:

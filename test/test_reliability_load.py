@@ -1,7 +1,9 @@
 """Reliability under load (issue 7): the 1 kHz loop with the recorder on and a CPU hog on the
 second core. Missed periods are measured and reported; what must hold is that the bag loses
-nothing: every plant_state message a second reliable subscriber (this test) received is in the
-bag, and the recorder dropped none."""
+nothing: the recorder dropped none, and every plant_state message a second reliable subscriber
+(this test) received from the recorder's first on is in the bag. (Both subscribe before the
+plant starts; which of them DDS matches with the plant's publisher first is not ours to decide,
+so the few messages before the recorder's first are counted and reported, not asserted.)"""
 
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ from ros_harness import Ros, plant_state  # noqa: E402
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
 HOG = "import os; os.sched_setaffinity(0, {os.cpu_count() - 1})\nwhile True: pass"
 SECONDS = 10.0
+PLANT_STATE = c.full_name("plant_state")
 
 
 def bag_stamps(bag: Path, topic: str) -> list[int]:
@@ -38,6 +41,8 @@ def test_loop_with_recorder_and_cpu_hog_loses_nothing(ros: Ros, tmp_path: Path) 
     bag = tmp_path / "load_bag"
     ros.start("hog", [sys.executable, "-c", HOG])
     ros.start("recorder", [sys.executable, "-m", "deva_ros.nodes.recorder_node", "-o", str(bag)])
+    ros.spin_until(lambda: "recorder" in ros.subscribers(PLANT_STATE), 60,
+                   "the recorder's subscription", lambda: ros.log_tail("recorder"))  # fmt: skip
     ps = plant_state(ros)
     ros.start_node("plant", {"sensor_rate_hz": 1000.0})
     ros.start_node("controller", {"control_rate_hz": 1000.0})
@@ -51,13 +56,15 @@ def test_loop_with_recorder_and_cpu_hog_loses_nothing(ros: Ros, tmp_path: Path) 
     assert proc.wait(timeout=60) == 0, ros.log_tail("recorder")
     summary = (ros.logs / "recorder.err").read_text()
     assert " 0 dropped" in summary, summary
-    recorded = set(bag_stamps(bag, "/deva/plant_state"))
+    recorded = set(bag_stamps(bag, PLANT_STATE))
     seen = {round(t * 1e9) for t in ps.t}
-    missing = sorted(seen - recorded)
+    before = {s for s in seen if s < min(recorded)}
+    missing = sorted(seen - before - recorded)
     assert not missing, f"{len(missing)} of {len(seen)} plant_state messages not in the bag"
     t = np.array(sorted(recorded)) * 1e-9
     intervals = np.diff(t)
     missed = float(np.sum(np.maximum(np.round(intervals / 1e-3) - 1, 0)))
     print(f"load: {len(recorded)} plant_state in the bag over {t[-1] - t[0]:.1f} s, "
           f"{missed:.0f} periods missed ({100 * missed / (len(recorded) + missed):.1f} %), "
-          f"longest interval {1e3 * intervals.max():.1f} ms")  # fmt: skip
+          f"longest interval {1e3 * intervals.max():.1f} ms; {len(before)} received before "
+          "the recorder's first")  # fmt: skip

@@ -3,7 +3,10 @@
 ``ros2 run deva_ros recorder [-o BAG] [--overwrite] [--ros-args -p key:=value ...]``
 
 - Topics: every contract topic of each namespace (parameter ``namespaces``, default the node's
-  own, /deva) plus /diagnostics, or the list in ``topics``. A topic is subscribed as soon as a
+  own, /deva) plus /diagnostics, or the list in ``topics``. The reliable contract topics (state,
+  commands, setpoints) are subscribed at start-up with the contract's QoS, which is also
+  recorded as their offered QoS: nothing their publishers send is lost to discovery latency.
+  Every other topic (sensor data, /diagnostics, foreign topics) is subscribed as soon as a
   publisher of it is seen (the graph is searched every ``discovery_period``), with that
   publisher's reliability and durability, and recorded with the QoS profiles its publishers
   offer, as ``ros2 bag record`` does.
@@ -18,10 +21,10 @@
 from __future__ import annotations
 
 import argparse
-import queue
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,7 +53,7 @@ from rosbags.interfaces import (
 )
 
 from deva_ros import contract as c
-from deva_ros.bag.writer import TYPESTORE, BagWriter
+from deva_ros.bag.writer import TYPESTORE, BagWriter, rosbags_qos
 from deva_ros.errors import BagError, ConfigError
 from deva_ros.nodes.common import (
     ERROR,
@@ -68,20 +71,34 @@ DIAGNOSTICS_TOPIC = "/diagnostics"
 DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 _STOP = object()
 _ADD: Any = object()  # queue item (_ADD, topic, (msgtype, offered QoS)): a new connection
+IDLE_SLEEP = 0.002  # s: the writer's poll period when the queue is empty
 
 
-def wanted_topics(p: RecorderNodeParams, own_namespace: str) -> dict[str, str | None]:
-    """Full topic name -> message type (None: learn it from the graph)."""
+@dataclass(frozen=True)
+class Wanted:
+    """A topic to record: its type (None: learn it from the graph) and, for a reliable contract
+    topic, the contract QoS it is subscribed with at start-up (None: on discovery)."""
+
+    msgtype: str | None
+    eager: c.QosSpec | None = None
+
+
+def wanted_topics(p: RecorderNodeParams, own_namespace: str) -> dict[str, Wanted]:
+    """Full topic name -> what to record of it."""
     namespaces = _split(p.namespaces) or [own_namespace]
     names = _split(p.topics)
-    wanted: dict[str, str | None] = {}
+    wanted: dict[str, Wanted] = {}
     for ns in namespaces:
         for rel in names or list(c.TOPICS):
-            full = rel if rel.startswith("/") else c.full_name(rel, ns)
-            topic = c.TOPICS.get(rel)
-            wanted[full] = topic.msgtype if topic and not rel.startswith("/") else None
+            if rel.startswith("/"):
+                wanted[rel] = Wanted(None)
+            elif topic := c.TOPICS.get(rel):
+                eager = topic.qos if topic.qos.reliable else None
+                wanted[c.full_name(rel, ns)] = Wanted(topic.msgtype, eager)
+            else:
+                wanted[c.full_name(rel, ns)] = Wanted(None)
     if p.diagnostics:
-        wanted[DIAGNOSTICS_TOPIC] = DIAGNOSTICS_TYPE
+        wanted[DIAGNOSTICS_TOPIC] = Wanted(DIAGNOSTICS_TYPE)
     return wanted
 
 
@@ -124,10 +141,14 @@ def offered_qos(info: TopicEndpointInfo) -> Qos:
 
 
 def subscription_qos(publishers: Sequence[TopicEndpointInfo]) -> QoSProfile:
-    """Reliable / transient local only if every publisher offers it (else nothing matches);
-    a deep queue so that a burst is never lost in the middleware."""
+    """Reliable / transient local only if every publisher offers it (else nothing matches)."""
     reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
     latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
+    return _subscription_qos(reliable, latched)
+
+
+def _subscription_qos(reliable: bool, latched: bool) -> QoSProfile:
+    """A deep queue, so that a burst is never lost in the middleware."""
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=1000,
@@ -164,16 +185,26 @@ class RecorderNode(Node):
         except BagError as err:
             raise ConfigError(str(err)) from err
         self.flush_period = p.flush_period
-        self.queue: queue.Queue[Any] = queue.Queue(maxsize=p.queue_size)
+        # callbacks append, the writer thread pops: deque ends are thread-safe, and 25x
+        # cheaper than queue.Queue (measured: 0.05 vs 1.4 us)
+        self.queue: deque[Any] = deque()
+        self.queue_size = p.queue_size
+        self._sim_time = [self.get_clock().ros_time_is_active]  # read per message: cached
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.counts: dict[str, TopicCounts] = {}
         self.written = 0
         self.failure = ""
         self._subs: dict[str, Any] = {}
+        self._pending: dict[str, tuple[str, list[Qos]]] = {}  # writer thread: not yet in the bag
         self.writer = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
         self.writer.start()
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_timer(p.discovery_period, self._discover)
         self.create_timer(1.0, self._publish_diagnostics)
+        for topic, want in self.wanted.items():
+            if want.msgtype and want.eager:
+                qos = _subscription_qos(want.eager.reliable, want.eager.transient_local)
+                self._subscribe(topic, want.msgtype, [rosbags_qos(want.eager)], qos)
         self._discover()
         self.get_logger().info(
             f"recording {len(self.wanted)} topics into {path} ({p.storage}); "
@@ -190,31 +221,34 @@ class RecorderNode(Node):
         for topic in missing:
             publishers = self.get_publishers_info_by_topic(topic) if topic in graph else []
             if publishers:
-                self._subscribe(topic, self.wanted[topic] or graph[topic][0], publishers)
+                msgtype = self.wanted[topic].msgtype or graph[topic][0]
+                offered = [offered_qos(p) for p in publishers]
+                self._subscribe(topic, msgtype, offered, subscription_qos(publishers))
 
-    def _subscribe(self, topic: str, msgtype: str, publishers: list[TopicEndpointInfo]) -> None:
-        # the writer thread owns the bag (sqlite3 objects are bound to their thread): it adds
-        # the connection when it reaches this request, before any message of the topic
-        self.queue.put((_ADD, topic, (msgtype, [offered_qos(p) for p in publishers])))
+    def _subscribe(self, topic: str, msgtype: str, offered: list[Qos], qos: QoSProfile) -> None:
+        # the writer thread owns the bag (sqlite3 objects are bound to their thread): it gets
+        # this request before any message of the topic, and adds the connection at the first
+        self.queue.append((_ADD, topic, (msgtype, offered)))
         counts = self.counts.setdefault(topic, TopicCounts())
-        clock = self.get_clock()
-        put = self.queue.put_nowait
-
-        wall_ns = time.time_ns
+        clock, sim_time, wall_ns = self.get_clock(), self._sim_time, time.time_ns
+        buffer, size = self.queue, self.queue_size
 
         def on_message(data: bytes) -> None:
             counts.received += 1
-            # ROS time is the system time unless sim time is active (time_ns: ~10x cheaper)
-            now = clock.now().nanoseconds if clock.ros_time_is_active else wall_ns()
-            try:
-                put((topic, now, data))
-            except queue.Full:
+            if len(buffer) >= size:
                 counts.dropped += 1
+                return
+            # ROS time is the system time unless sim time is active (time_ns: ~30x cheaper)
+            buffer.append((topic, clock.now().nanoseconds if sim_time[0] else wall_ns(), data))
 
         self._subs[topic] = self.create_subscription(
-            message_class(msgtype), topic, on_message, subscription_qos(publishers), raw=True
+            message_class(msgtype), topic, on_message, qos, raw=True
         )
         self.get_logger().info(f"subscribed {topic} [{msgtype}]")
+
+    def _on_parameters_set(self, params: list[Parameter]) -> None:
+        if any(x.name == "use_sim_time" for x in params):
+            self._sim_time[0] = self.get_clock().ros_time_is_active
 
     # writing (writer thread)
 
@@ -225,9 +259,10 @@ class RecorderNode(Node):
             self.bag.open()
             while True:
                 try:
-                    item = self.queue.get(timeout=min(0.05, self.flush_period))
-                except queue.Empty:
+                    item = self.queue.popleft()
+                except IndexError:
                     item = None
+                    time.sleep(IDLE_SLEEP)
                 if item is _STOP:
                     break
                 if item is not None:
@@ -242,13 +277,16 @@ class RecorderNode(Node):
 
     def _write(self, item: tuple[Any, Any, Any], connections: dict[str, Connection]) -> None:
         topic, ns, data = item
-        if topic is _ADD:  # (_ADD, topic, (msgtype, offered QoS))
-            msgtype, offered = data
-            connections[ns] = self.bag.add_connection(
-                ns, msgtype, typestore=TYPESTORE, offered_qos_profiles=offered
-            )
+        if topic is _ADD:  # (_ADD, topic, (msgtype, offered QoS)): added at its first message
+            self._pending[ns] = data
             return
-        self.bag.write(connections[topic], ns, data)
+        conn = connections.get(topic)
+        if conn is None:
+            msgtype, offered = self._pending.pop(topic)
+            conn = connections[topic] = self.bag.add_connection(
+                topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=offered
+            )
+        self.bag.write(conn, ns, data)
         self.written += 1
 
     def finish(self, timeout: float = 30.0) -> str:
@@ -257,7 +295,7 @@ class RecorderNode(Node):
             self.destroy_subscription(sub)
         self._subs.clear()
         if self.writer.is_alive():
-            self.queue.put(_STOP)
+            self.queue.append(_STOP)
             self.writer.join(timeout)
         return self.summary()
 
@@ -278,7 +316,7 @@ class RecorderNode(Node):
         message = self.failure or (f"{dropped} messages dropped" if dropped else "recording")
         values: dict[str, object] = {
             "bag": str(self.bag.path), "written": self.written, "dropped": dropped,
-            "queued": self.queue.qsize(), "files": len(self.bag.files),
+            "queued": len(self.queue), "files": len(self.bag.files),
             "topics_subscribed": f"{len(self._subs)} of {len(self.wanted)}",
         }  # fmt: skip
         for topic, n in sorted(self.counts.items()):
