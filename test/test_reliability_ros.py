@@ -185,19 +185,31 @@ def test_controller_bad_measurements_stamps_and_dropout(ros: Ros) -> None:
     ros.check_alive()
     assert burst.sent > 2.0 * (feed.sent - sent_before), "the burst was not faster"
     assert_volts_safe(cmds, "bad measurements and burst")
-    dropout_ms = measure_dropout(ros, feed, cmds, diags)
+    reaction_ms, received_ms = measure_dropout(ros, feed, cmds, diags)
     timeout = 0.05  # stale_timeout default [s]
-    assert dropout_ms <= (timeout + 0.1) * 1e3, f"0 V {dropout_ms:.0f} ms after the last one"
+    assert reaction_ms <= (timeout + 0.1) * 1e3, f"0 V {reaction_ms:.0f} ms after the last one"
     print(
         f"controller: {len(cases)} bad-input cases reported, burst {burst.sent} msgs in 1 s; "
-        f"dropout: 0 V after {dropout_ms:.0f} ms (stale_timeout {timeout * 1e3:g} ms)"
+        f"dropout: 0 V commanded {reaction_ms:.0f} ms after the last measurement, received "
+        f"here after {received_ms:.0f} ms (stale_timeout {timeout * 1e3:g} ms)"
     )
 
 
-def measure_dropout(ros: Ros, feed: Feed, cmds: Received, diags: list[Any]) -> float:
-    """Stop the feed for 150 ms: the time [ms] from its last message to the first [0, 0]
-    command received; the stale report (ERROR) and the 0 V hold are checked."""
-    n_cmd, n_diag = len(cmds), len(statuses(diags, CONTROL))
+def stale_stamp(diags: list[Any], since: int) -> float:
+    """The stamp [s] of the first /diagnostics array after index ``since`` in which the
+    controller reports stale measurements: when it commanded 0 V (it publishes both at once),
+    on its own clock, whatever the lag of this test's callbacks."""
+    for array in diags[since:]:
+        if any(s.name == CONTROL and "stale" in s.message for s in array.status):
+            return array.header.stamp.sec + array.header.stamp.nanosec * 1e-9
+    raise AssertionError("no stale report")
+
+
+def measure_dropout(ros: Ros, feed: Feed, cmds: Received, diags: list[Any]) -> tuple[float, float]:
+    """Stop the feed for 150 ms: the times [ms] from its last message to the controller's
+    stale report (0 V commanded) and to the first [0, 0] command received here; the stale
+    report (ERROR) and the 0 V hold are checked."""
+    n_cmd, n_diag, n_arrays = len(cmds), len(statuses(diags, CONTROL)), len(diags)
     feed.on = False
     stopped = feed.last_sent_wall
     ros.spin_until(lambda: any(list(m.data) == [0.0, 0.0] for m in cmds[n_cmd:]), 2.0,
@@ -208,10 +220,11 @@ def measure_dropout(ros: Ros, feed: Feed, cmds: Received, diags: list[Any]) -> f
     assert stale[0].level == DiagnosticStatus.ERROR, stale[0]
     ros.spin_for(max(0.0, 0.15 - (time.monotonic() - stopped)))
     assert all(list(m.data) == [0.0, 0.0] for m in cmds[first_zero:]), "non-zero while stale"
-    delay = (cmds.wall[first_zero] - stopped) * 1e3
+    received = (cmds.wall[first_zero] - stopped) * 1e3
+    reaction = (stale_stamp(diags, n_arrays) - feed.last_t) * 1e3
     feed.on = True
     ros.spin_until(lambda: max(cmds[-1].data) > 0.0, 5.0, "commands again after the dropout")
-    return delay
+    return reaction, received
 
 
 # --- the controller: bad setpoints and parameters ---------------------------------------------
@@ -386,18 +399,20 @@ def test_plant_killed_controller_stale_zero_volts(ros: Ros) -> None:
     ros.start_node("controller", RT_CONTROLLER)
     ros.spin_until(lambda: len(cmds) > 100 and min(cmds[-1].data) > 1000.0, 40.0,
                    "the controller to drive the supplies (> 1 kV)")  # fmt: skip
-    n_cmd, n_diag = len(cmds), len(statuses(diags, CONTROL))
+    n_cmd, n_diag, n_arrays = len(cmds), len(statuses(diags, CONTROL)), len(diags)
     ros.watched.discard("plant")
     ros.procs["plant"].kill()
-    killed = time.monotonic()
+    killed, killed_wall = time.monotonic(), time.time()
     ros.spin_until(lambda: any(list(m.data) == [0.0, 0.0] for m in cmds[n_cmd:]), 3.0,
                    "voltage_command [0, 0] after the plant was killed")  # fmt: skip
     first = next(i for i in range(n_cmd, len(cmds)) if list(cmds[i].data) == [0.0, 0.0])
-    delay = cmds.wall[first] - killed
+    received = cmds.wall[first] - killed
     expect_fault(ros, diags, "measurements stale", n_diag)
+    reaction = stale_stamp(diags, n_arrays) - killed_wall
     ros.spin_for(0.5)
     ros.check_alive()
     assert all(list(m.data) == [0.0, 0.0] for m in cmds[first:]), "non-zero after stale"
-    assert delay <= 0.05 + 0.15, f"0 V {delay * 1e3:.0f} ms after the kill"
+    assert reaction <= 0.05 + 0.15, f"0 V {reaction * 1e3:.0f} ms after the kill"
     assert_volts_safe(cmds, "plant killed")
-    print(f"plant killed: 0 V commanded {delay * 1e3:.0f} ms after the kill, stale reported")
+    print(f"plant killed: 0 V commanded {reaction * 1e3:.0f} ms after the kill (received here "
+          f"after {received * 1e3:.0f} ms), stale reported")  # fmt: skip
