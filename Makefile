@@ -44,6 +44,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 # the README's figures: every paper scenario offline, its PNG copied to doc/
 FIGURES := fig5 fig6 fig7 fig8 fig10

@@ -22,9 +22,7 @@ def f_qs_reference(x: float) -> float:
     l1 = L2 * math.sqrt(1.0 + x**2 / S**2)
     i1 = l1**2 + L2**2 + l1**-2 * L2**-2 - 3.0
     w = sum(i * c * i1 ** (i - 1) for i, c in enumerate((P.C1, P.C2, P.C3), start=1))
-    return (
-        P.xi * P.volume * w * (l1 * L2 - l1**-3 * L2**-1) * x / (S * math.sqrt(x**2 + S**2))
-    )
+    return P.xi * P.volume * w * (l1 * L2 - l1**-3 * L2**-1) * x / (S * math.sqrt(x**2 + S**2))
 
 
 def f_in_reference(delta: float) -> float:
@@ -157,8 +155,8 @@ def test_step_response_is_relaxation_function() -> None:
 
 def _delta(t: float) -> float:
     """A smooth history with delta(0) = 0: ramp plus two sines [m]."""
-    return 2e-3 * t + 6e-3 * math.sin(2.1 * t) + 3e-3 * math.sin(7.3 * t + 0.4) - 3e-3 * math.sin(
-        0.4
+    return (
+        2e-3 * t + 6e-3 * math.sin(2.1 * t) + 3e-3 * math.sin(7.3 * t + 0.4) - 3e-3 * math.sin(0.4)
     )
 
 

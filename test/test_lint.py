@@ -1,4 +1,5 @@
-"""The whole repository passes ``ruff check`` (configured in pyproject.toml)."""
+"""The whole repository passes ``ruff check`` and ``ruff format --check`` (configured in
+pyproject.toml)."""
 
 from __future__ import annotations
 
@@ -6,16 +7,19 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_ruff_check() -> None:
+@pytest.mark.parametrize("command", [["check"], ["format", "--check"]], ids=" ".join)
+def test_ruff(command: list[str]) -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "ruff", "check", "--no-cache", "."],
+        [sys.executable, "-m", "ruff", *command, "--no-cache", "."],
         cwd=REPO_ROOT,
         capture_output=True,
         text=True,
         timeout=120,
         check=False,
     )
-    assert proc.returncode == 0, f"ruff check failed:\n{proc.stdout}{proc.stderr}"
+    assert proc.returncode == 0, f"ruff {' '.join(command)} failed:\n{proc.stdout}{proc.stderr}"

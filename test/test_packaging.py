@@ -58,6 +58,7 @@ def _console_scripts() -> dict[str, str]:
 
 CONSOLE_SCRIPTS = _console_scripts()
 
+
 def test_package_xml() -> None:
     root = ET.parse(REPO_ROOT / "package.xml").getroot()
     assert root.tag == "package"

@@ -128,8 +128,10 @@ def test_heavy_load_oscillation_frequency_and_decay() -> None:
     # characteristic polynomial: m s^2 (s+v1)(s+v2) + k0/c0 [c0 (s+v1)(s+v2) + c1 s (s+v2)
     # + c2 s (s+v1)] = 0
     q = np.polymul([1.0, P.v1], [1.0, P.v2])
-    modulus = P.c0 * q + P.c1 * np.polymul([1.0, 0.0], [1.0, P.v2]) + P.c2 * np.polymul(
-        [1.0, 0.0], [1.0, P.v1]
+    modulus = (
+        P.c0 * q
+        + P.c1 * np.polymul([1.0, 0.0], [1.0, P.v2])
+        + P.c2 * np.polymul([1.0, 0.0], [1.0, P.v1])
     )
     roots = np.roots(np.polyadd(m * np.polymul([1.0, 0.0, 0.0], q), k_inst * modulus))
     assert np.all(roots.real < 0.0)  # stable
@@ -148,7 +150,7 @@ def test_heavy_load_oscillation_frequency_and_decay() -> None:
     assert omega_meas == pytest.approx(omega_d, rel=2e-3)  # what the QLV model predicts
     assert omega_meas < omega_0  # relaxation softens the dynamic stiffness
     # envelope: velocity peaks per cycle decay as exp(-decay t)
-    peaks = np.array([np.max(np.abs(v[up[i]:up[i + 1]])) for i in range(len(up) - 1)])
+    peaks = np.array([np.max(np.abs(v[up[i] : up[i + 1]])) for i in range(len(up) - 1)])
     rate = -np.polyfit(crossings[:-1], np.log(peaks), 1)[0]
     assert rate == pytest.approx(decay, rel=0.05)
     # whole trajectory against the linearised model (solve_ivp), then settling
