@@ -46,7 +46,8 @@ def write_section(name: str, title: str, body: str) -> Path:
     produced it, and ``body`` (tables and notes in markdown)."""
     script = os.path.relpath(sys.argv[0], BENCH_DIR.parent)
     command = "python " + shlex.join([script, *sys.argv[1:]])
-    text = f"## {title}\n\n`{command}`\n\n{body.strip()}\n"
+    measured = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    text = f"## {title}\n\n`{command}` (measured {measured})\n\n{body.strip()}\n"
     SECTIONS_DIR.mkdir(exist_ok=True)
     path = SECTIONS_DIR / f"{name}.md"
     path.write_text(text, encoding="utf-8")
