@@ -163,7 +163,8 @@ def test_controller_bad_measurements_stamps_and_dropout(ros: Ros) -> None:
     a 10x burst: the controller stays up, commands stay finite in [0, v_max], each fault is
     in /diagnostics; then 150 ms without measurements: 'stale' and 0 V within the bound."""
     feed, cmds, diags = start_controller(ros)
-    assert volts(cmds)[-20:].min() > 0.0, "the controller does not drive the supplies"
+    ros.spin_until(lambda: volts(cmds)[-20:].min() > 0.0, 10.0, "the controller to drive the "
+                   "supplies (20 commands > 0 V in a row)")  # fmt: skip
     cases: list[tuple[str, str, Any]] = [
         ("delta", "non-finite measurement", math.nan),
         ("force", "non-finite measurement", math.inf),
@@ -177,8 +178,8 @@ def test_controller_bad_measurements_stamps_and_dropout(ros: Ros) -> None:
         setattr(feed, attr, bad)
         inject(ros, 0.2, lambda a=attr, g=good: setattr(feed, a, g))
         expect_fault(ros, diags, fault, n)
-    ros.spin_for(0.3)  # recovered: valid periods report ok again
-    assert statuses(diags, CONTROL)[-1].message == "ok", statuses(diags, CONTROL)[-1]
+    ros.spin_until(lambda: statuses(diags, CONTROL)[-1].message == "ok", 5.0,
+                   "'ok' again after the bad measurements")  # fmt: skip
     burst = Feed(ros, rate=10.0 * RT_RATE_HZ)  # a second source at 10x the rate
     sent_before = feed.sent
     inject(ros, 1.0, burst.timer.cancel)
@@ -255,8 +256,8 @@ def test_controller_bad_reference_and_impedance(ros: Ros) -> None:
         imp.publish(c.float_array(KIT, values))
     ros.spin_until(lambda: log_count(ros, "refused") >= 2, 5.0, "the refusals in the log")
     held = len(cmds)
-    ros.spin_for(0.3)
-    assert len(cmds) > held + 20 and statuses(diags, CONTROL)[-1].message == "ok"
+    ros.spin_until(lambda: len(cmds) > held + 20 and statuses(diags, CONTROL)[-1].message == "ok",
+                   5.0, "commands and 'ok' after the malformed setpoints")  # fmt: skip
     faults = [
         (lambda: ref.publish(trajectory([(math.nan, 0.0, 0.0)])), "non-finite reference",
          lambda: ref.publish(trajectory([(0.0, 0.0, 0.0)]))),

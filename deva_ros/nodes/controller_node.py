@@ -193,7 +193,7 @@ class ControllerNode(Node):
 
     def _step(self, measurement: Measurement, reference: Reference, impedance: Impedance) -> None:
         self._last_measurement_ns = self.get_clock().now().nanoseconds
-        self._stale = False
+        was_stale, self._stale = self._stale, False
         (v1, v2), state = self.controller.step(
             measurement, reference, impedance, enabled=self.enabled
         )
@@ -206,10 +206,11 @@ class ControllerNode(Node):
         self.pub_state.publish(self._state_msg)
         self.steps += 1
         previous, self.last_state = self.last_state, state
-        if previous is None or (previous.fault, previous.infeasible) != (
+        changed = previous is None or (previous.fault, previous.infeasible) != (
             state.fault,
             state.infeasible,
-        ):
+        )
+        if changed or was_stale:  # on change: a fault, infeasibility, stale -> fresh again
             self._publish_diagnostics()
 
     def _publish_command(self, v1: float, v2: float) -> None:
