@@ -478,8 +478,9 @@ class PlantNodeParams(PlantParams):
     )  # fmt: skip
     lockstep_timeout: float = positive(10.0, "s", "lockstep: complain after waiting this long")
     lockstep_subscribers: int = param(
-        1, "", "lockstep: start the clock once joint_states has this many subscribers "
-        "(bringup: 2, the controller and its recorder)", low=1,
+        1, "", "lockstep: start the clock once joint_states and load_cell have this many "
+        "subscribers and plant_state one less (all but the controller; bringup: 2, the "
+        "controller and its recorder), so that nothing of period 0 on is missed", low=1,
     )  # fmt: skip
     realtime_schedule: str = param(
         "deadline", "", "realtime: deadline runs each period at absolute deadlines t0 + k T from "

@@ -194,16 +194,25 @@ class PlantNode(Node):
     def _k_ns(self) -> int:
         return round(self.plant.t * 1e9)
 
+    def _lockstep_ready(self) -> bool:
+        """The controller (and recorders: ``lockstep_subscribers``) read the measurements and
+        the state, and publishers of the commands (and, when synchronised, the inputs) exist."""
+        p = self.cfg.current
+        readers = min(
+            self.pub_joint.get_subscription_count(), self.pub_load.get_subscription_count()
+        )
+        return (
+            readers >= p.lockstep_subscribers
+            and self.pub_state.get_subscription_count() >= p.lockstep_subscribers - 1
+            and self.count_publishers("voltage_command") > 0
+            and (not p.lockstep_sync_inputs or self.count_publishers("external_force") > 0)
+        )
+
     def _lockstep_watch(self) -> None:
         """Start once the controller (and the input player) listen; resend a tick that may
         have been missed; complain when a period takes too long."""
         if self._phase == "start":
-            sync = self.cfg.current.lockstep_sync_inputs
-            if (
-                self.pub_joint.get_subscription_count() >= self.cfg.current.lockstep_subscribers
-                and self.count_publishers("voltage_command")
-                and (not sync or self.count_publishers("external_force"))
-            ):
+            if self._lockstep_ready():
                 self.get_logger().info("lockstep: controller found, starting the clock")
                 self._lockstep_period()
             return
