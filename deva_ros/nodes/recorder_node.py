@@ -15,7 +15,8 @@
   thread writes them and flushes the bag every ``flush_period`` s, so a kill -9 loses at most
   that much (``repair BAG`` then rebuilds the index and metadata.yaml). When the queue is full,
   messages are dropped and counted; drops are reported in /diagnostics and at exit.
-- Ctrl-C / SIGTERM close the bag cleanly (metadata.yaml, MCAP summary).
+- Ctrl-C / SIGTERM close the bag cleanly (metadata.yaml, MCAP summary), after taking what the
+  middleware still holds (spinning until 0.1 s without a message, at most 1 s).
 """
 
 from __future__ import annotations
@@ -72,6 +73,7 @@ DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 _STOP = object()
 _ADD: Any = object()  # queue item (_ADD, topic, (msgtype, offered QoS)): a new connection
 IDLE_SLEEP = 0.002  # s: the writer's poll period when the queue is empty
+DRAIN_QUIET, DRAIN_LIMIT = 0.1, 1.0  # s: at exit, spin until this quiet, at most this long
 
 
 @dataclass(frozen=True)
@@ -290,7 +292,8 @@ class RecorderNode(Node):
         self.written += 1
 
     def finish(self, timeout: float = 30.0) -> str:
-        """Write what is queued, close the bag; the summary line."""
+        """Take what DDS still holds, write what is queued, close the bag; the summary line."""
+        self._drain()
         for sub in self._subs.values():
             self.destroy_subscription(sub)
         self._subs.clear()
@@ -298,6 +301,19 @@ class RecorderNode(Node):
             self.queue.append(_STOP)
             self.writer.join(timeout)
         return self.summary()
+
+    def _drain(self, quiet: float = DRAIN_QUIET, limit: float = DRAIN_LIMIT) -> None:
+        """Spin until no message came for ``quiet`` s (at most ``limit`` s): what the
+        middleware already received for the subscriptions is not lost at Ctrl-C."""
+        executor = self.executor
+        if executor is None or not self.context.ok():
+            return
+        start = seen_at = time.monotonic()
+        seen = sum(x.received for x in self.counts.values())
+        while (now := time.monotonic()) - seen_at < quiet and now - start < limit:
+            executor.spin_once(timeout_sec=quiet / 5)
+            if (n := sum(x.received for x in self.counts.values())) != seen:
+                seen, seen_at = n, time.monotonic()
 
     def summary(self) -> str:
         received = sum(x.received for x in self.counts.values())
