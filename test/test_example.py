@@ -22,10 +22,10 @@ def test_readme_shows_the_example_verbatim() -> None:
 
 @pytest.mark.integration
 @pytest.mark.flaky(reruns=1)  # real time on 2 shared cores: one rerun tells load from a bug
-def test_example_moves_the_output_by_force_over_stiffness() -> None:
+def test_example_moves_the_output_by_force_over_stiffness(domain: int) -> None:
     """Plant and controller as processes; the example sets S_d = 40 N/m, delta_d = 2 mm and
     pushes 0.04 N: the output settles at 2 mm + F / S_d = 3 mm."""
-    env = {**os.environ, "ROS_DOMAIN_ID": "61", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env = dict(os.environ)  # ROS_DOMAIN_ID: this test's own domain, localhost only
     # 500 Hz instead of 1 kHz halves the CPU the loop needs on this 2-core machine; the
     # steady state F / S_d does not depend on the rate
     rates = {"plant": "sensor_rate_hz:=500.0", "controller": "control_rate_hz:=500.0"}

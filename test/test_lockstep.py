@@ -23,9 +23,9 @@ OVERRIDES = {  # fig8, shortened: its F_int steps and reference step inside 2.5 
 
 
 @pytest.mark.integration
-def test_lockstep_bringup_matches_sim_to_1e_9_m(tmp_path: Path) -> None:
+def test_lockstep_bringup_matches_sim_to_1e_9_m(tmp_path: Path, domain: int) -> None:
     sets = [arg for key, value in OVERRIDES.items() for arg in ("--set", f"{key}={value}")]
-    env = {**os.environ, "ROS_DOMAIN_ID": "63", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    env = dict(os.environ)  # ROS_DOMAIN_ID: this test's own domain, localhost only
     ran = subprocess.run(
         [sys.executable, "-m", "deva_ros.cli.bringup", "--scenario", "fig8", "--mode",
          "lockstep", "--out", str(tmp_path), *sets],

@@ -138,13 +138,15 @@ def test_log_times_follow_the_sim_clock(ros: Ros, tmp_path: Path) -> None:
     pub = ros.node.create_publisher(JointState, "plant_state", to_qos(c.STATE_QOS))
     ros.wait_matched(pub, "the recorder")
     ros.wait_matched(clock, "the recorder's clock")
-    clock.publish(Clock(clock=Time(sec=123, nanosec=456)))
+    now = Clock(clock=Time(sec=123, nanosec=456))  # the clock stands still at 123.000000456 s
+    ticks = ros.node.create_timer(0.05, lambda: clock.publish(now))  # (best effort, depth 1)
     ros.spin_for(0.5)
     pub.publish(JointState(position=[0.0]))
     ros.spin_for(0.3)
     answer = ros.call(SetParameters, "/deva/recorder/set_parameters", SetParameters.Request(
         parameters=[Parameter("use_sim_time", value=False).to_parameter_msg()]))  # fmt: skip
     assert answer.results[0].successful
+    ticks.cancel()
     before = time.time_ns()
     pub.publish(JointState(position=[1.0]))
     ros.spin_for(0.3)

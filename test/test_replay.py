@@ -65,9 +65,13 @@ def test_replay_at_rate_1_reproduces_counts_and_order(ros: Ros, sim_bag: Path) -
                                 "--wait-subscribers", "1"], watch=False)  # fmt: skip
     ros.spin_until(lambda: proc.poll() is not None, 90, "replay to finish",
                    lambda: ros.log_tail("replay"))  # fmt: skip
-    ros.spin_for(1.0)
     assert proc.returncode == 0, ros.log_tail("replay")
     expected = bag_sequences(sim_bag)
+    deadline = time.monotonic() + 15.0  # what this node has not taken yet is still in DDS
+    while time.monotonic() < deadline and any(
+        len(received[name]) < len(values) for name, values in expected.items()
+    ):
+        ros.spin_for(0.1)
     for name, values in expected.items():
         assert received[name] == pytest.approx(values, nan_ok=True), (
             f"{name}: {len(received[name])} of {len(values)} messages, or out of order"

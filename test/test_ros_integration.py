@@ -355,8 +355,9 @@ def test_invalid_voltage_commands(ros: Ros) -> None:
 
 def test_controller_killed_supplies_ramp_down(ros: Ros) -> None:
     """SIGKILL of the controller: the plant's watchdog ramps V1, V2 to 0 V within
-    watchdog_timeout + V / ramp_rate (+ margin), at the ramp rate."""
-    timeout, ramp = 0.05, 5.0e4
+    watchdog_timeout + V / ramp_rate (+ margin), at the ramp rate. Times are the plant's stamps
+    against the kill's ROS time (this test's own receive lag does not count)."""
+    timeout, ramp = 0.05, 1.0e4  # (the default 5e4 V/s gives only ~5 samples on a 1 kV ramp)
     ps = plant_state(ros)
     ros.start_node(
         "plant",
@@ -378,7 +379,7 @@ def test_controller_killed_supplies_ramp_down(ros: Ros) -> None:
     ros.spin_until(steady_volts, 20.0, "V1, V2 > 1 kV for 0.2 s")
     ros.watched.discard("controller")
     ros.procs["controller"].kill()
-    killed_wall, killed_stamp = time.monotonic(), ps.t[-1]
+    killed_wall, killed_stamp = time.monotonic(), ros.node.get_clock().now().nanoseconds * 1e-9
     n = len(ps)
     ros.spin_until(
         lambda: len(ps) > n and ps.last("V1") == 0.0 and ps.last("V2") == 0.0,
@@ -386,9 +387,10 @@ def test_controller_killed_supplies_ramp_down(ros: Ros) -> None:
         "V1 = V2 = 0 V after the controller was killed",
         lambda: f"V1 {ps.last('V1'):g} V, V2 {ps.last('V2'):g} V",
     )
-    i_zero = len(ps) - 1
+    v1, v2 = PLANT_IDX["V1"], PLANT_IDX["V2"]
+    i_zero = next(i for i in range(n, len(ps)) if ps.rows[i][v1] == ps.rows[i][v2] == 0.0)
     wall = ps.wall[i_zero] - killed_wall
-    t, rows = ps.since(killed_stamp)  # from the last sample before the kill on
+    t, rows = ps.since(killed_stamp)  # from the first sample after the kill on
     v = rows[:, [PLANT_IDX["V1"], PLANT_IDX["V2"]]]
     v0 = float(v[0].max())
     bound = timeout + v0 / ramp
