@@ -50,7 +50,7 @@
     sensor_rate_hz: 1000.0  # measurement rate (the period in lockstep) [Hz]; >= 1, <= 20000
     lockstep_sync_inputs: false  # lockstep: wait each period for external_force stamped with that period (set when a reference node plays the force profile)
     lockstep_timeout: 10.0  # lockstep: complain after waiting this long [s]; > 0
-    lockstep_subscribers: 1  # lockstep: start the clock once joint_states and load_cell have this many subscribers and plant_state one less (all but the controller; bringup: 2, the controller and its recorder), so that nothing of period 0 on is missed; >= 1
+    lockstep_subscribers: 1  # lockstep: start the clock once joint_states and load_cell have this many subscribers and plant_state one less (all but the controller; bringup: 2, the controller and its recorder), so that they read the plant's topics from period 0 on; >= 1
     realtime_schedule: deadline  # realtime: deadline runs each period at absolute deadlines t0 + k T from the spin loop; timer uses an rclpy timer; one of deadline, timer
     executor: events  # rclpy executor: events (rclpy.experimental.EventsExecutor, about a third of the CPU per message) or single (SingleThreadedExecutor); one of events, single
     realtime_priority: 10  # realtime mode: SCHED_FIFO priority of the node's threads (1-99; needs CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal scheduling. Lockstep ignores it; >= 0, <= 99

@@ -14,4 +14,4 @@
     split_size_mib: 0.0  # start a new file at this size; 0: never [MiB]; >= 0
     split_duration: 0.0  # start a new file after this span; 0: never [s]; >= 0
     queue_size: 200000  # messages buffered between the subscriptions and the writer thread; when full, new messages are dropped and counted; >= 100
-    discovery_period: 0.2  # how often the graph is searched for the topics' publishers [s]; >= 0.01, <= 10
+    discovery_period: 0.2  # how often the graph is searched for publishers: of the topics not subscribed at start-up, and of contract topics with a QoS the contract cannot match [s]; >= 0.01, <= 10

@@ -480,7 +480,8 @@ class PlantNodeParams(PlantParams):
     lockstep_subscribers: int = param(
         1, "", "lockstep: start the clock once joint_states and load_cell have this many "
         "subscribers and plant_state one less (all but the controller; bringup: 2, the "
-        "controller and its recorder), so that nothing of period 0 on is missed", low=1,
+        "controller and its recorder), so that they read the plant's topics from period 0 on",
+        low=1,
     )  # fmt: skip
     realtime_schedule: str = param(
         "deadline", "", "realtime: deadline runs each period at absolute deadlines t0 + k T from "
@@ -561,7 +562,9 @@ class RecorderNodeParams(Validated):
         "full, new messages are dropped and counted", low=100,
     )  # fmt: skip
     discovery_period: float = param(
-        0.2, "s", "how often the graph is searched for the topics' publishers", low=0.01, high=10.0
+        0.2, "s", "how often the graph is searched for publishers: of the topics not subscribed "
+        "at start-up, and of contract topics with a QoS the contract cannot match", low=0.01,
+        high=10.0,
     )  # fmt: skip
 
 

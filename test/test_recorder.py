@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -24,10 +25,12 @@ rclpy = pytest.importorskip("rclpy")
 from builtin_interfaces.msg import Time  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
 from ros_flood import first_value  # noqa: E402
 from ros_harness import REPO, Ros  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from deva_ros.nodes.common import to_qos  # noqa: E402
 
@@ -99,14 +102,16 @@ def test_all_topics_at_1khz_lose_nothing(ros: Ros, tmp_path: Path) -> None:
            for t in info["topics_with_message_count"]}  # fmt: skip
     assert qos["/deva/joint_states"]["reliability"] == "best_effort"
     assert qos["/deva/reference"]["durability"] == "transient_local"
-    assert qos["/deva/plant_state"]["reliability"] == "reliable"  # (DDS does not tell depth)
+    assert qos["/deva/plant_state"]["reliability"] == "reliable"
 
 
 def test_reliable_contract_topics_are_subscribed_before_any_publisher(
     ros: Ros, tmp_path: Path
 ) -> None:
-    """The state, command and setpoint topics are subscribed at start-up with the contract QoS,
-    so the first messages of a publisher are not lost while the recorder discovers it."""
+    """The state, command and setpoint topics are subscribed at start-up with the contract QoS
+    (recorded as the offered QoS), before any publisher exists; a burst sent just before Ctrl-C
+    is in the bag (the recorder takes what DDS holds first); a publisher that the contract QoS
+    cannot match is reported."""
     bag = tmp_path / "eager_bag"
     start_recorder(ros, bag)
     eager = {c.full_name(t.name) for t in c.TOPICS.values() if t.qos.reliable}
@@ -117,9 +122,12 @@ def test_reliable_contract_topics_are_subscribed_before_any_publisher(
     assert all("recorder" not in ros.subscribers(t) for t in sensor), "on discovery only"
     pub = ros.node.create_publisher(JointState, "plant_state", to_qos(c.STATE_QOS))
     ros.wait_matched(pub, "the recorder")
-    for k in range(200):  # at once, as a node starting up does
+    volatile = ros.node.create_publisher(JointTrajectory, "reference", 10)  # setpoints: latched
+    ros.spin_until(lambda: "incompatible" in ros.log_tail("recorder"), 10,
+                   "the recorder's warning about the volatile reference publisher")  # fmt: skip
+    ros.node.destroy_publisher(volatile)
+    for k in range(200):  # at once, then Ctrl-C
         pub.publish(JointState(position=[float(k)]))
-    ros.spin_for(0.5)
     code, err = stop(ros, signal.SIGINT)
     assert code == 0, err
     assert sequences(bag) == {"plant_state": [float(k) for k in range(200)]}
@@ -130,8 +138,8 @@ def test_reliable_contract_topics_are_subscribed_before_any_publisher(
 
 
 def test_log_times_follow_the_sim_clock(ros: Ros, tmp_path: Path) -> None:
-    """With ``use_sim_time`` the bag's log times are /clock's, as set at start-up and after a
-    run-time switch back to the system clock."""
+    """The bag's log times follow the node clock: /clock's with ``use_sim_time`` set at
+    start-up, the system clock after a run-time switch off, /clock's again after a switch on."""
     bag = tmp_path / "sim_time_bag"
     start_recorder(ros, bag, "use_sim_time:=true")
     clock = ros.node.create_publisher(Clock, "/clock", 10)
@@ -143,19 +151,31 @@ def test_log_times_follow_the_sim_clock(ros: Ros, tmp_path: Path) -> None:
     ros.spin_for(0.5)
     pub.publish(JointState(position=[0.0]))
     ros.spin_for(0.3)
-    answer = ros.call(SetParameters, "/deva/recorder/set_parameters", SetParameters.Request(
-        parameters=[Parameter("use_sim_time", value=False).to_parameter_msg()]))  # fmt: skip
-    assert answer.results[0].successful
-    ticks.cancel()
+    set_sim_time(ros, False)
     before = time.time_ns()
     pub.publish(JointState(position=[1.0]))
     ros.spin_for(0.3)
+    after = time.time_ns()
+    now.clock = Time(sec=200)  # still ticking
+    set_sim_time(ros, True)
+    ros.spin_for(0.3)
+    pub.publish(JointState(position=[2.0]))
+    ros.spin_for(0.3)
+    ticks.cancel()
     code, err = stop(ros, signal.SIGINT)
     assert code == 0, err
-    with AnyReader([bag], default_typestore=TYPESTORE) as reader:
-        log_times = [t for _, t, _ in reader.messages()]
-    assert log_times[0] == 123 * 10**9 + 456
-    assert before <= log_times[1] <= time.time_ns()
+    with AnyReader([bag], default_typestore=TYPESTORE) as reader:  # (in log-time order)
+        log_time = {first_value("plant_state", reader.deserialize(raw, conn.msgtype)): t
+                    for conn, t, raw in reader.messages()}  # fmt: skip
+    assert log_time[0.0] == 123 * 10**9 + 456
+    assert before <= log_time[1.0] <= after
+    assert log_time[2.0] == 200 * 10**9
+
+
+def set_sim_time(ros: Ros, on: bool) -> None:
+    answer = ros.call(SetParameters, "/deva/recorder/set_parameters", SetParameters.Request(
+        parameters=[Parameter("use_sim_time", value=on).to_parameter_msg()]))  # fmt: skip
+    assert answer.results[0].successful, answer.results[0].reason
 
 
 def test_kill_9_loses_at_most_one_second(ros: Ros, tmp_path: Path) -> None:
@@ -206,3 +226,37 @@ def test_refuses_to_overwrite(ros: Ros, tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert "refusing to overwrite" in proc.stderr and "Traceback" not in proc.stderr
     assert (bag / "metadata.yaml").read_text() == "precious"
+
+
+def test_a_failing_writer_is_reported_and_the_bag_closed(domain: int, tmp_path: Path) -> None:
+    """The disk fails under the writer thread: the failure and what was queued are reported,
+    later messages are counted as dropped (not piled up), and the bag is still closed."""
+    from deva_ros.nodes.recorder_node import RecorderNode
+
+    rclpy.init()
+    try:
+        node = RecorderNode(parameter_overrides=[
+            Parameter("output", value=str(tmp_path / "failing_bag")),
+            Parameter("diagnostics", value=False),
+        ])  # fmt: skip
+
+        def disk_full(*_: Any) -> None:
+            raise OSError(28, "No space left on device")
+
+        node.bag.write = disk_full  # type: ignore[method-assign]
+        on_message = node._subs[c.full_name("plant_state")].callback
+        data = bytes(serialize_message(JointState(position=[1.0])))
+        on_message(data)
+        deadline = time.monotonic() + 10.0
+        while not node.failure and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for _ in range(5):
+            on_message(data)
+        summary = node.finish()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    assert "WRITER FAILED: OSError" in summary and "No space left" in summary, summary
+    counts = node.counts[c.full_name("plant_state")]
+    assert (counts.received, counts.dropped, node.written) == (6, 5, 0)
+    assert (tmp_path / "failing_bag" / "metadata.yaml").exists()

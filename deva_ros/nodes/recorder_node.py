@@ -5,11 +5,13 @@
 - Topics: every contract topic of each namespace (parameter ``namespaces``, default the node's
   own, /deva) plus /diagnostics, or the list in ``topics``. The reliable contract topics (state,
   commands, setpoints) are subscribed at start-up with the contract's QoS, which is also
-  recorded as their offered QoS: nothing their publishers send is lost to discovery latency.
-  Every other topic (sensor data, /diagnostics, foreign topics) is subscribed as soon as a
-  publisher of it is seen (the graph is searched every ``discovery_period``), with that
-  publisher's reliability and durability, and recorded with the QoS profiles its publishers
-  offer, as ``ros2 bag record`` does.
+  recorded as their offered QoS: nothing is lost to the recorder's graph polling (what a
+  publisher sends before DDS has matched it with the recorder is still lost: volatile). A
+  publisher whose QoS does not match the contract's is reported (log, /diagnostics): neither
+  the recorder nor the nodes receive it. Every other topic (sensor data, /diagnostics, foreign
+  topics) is subscribed as soon as a publisher of it is seen (the graph is searched every
+  ``discovery_period``), with that publisher's reliability and durability, and recorded with
+  the QoS profiles its publishers offer, as ``ros2 bag record`` does.
 - The subscription callbacks only stamp the message with the node's clock (sim time with
   ``use_sim_time``) and queue its CDR bytes (raw subscriptions: no deserialisation); a writer
   thread writes them and flushes the bag every ``flush_period`` s, so a kill -9 loses at most
@@ -65,13 +67,15 @@ from deva_ros.nodes.common import (
     diagnostic_array,
     message_class,
     run_node,
+    spin_once,
 )
 from deva_ros.params import RecorderNodeParams
 
 DIAGNOSTICS_TOPIC = "/diagnostics"
 DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 _STOP = object()
-_ADD: Any = object()  # queue item (_ADD, topic, (msgtype, offered QoS)): a new connection
+_ADD: Any = object()  # queue item (_ADD, topic, (msgtype, offered QoS)): a topic to add to
+# the bag at its first message
 IDLE_SLEEP = 0.002  # s: the writer's poll period when the queue is empty
 DRAIN_QUIET, DRAIN_LIMIT = 0.1, 1.0  # s: at exit, spin until this quiet, at most this long
 
@@ -82,7 +86,7 @@ class Wanted:
     topic, the contract QoS it is subscribed with at start-up (None: on discovery)."""
 
     msgtype: str | None
-    eager: c.QosSpec | None = None
+    contract_qos: c.QosSpec | None = None
 
 
 def wanted_topics(p: RecorderNodeParams, own_namespace: str) -> dict[str, Wanted]:
@@ -91,14 +95,15 @@ def wanted_topics(p: RecorderNodeParams, own_namespace: str) -> dict[str, Wanted
     names = _split(p.topics)
     wanted: dict[str, Wanted] = {}
     for ns in namespaces:
-        for rel in names or list(c.TOPICS):
-            if rel.startswith("/"):
-                wanted[rel] = Wanted(None)
-            elif topic := c.TOPICS.get(rel):
-                eager = topic.qos if topic.qos.reliable else None
-                wanted[c.full_name(rel, ns)] = Wanted(topic.msgtype, eager)
+        for name in names or list(c.TOPICS):
+            # an absolute name /NS/TOPIC of a contract topic is that topic in namespace NS
+            prefix, _, rel = name.rpartition("/") if name.startswith("/") else (ns, "", name)
+            topic = c.TOPICS.get(rel)
+            full = c.full_name(rel, prefix or "/")
+            if topic is None:
+                wanted.setdefault(full, Wanted(None))
             else:
-                wanted[c.full_name(rel, ns)] = Wanted(None)
+                wanted[full] = Wanted(topic.msgtype, topic.qos if topic.qos.reliable else None)
     if p.diagnostics:
         wanted[DIAGNOSTICS_TOPIC] = Wanted(DIAGNOSTICS_TYPE)
     return wanted
@@ -146,10 +151,19 @@ def subscription_qos(publishers: Sequence[TopicEndpointInfo]) -> QoSProfile:
     """Reliable / transient local only if every publisher offers it (else nothing matches)."""
     reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in publishers)
     latched = all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers)
-    return _subscription_qos(reliable, latched)
+    return _deep_qos(reliable, latched)
 
 
-def _subscription_qos(reliable: bool, latched: bool) -> QoSProfile:
+def incompatible(spec: c.QosSpec, publishers: Sequence[TopicEndpointInfo]) -> int:
+    """How many publishers a subscription with the contract QoS ``spec`` cannot match."""
+    return sum(
+        (spec.reliable and p.qos_profile.reliability != ReliabilityPolicy.RELIABLE)
+        or (spec.transient_local and p.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL)
+        for p in publishers
+    )
+
+
+def _deep_qos(reliable: bool, latched: bool) -> QoSProfile:
     """A deep queue, so that a burst is never lost in the middleware."""
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
@@ -196,6 +210,10 @@ class RecorderNode(Node):
         self.counts: dict[str, TopicCounts] = {}
         self.written = 0
         self.failure = ""
+        self.unwritten = 0  # queued when the writer failed
+        self._failed = [False]  # read per message
+        self.incompatible: dict[str, int] = {}  # contract topic -> publishers it cannot match
+        self._publisher_counts: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
         self._pending: dict[str, tuple[str, list[Qos]]] = {}  # writer thread: not yet in the bag
         self.writer = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
@@ -203,10 +221,7 @@ class RecorderNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_timer(p.discovery_period, self._discover)
         self.create_timer(1.0, self._publish_diagnostics)
-        for topic, want in self.wanted.items():
-            if want.msgtype and want.eager:
-                qos = _subscription_qos(want.eager.reliable, want.eager.transient_local)
-                self._subscribe(topic, want.msgtype, [rosbags_qos(want.eager)], qos)
+        self._subscribe_contract_topics()
         self._discover()
         self.get_logger().info(
             f"recording {len(self.wanted)} topics into {path} ({p.storage}); "
@@ -215,7 +230,15 @@ class RecorderNode(Node):
 
     # subscriptions (executor thread)
 
+    def _subscribe_contract_topics(self) -> None:
+        for topic, want in self.wanted.items():
+            if want.msgtype and want.contract_qos:
+                spec = want.contract_qos
+                qos = _deep_qos(spec.reliable, spec.transient_local)
+                self._subscribe(topic, want.msgtype, [rosbags_qos(spec)], qos)
+
     def _discover(self) -> None:
+        self._check_contract_publishers()
         missing = [t for t in self.wanted if t not in self._subs]
         if not missing:
             return
@@ -227,17 +250,34 @@ class RecorderNode(Node):
                 offered = [offered_qos(p) for p in publishers]
                 self._subscribe(topic, msgtype, offered, subscription_qos(publishers))
 
+    def _check_contract_publishers(self) -> None:
+        """Report publishers of a contract topic that its contract QoS cannot match."""
+        for topic, want in self.wanted.items():
+            if want.contract_qos is None:
+                continue
+            n = self.count_publishers(topic)
+            if self._publisher_counts.get(topic, 0) == n:
+                continue
+            self._publisher_counts[topic] = n
+            bad = incompatible(want.contract_qos, self.get_publishers_info_by_topic(topic))
+            if bad and bad != self.incompatible.get(topic):
+                self.get_logger().warning(
+                    f"{topic}: {bad} publisher(s) offer a QoS incompatible with the contract's "
+                    f"({want.contract_qos.name}): not recorded (nor received by the nodes)"
+                )
+            self.incompatible[topic] = bad
+
     def _subscribe(self, topic: str, msgtype: str, offered: list[Qos], qos: QoSProfile) -> None:
         # the writer thread owns the bag (sqlite3 objects are bound to their thread): it gets
         # this request before any message of the topic, and adds the connection at the first
         self.queue.append((_ADD, topic, (msgtype, offered)))
         counts = self.counts.setdefault(topic, TopicCounts())
         clock, sim_time, wall_ns = self.get_clock(), self._sim_time, time.time_ns
-        buffer, size = self.queue, self.queue_size
+        buffer, size, failed = self.queue, self.queue_size, self._failed
 
         def on_message(data: bytes) -> None:
             counts.received += 1
-            if len(buffer) >= size:
+            if len(buffer) >= size or failed[0]:
                 counts.dropped += 1
                 return
             # ROS time is the system time unless sim time is active (time_ns: ~30x cheaper)
@@ -273,15 +313,19 @@ class RecorderNode(Node):
                     self.bag.flush()
                     next_flush = time.monotonic() + self.flush_period
         except Exception as err:  # reported in diagnostics and at exit; the bag is closed
+            self._failed[0] = True  # callbacks now count what they get as dropped
             self.failure = f"{type(err).__name__}: {err}"
+            self.unwritten = sum(item[0] is not _ADD for item in self.queue if item is not _STOP)
+            self.queue.clear()
         finally:
             self.bag.close()
 
     def _write(self, item: tuple[Any, Any, Any], connections: dict[str, Connection]) -> None:
-        topic, ns, data = item
-        if topic is _ADD:  # (_ADD, topic, (msgtype, offered QoS)): added at its first message
-            self._pending[ns] = data
+        if item[0] is _ADD:  # (_ADD, topic, (msgtype, offered QoS))
+            _, name, description = item
+            self._pending[name] = description
             return
+        topic, ns, data = item
         conn = connections.get(topic)
         if conn is None:
             msgtype, offered = self._pending.pop(topic)
@@ -293,7 +337,10 @@ class RecorderNode(Node):
 
     def finish(self, timeout: float = 30.0) -> str:
         """Take what DDS still holds, write what is queued, close the bag; the summary line."""
-        self._drain()
+        try:
+            self._drain()
+        except BaseException as err:  # (a second Ctrl-C, a failing callback): close the bag
+            self.get_logger().error(f"stopped taking the last messages: {err!r}")
         for sub in self._subs.values():
             self.destroy_subscription(sub)
         self._subs.clear()
@@ -311,7 +358,7 @@ class RecorderNode(Node):
         start = seen_at = time.monotonic()
         seen = sum(x.received for x in self.counts.values())
         while (now := time.monotonic()) - seen_at < quiet and now - start < limit:
-            executor.spin_once(timeout_sec=quiet / 5)
+            spin_once(executor, quiet / 5)
             if (n := sum(x.received for x in self.counts.values())) != seen:
                 seen, seen_at = n, time.monotonic()
 
@@ -322,14 +369,20 @@ class RecorderNode(Node):
             f"{self.bag.path}: {self.written} messages written on {len(self.counts)} topics, "
             f"{received} received, {dropped} dropped"
         )
-        return text + (f"; WRITER FAILED: {self.failure}" if self.failure else "")
+        if self.failure:
+            text += f"; WRITER FAILED: {self.failure} ({self.unwritten} queued messages lost)"
+        return text
 
     # diagnostics
 
     def _publish_diagnostics(self) -> None:
         dropped = sum(x.dropped for x in self.counts.values())
-        level = ERROR if self.failure else WARN if dropped else OK
-        message = self.failure or (f"{dropped} messages dropped" if dropped else "recording")
+        unmatched = {t: n for t, n in self.incompatible.items() if n}
+        problems = [f"{dropped} messages dropped"] if dropped else []
+        if unmatched:
+            problems.append(f"publishers with an incompatible QoS on {', '.join(unmatched)}")
+        level = ERROR if self.failure else WARN if problems else OK
+        message = self.failure or "; ".join(problems) or "recording"
         values: dict[str, object] = {
             "bag": str(self.bag.path), "written": self.written, "dropped": dropped,
             "queued": len(self.queue), "files": len(self.bag.files),
@@ -337,6 +390,8 @@ class RecorderNode(Node):
         }  # fmt: skip
         for topic, n in sorted(self.counts.items()):
             values[topic] = f"{n.received} received, {n.dropped} dropped"
+        for topic, n in sorted(unmatched.items()):
+            values[f"{topic} incompatible publishers"] = n
         status = diagnostic(f"{self.get_fully_qualified_name()}: bag", level, message, values,
                             "deva_ros recorder")  # fmt: skip
         self.pub_diag.publish(diagnostic_array(self, [status]))
