@@ -346,8 +346,8 @@ def _diagnostics(t: float, statuses: list[tuple[int, str, str]]) -> tuple:
 
 
 def test_faults_watchdog_events_and_gaps(tmp_path: Path) -> None:
-    """A supply trip in plant_state, watchdog and breakdown statuses in /diagnostics, and 5
-    lost joint_states messages are all reported, with their times."""
+    """A supply trip in plant_state, watchdog, breakdown and refused-setpoint statuses in
+    /diagnostics, and 5 lost joint_states messages are all reported, with their times."""
     messages = []
     for k in range(2000):
         t = 0.001 * k
@@ -356,9 +356,12 @@ def test_faults_watchdog_events_and_gaps(tmp_path: Path) -> None:
             messages.append(("/deva/joint_states", "sensor_msgs/msg/JointState", t,
                              c.joint_states(KIT, t, 0.0)))  # fmt: skip
     ok, supply = (0, "/deva/plant: supply1", "ok"), "/deva/plant: supply1"
+    refused = (1, "/deva/controller: setpoints", "setpoint messages refused; last: impedance: "
+               "need [S_d, b], got [50.0]")  # fmt: skip
     for t, status in ((0.0, ok), (0.5, (1, supply, "watchdog: no fresh command")),
                       (0.6, (1, supply, "watchdog: no fresh command")), (0.9, ok),
-                      (1.2, (2, supply, "breakdown: field 160 MV/m > 150 MV/m"))):  # fmt: skip
+                      (1.2, (2, supply, "breakdown: field 160 MV/m > 150 MV/m")),
+                      (1.5, refused), (1.6, refused)):  # fmt: skip
         messages.append(_diagnostics(t, [status]))
     messages.sort(key=lambda m: m[2])
     _write(tmp_path / "events", messages)
@@ -369,9 +372,9 @@ def test_faults_watchdog_events_and_gaps(tmp_path: Path) -> None:
     assert m["faults"]["first_onset"] == pytest.approx(1.2, abs=1e-9)
     assert m["faults"]["faulted_fraction"] == pytest.approx(300 / 2000)
     diag = m["diagnostics"]
-    assert diag["by_kind"] == {"watchdog": 1, "breakdown": 1}  # the repeat is not an event
-    assert [e["t"] for e in diag["listed"]] == pytest.approx([0.5, 1.2])
-    assert [e["level"] for e in diag["listed"]] == ["WARN", "ERROR"]
+    assert diag["by_kind"] == {"watchdog": 1, "breakdown": 1, "refused": 1}  # repeats: not events
+    assert [e["t"] for e in diag["listed"]] == pytest.approx([0.5, 1.2, 1.5])
+    assert [e["level"] for e in diag["listed"]] == ["WARN", "ERROR", "WARN"]
     js = m["topics"]["joint_states"]
     assert (js["messages"], js["gaps"], js["missing_estimate"]) == (1995, 1, 5)
     assert js["max_interval"] == pytest.approx(0.006)

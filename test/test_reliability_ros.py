@@ -43,6 +43,7 @@ from ros_harness import (  # noqa: E402
 
 V_MAX = 10000.0
 CONTROL = f"{NS}/controller: control"
+SETPOINTS = f"{NS}/controller: setpoints"
 COMMANDS = f"{NS}/plant: commands"
 
 
@@ -109,6 +110,7 @@ class Feed:
         self.delta, self.force, self.stamp, self.on = 0.0, 0.0, "now", True
         self.empty = False
         self.sent, self.last_t, self.last_sent_wall = 0, 0.0, math.nan
+        self.resumed_t: float | None = None  # stamp of the first message after resume()
         self.timer = ros.node.create_timer(1.0 / rate, self.tick)
 
     def tick(self) -> None:
@@ -122,9 +124,14 @@ class Feed:
             msg.name, msg.position = [], []
         self.joint.publish(msg)
         self.sent += 1
+        if self.resumed_t is None:
+            self.resumed_t = t
         self.last_sent_wall = time.monotonic()
         if self.stamp == "now":
             self.last_t = t
+
+    def resume(self) -> None:
+        self.on, self.resumed_t = True, None
 
 
 def start_controller(ros: Ros, **params: object) -> tuple[Feed, Received, list[Any]]:
@@ -196,20 +203,27 @@ def test_controller_bad_measurements_stamps_and_dropout(ros: Ros) -> None:
     )
 
 
-def stale_stamp(diags: list[Any], since: int) -> float:
+def report_stamp(diags: list[Any], since: int, text: str) -> float | None:
     """The stamp [s] of the first /diagnostics array after index ``since`` in which the
-    controller reports stale measurements: when it commanded 0 V (it publishes both at once),
-    on its own clock, whatever the lag of this test's callbacks."""
+    controller's status has ``text`` in its message: when it acted (e.g. commanded 0 V with
+    the stale report), on its own clock, whatever the lag of this test's callbacks."""
     for array in diags[since:]:
-        if any(s.name == CONTROL and "stale" in s.message for s in array.status):
+        if any(s.name == CONTROL and text in s.message for s in array.status):
             return array.header.stamp.sec + array.header.stamp.nanosec * 1e-9
-    raise AssertionError("no stale report")
+    return None
+
+
+def stale_stamp(diags: list[Any], since: int) -> float:
+    stamp = report_stamp(diags, since, "stale")
+    assert stamp is not None, "no stale report"
+    return stamp
 
 
 def measure_dropout(ros: Ros, feed: Feed, cmds: Received, diags: list[Any]) -> tuple[float, float]:
     """Stop the feed for 150 ms: the times [ms] from its last message to the controller's
     stale report (0 V commanded) and to the first [0, 0] command received here; the stale
-    report (ERROR) and the 0 V hold are checked."""
+    report (ERROR), the 0 V hold and the 'ok' report on the first fresh measurement (not at
+    the next 1 Hz one) are checked."""
     n_cmd, n_diag, n_arrays = len(cmds), len(statuses(diags, CONTROL)), len(diags)
     feed.on = False
     stopped = feed.last_sent_wall
@@ -223,8 +237,12 @@ def measure_dropout(ros: Ros, feed: Feed, cmds: Received, diags: list[Any]) -> t
     assert all(list(m.data) == [0.0, 0.0] for m in cmds[first_zero:]), "non-zero while stale"
     received = (cmds.wall[first_zero] - stopped) * 1e3
     reaction = (stale_stamp(diags, n_arrays) - feed.last_t) * 1e3
-    feed.on = True
+    n_arrays = len(diags)
+    feed.resume()
     ros.spin_until(lambda: max(cmds[-1].data) > 0.0, 5.0, "commands again after the dropout")
+    ros.spin_until(lambda: report_stamp(diags, n_arrays, "ok") is not None, 5.0, "'ok' again")
+    ok_after = report_stamp(diags, n_arrays, "ok") - feed.resumed_t  # type: ignore[operator]
+    assert ok_after <= 0.25, f"'ok' reported {ok_after:.3f} s after the measurements resumed"
     return reaction, received
 
 
@@ -244,7 +262,8 @@ def trajectory(points: list[tuple[float, float, float]]) -> JointTrajectory:
 def test_controller_bad_reference_and_impedance(ros: Ros) -> None:
     """reference: no point, NaN point; impedance: 1 or 3 values, NaN, S_d < 0. The controller
     stays up and in range; NaN reference and invalid impedance are faults in /diagnostics, the
-    malformed ones refused in its log; valid setpoints afterwards give 'ok'."""
+    malformed ones refused in its log and counted in its 'setpoints' status; valid setpoints
+    afterwards give 'ok'."""
     _feed, cmds, diags = start_controller(ros)
     ref = ros.node.create_publisher(JointTrajectory, "reference", to_qos(c.SETPOINT_QOS))
     imp = ros.node.create_publisher(Float64MultiArray, "impedance", to_qos(c.SETPOINT_QOS))
@@ -254,7 +273,18 @@ def test_controller_bad_reference_and_impedance(ros: Ros) -> None:
         ref.publish(msg)
     for values in ([50.0], [50.0, 10.0, 1.0], []):
         imp.publish(c.float_array(KIT, values))
-    ros.spin_until(lambda: log_count(ros, "refused") >= 2, 5.0, "the refusals in the log")
+
+    def refused() -> dict[str, str]:
+        return key_values((statuses(diags, SETPOINTS) or [None])[-1])
+
+    # (depth-1 setpoint queues may keep only the last of each: at least one of each arrives)
+    ros.spin_until(lambda: refused().get("reference", "0") != "0" and
+                   refused().get("impedance", "0") != "0", 5.0,
+                   "the refusals in /diagnostics", lambda: str(refused()))  # fmt: skip
+    assert 1 <= int(refused()["reference"]) <= 2 and 1 <= int(refused()["impedance"]) <= 3
+    status = statuses(diags, SETPOINTS)[-1]
+    assert status.level == DiagnosticStatus.WARN and "refused" in status.message, status
+    assert log_count(ros, "refused") >= 1
     held = len(cmds)
     ros.spin_until(lambda: len(cmds) > held + 20 and statuses(diags, CONTROL)[-1].message == "ok",
                    5.0, "commands and 'ok' after the malformed setpoints")  # fmt: skip

@@ -13,7 +13,7 @@ from deva_ros.bag.reader import DiagnosticRow
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 GAP_FACTOR = 1.5  # an interval longer than this many median periods is a gap
 MAX_LISTED = 20  # events listed in full (all are counted)
-KINDS = ("watchdog", "breakdown", "stale", "reject", "infeasible", "disabled")
+KINDS = ("watchdog", "breakdown", "stale", "reject", "refused", "infeasible", "disabled")
 
 
 def plant_faults(t: NDArray[np.float64], fault: NDArray[np.float64]) -> dict[str, Any] | None:

@@ -20,10 +20,11 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections import deque
 from collections.abc import Sequence
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -79,6 +80,9 @@ class ControllerNode(Node):
         self._stale = False
         self.last_state: ControllerState | None = None
         self.steps = 0
+        self.refused = {"reference": 0, "impedance": 0}  # malformed setpoint messages
+        self._last_refusal = ""
+        self._refusal_reported: float | None = None  # monotonic [s]
         self._cmd_msg = c.voltage_command(KIT, 0.0, 0.0)
         self._state_msg: JointState | None = None  # built on the first period
         reliable = True if self.lockstep else None
@@ -133,14 +137,12 @@ class ControllerNode(Node):
                 return
             self.trajectory = Trajectory([TrajectoryPoint(*pt) for pt in points])
         except ValueError as err:
-            self.get_logger().error(f"reference refused: {err}", throttle_duration_sec=1.0)
+            self._refuse("reference", str(err).removeprefix("reference: "))
 
     def _on_impedance(self, msg: Float64MultiArray) -> None:
         values = list(msg.data)
         if len(values) != 2:
-            self.get_logger().error(
-                f"impedance refused: need [S_d, b], got {values}", throttle_duration_sec=1.0
-            )
+            self._refuse("impedance", f"need [S_d, b], got {values}")
             return
         impedance = Impedance(values[0], values[1])  # validated by the controller
         if self.lockstep and self.cfg.current.lockstep_sync_setpoints:
@@ -188,6 +190,16 @@ class ControllerNode(Node):
         measurement = Measurement(ns * 1e-9, self._joint.pop(ns), self._load.pop(ns))
         self.impedance = self._impedances.popleft()
         self._step(measurement, self._references.pop(ns), self.impedance)
+
+    def _refuse(self, what: str, reason: str) -> None:
+        """Count a malformed setpoint message, log it (1/s) and report it (at most 10/s)."""
+        self.refused[what] += 1
+        self._last_refusal = f"{what}: {reason}"
+        self.get_logger().error(f"{what} refused: {reason}", throttle_duration_sec=1.0)
+        now = time.monotonic()  # (not the ROS clock: sim time may start at 0 or jump back)
+        if self._refusal_reported is None or now - self._refusal_reported >= 0.1:
+            self._refusal_reported = now
+            self._publish_diagnostics()
 
     # --- the period ------------------------------------------------------------------------
 
@@ -252,7 +264,14 @@ class ControllerNode(Node):
                 "e_m": f"{s.e:.6g}" if math.isfinite(s.e) else "nan",
             }
         status = diagnostic(name, level, msg, values, self.get_namespace())
-        self.pub_diag.publish(diagnostic_array(self, [status]))
+        self.pub_diag.publish(diagnostic_array(self, [status, self._setpoints_status()]))
+
+    def _setpoints_status(self) -> DiagnosticStatus:
+        """Malformed reference / impedance messages refused so far (WARN once there is one)."""
+        n = sum(self.refused.values())  # (the counts are in the values: a stable message)
+        message = f"setpoint messages refused; last: {self._last_refusal}" if n else "ok"
+        return diagnostic(f"{self.get_fully_qualified_name()}: setpoints", WARN if n else OK,
+                          message, dict(self.refused), self.get_namespace())  # fmt: skip
 
 
 def main(args: Sequence[str] | None = None) -> int:
