@@ -31,6 +31,7 @@ def main(argv: list[str]) -> int:
     failed = []
     for script in scripts:
         print(f"== {script.name}", flush=True)
+        (SECTIONS_DIR / f"{script.stem.removeprefix('bench_')}.md").unlink(missing_ok=True)
         if subprocess.run([sys.executable, str(script)], cwd=BENCH_DIR.parent).returncode:
             failed.append(script.name)
     kept = previous_sections()

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -147,7 +148,8 @@ def analyse(result: dict[str, Any]) -> dict[str, Any]:
 
 def recorder_drops(logs: Path) -> str:
     lines = [x for x in (logs / "recorder.log").read_text().splitlines() if "dropped" in x]
-    return lines[-1].split(": ", 1)[-1] if lines else "no summary (recorder killed?)"
+    found = re.search(r"\d+ messages written.*", lines[-1]) if lines else None
+    return found.group(0) if found else "no summary (recorder killed?)"
 
 
 def figures(result: dict[str, Any], metrics: dict[str, Any]) -> tuple[str, bool]:

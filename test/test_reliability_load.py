@@ -3,7 +3,7 @@ second core. Missed periods are measured and reported; what must hold is that th
 nothing: the recorder dropped none, and every plant_state message a second reliable subscriber
 (this test) received from the recorder's first on is in the bag. (Both subscribe before the
 plant starts; which of them DDS matches with the plant's publisher first is not ours to decide,
-so the few messages before the recorder's first are counted and reported, not asserted.)"""
+so the messages before the recorder's first are reported, and only bounded: 3 s.)"""
 
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
 HOG = "import os; os.sched_setaffinity(0, {os.cpu_count() - 1})\nwhile True: pass"
 SECONDS = 10.0
 PLANT_STATE = c.full_name("plant_state")
+MATCH_LIMIT = 3000  # periods the recorder may match the plant after this test (seen: <= 1497)
 
 
 def bag_stamps(bag: Path, topic: str) -> list[int]:
@@ -57,8 +58,10 @@ def test_loop_with_recorder_and_cpu_hog_loses_nothing(ros: Ros, tmp_path: Path) 
     summary = (ros.logs / "recorder.err").read_text()
     assert " 0 dropped" in summary, summary
     recorded = set(bag_stamps(bag, PLANT_STATE))
+    assert recorded, f"no plant_state in the bag; {summary}"
     seen = {round(t * 1e9) for t in ps.t}
     before = {s for s in seen if s < min(recorded)}
+    assert len(before) <= MATCH_LIMIT, f"the recorder matched {len(before)} periods late"
     missing = sorted(seen - before - recorded)
     assert not missing, f"{len(missing)} of {len(seen)} plant_state messages not in the bag"
     t = np.array(sorted(recorded)) * 1e-9
