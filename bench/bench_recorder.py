@@ -29,7 +29,7 @@ PROBE = str(BENCH_DIR / "dds_probe.py")
 START_RATE = 1250.0  # per topic [Hz]: 10 000 msg/s
 RATE_STEP = 1.25
 RETRIES = 1  # a lossy step is run again once (a burst of the machine's other load)
-MAX_RATE = 6000.0
+MAX_RATE = 12000.0  # per topic [Hz]: beyond what one flood process offers here (~50 k msg/s)
 SUMMARY = re.compile(r"(\d+) messages written on \d+ topics, (\d+) received, (\d+) dropped")
 
 
@@ -116,6 +116,18 @@ def _lossy(r: dict[str, Any]) -> bool:
     return bool(r["lost"] or r.get("dropped"))
 
 
+def cap_note(steps: list[dict[str, Any]]) -> str:
+    """A note when a subject lost nothing even at the highest step (its figure is a bound)."""
+    last = max(s["rate"] for s in steps)
+    clean = [s["who"] for s in steps if s["rate"] == last and not _lossy(s)]
+    if not clean:
+        return ""
+    return (
+        f"\n{' and '.join(dict.fromkeys(clean))} lost nothing at the highest step "
+        f"({last:g} Hz per topic): a lower bound (the flood process's own limit)."
+    )
+
+
 def best(steps: list[dict[str, Any]], who: str) -> float:
     """The highest msg/s a subject took with nothing lost."""
     clean = [
@@ -145,6 +157,7 @@ def main() -> int:
         for s in steps
     ]  # fmt: skip
     met = rec >= 10000 and bare and rec >= 0.7 * bare
+    verdict = "met" if met else "not met"
     body = f"""
 {table(["subject", "max msg/s with 0 lost", "/ bare receive"], rows)}
 
@@ -156,7 +169,7 @@ counted, dropped = the recorder's queue overflows):
 {seconds:g} s of flood per step, each subject alone with the flood, in a ROS domain of the
 benchmark's own.
 Load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end; {machine()}.
-Target (>= 10000 msg/s, 0 lost, >= 70 % of the bare receive): **{"met" if met else "not met"}**.
+Target (>= 10000 msg/s, 0 lost, >= 70 % of the bare receive): **{verdict}**.{cap_note(steps)}
 """
     write_section("recorder", "Recorder: sustained messages per second with zero loss", body)
     return 0
