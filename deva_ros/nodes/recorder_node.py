@@ -212,7 +212,7 @@ class RecorderNode(Node):
         self.failure = ""
         self.unwritten = 0  # queued when the writer failed
         self._failed = [False]  # read per message
-        self.incompatible: dict[str, int] = {}  # contract topic -> publishers it cannot match
+        self.unmatched: dict[str, int] = {}  # contract topic -> publishers it cannot match
         self._publisher_counts: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
         self._pending: dict[str, tuple[str, list[Qos]]] = {}  # writer thread: not yet in the bag
@@ -260,12 +260,12 @@ class RecorderNode(Node):
                 continue
             self._publisher_counts[topic] = n
             bad = incompatible(want.contract_qos, self.get_publishers_info_by_topic(topic))
-            if bad and bad != self.incompatible.get(topic):
+            if bad and bad != self.unmatched.get(topic):
                 self.get_logger().warning(
                     f"{topic}: {bad} publisher(s) offer a QoS incompatible with the contract's "
                     f"({want.contract_qos.name}): not recorded (nor received by the nodes)"
                 )
-            self.incompatible[topic] = bad
+            self.unmatched[topic] = bad
 
     def _subscribe(self, topic: str, msgtype: str, offered: list[Qos], qos: QoSProfile) -> None:
         # the writer thread owns the bag (sqlite3 objects are bound to their thread): it gets
@@ -377,7 +377,7 @@ class RecorderNode(Node):
 
     def _publish_diagnostics(self) -> None:
         dropped = sum(x.dropped for x in self.counts.values())
-        unmatched = {t: n for t, n in self.incompatible.items() if n}
+        unmatched = {t: n for t, n in self.unmatched.items() if n}
         problems = [f"{dropped} messages dropped"] if dropped else []
         if unmatched:
             problems.append(f"publishers with an incompatible QoS on {', '.join(unmatched)}")
