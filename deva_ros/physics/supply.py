@@ -10,6 +10,7 @@ import enum
 import math
 
 from deva_ros.params import SupplyParams
+from deva_ros.physics import kernels
 
 
 class Verdict(enum.Enum):
@@ -85,38 +86,17 @@ class HVSupply:
         return out
 
     def _after(self, tau: float, fire: float) -> float:
-        """Output after tau [s]: the response below, then the ramp once the watchdog fires."""
-        if self.watchdog_active:
-            return self._ramp(self.voltage, tau)
-        if tau <= fire:
-            return self._response(tau)
-        return self._ramp(self._response(fire), tau - fire)
-
-    def _ramp(self, v0: float, tau: float) -> float:
-        p = self.params
-        return max(0.0, v0 - min(p.watchdog_ramp_rate, p.slew_rate) * tau)
-
-    def _response(self, tau: float) -> float:
-        """Output after tau [s] of V' = clip(2 pi f_c (target - V), +-slew_rate)."""
-        p, v0 = self.params, self.voltage
-        error = self.target - v0
-        linear_band = p.slew_rate / self._decay  # |error| above which the slew limit holds
-        excess = abs(error) - linear_band
-        if excess > 0.0:
-            t_slew = excess / p.slew_rate
-            if tau <= t_slew:
-                return v0 + math.copysign(p.slew_rate * tau, error)
-            error = math.copysign(linear_band, error)
-            tau -= t_slew
-        return self.target - error * math.exp(-self._decay * tau)
+        """Output after tau [s]: the response, then the ramp once the watchdog fires (the
+        plant's kernel)."""
+        return kernels.supply_after(self.voltage, self.target, float(self.watchdog_active), tau,
+                                    fire, self.kernel_constants())  # fmt: skip
 
     def check_breakdown(self, thickness: float) -> bool:
         """Trip (latched, output to 0 V) if V / thickness exceeds the breakdown field."""
-        p = self.params
-        if not p.breakdown_check or self.tripped:
-            return self.tripped
-        field = self.voltage / thickness
-        if field > p.breakdown_field:
+        if self.tripped:
+            return True
+        field = kernels.breakdown(self.voltage, thickness, self.kernel_constants())
+        if field:
             self.trip(field, self.voltage)
         return self.tripped
 
