@@ -37,15 +37,9 @@ class ImpedanceLaw:
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"admissibility: unknown mode {mode!r}")
-        self.alpha, self.d, self.mass = alpha, d, mass
-        self.u_min, self.u_max, self.mode = u_min, u_max, mode
-        self._k = 2.0 * alpha * d  # 2 alpha d
-        # LAW of deva_ros.control.kernels (the arithmetic of __call__)
-        self.constants = (alpha, d, mass, u_min, self._k, float(MODES.index(mode)))
-
-    def split(self, f_em_star: float, delta: float, S_c: float) -> tuple[float, float]:
-        """Inputs (u1, u2) [V^2] giving F_em* at delta with common mode alpha(u1+u2) = S_c."""
-        return kernels.split(f_em_star, delta, S_c, self.constants)
+        self.u_max = u_max
+        # LAW of deva_ros.control.kernels (the arithmetic of __call__); 2 alpha d
+        self.constants = (alpha, d, mass, u_min, 2.0 * alpha * d, float(MODES.index(mode)))
 
     def __call__(
         self,
