@@ -175,8 +175,10 @@ def fusable(scenario: ClosedLoopScenario) -> bool:
 def run_fused(scenario: ClosedLoopScenario) -> ClosedLoopResult | None:
     """The run by the fused kernel (``control.loop.run_periods``); None when it does not cover
     the scenario or stopped at a period it does not handle (the class path must run)."""
+    if not fusable(scenario):  # (before building the objects the class path builds again)
+        return None
     loop = ClosedLoop(scenario)
-    inputs = fused_inputs(scenario, loop.steps) if fusable(scenario) else None
+    inputs = fused_inputs(scenario, loop.steps)
     if inputs is None or loop.steps < 1:
         return None
     plant, ctrl, cp = loop.plant, loop.controller, scenario.controller
