@@ -33,7 +33,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from deva_ros import contract as c
-from deva_ros.nodes.common import EXECUTORS, message_class, run_node, set_realtime_priority, to_qos
+from deva_ros.contract import message_class
+from deva_ros.nodes.common import EXECUTORS, run_node, set_realtime_priority, to_qos
 from deva_ros.nodes.controller_node import ControllerNode
 from deva_ros.nodes.plant_node import PlantNode
 

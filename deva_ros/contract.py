@@ -8,6 +8,7 @@ analysis reads through it; ``msg_docs/`` documents the same table. Message class
 
 from __future__ import annotations
 
+import functools
 import importlib
 import math
 from collections.abc import Sequence
@@ -95,12 +96,19 @@ class Kit(Protocol):
     def __call__(self, msgtype: str) -> Any: ...
 
 
+@functools.cache
+def message_class(msgtype: str) -> Any:
+    """The class of ``pkg/msg/Name`` in the installed ROS Python packages (imported on first
+    use, then cached: an import per message costs ~15 us)."""
+    package, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
 class RclpyKit:
     """Message classes of the installed ROS Python packages (for nodes)."""
 
     def __call__(self, msgtype: str) -> Any:
-        package, _, name = msgtype.split("/")
-        return getattr(importlib.import_module(f"{package}.msg"), name)
+        return message_class(msgtype)
 
 
 class RosbagsKit:
@@ -116,9 +124,19 @@ class RosbagsKit:
 # --- builders: plain values -> messages -------------------------------------------------
 
 
+def _sec_nanosec(t: float) -> tuple[int, int]:
+    """A stamp of t [s], rounded to the ns (lockstep pairs messages by it)."""
+    return divmod(round(t * 1e9), 1_000_000_000)
+
+
 def _time(kit: Kit, t: float) -> Any:
-    ns = round(t * 1e9)
-    return kit("builtin_interfaces/msg/Time")(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = _sec_nanosec(t)
+    return kit("builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec)
+
+
+def set_stamp(msg: Any, t: float) -> None:
+    """Stamp a reused message with t [s] as the builders do."""
+    msg.header.stamp.sec, msg.header.stamp.nanosec = _sec_nanosec(t)
 
 
 def _header(kit: Kit, t: float, frame_id: str = "") -> Any:

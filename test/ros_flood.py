@@ -26,7 +26,8 @@ from rclpy.node import Node
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from deva_ros import contract as c
-from deva_ros.nodes.common import message_class, set_stamp, to_qos
+from deva_ros.contract import message_class, set_stamp
+from deva_ros.nodes.common import to_qos
 
 KIT = c.RclpyKit()
 MAKERS: dict[str, Callable[[float, float], Any]] = {

@@ -12,17 +12,15 @@ pytest.importorskip("rclpy")
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from deva_ros import contract as c
-from deva_ros.nodes.common import (
-    EXECUTORS,
-    CachedKit,
-    set_realtime_priority,
-    set_stamp,
-)
+from deva_ros.contract import set_stamp
+from deva_ros.nodes.common import EXECUTORS, set_realtime_priority
 from deva_ros.params import ControllerNodeParams, PlantNodeParams
 
-KIT = CachedKit()
+KIT = c.RclpyKit()
 TIMES = [0.0, 1e-3, 0.123456789, 1.7e9 + 0.0004999, 12345.999999999]
 
 
@@ -49,10 +47,12 @@ def _wire(msg: Any) -> Any:
     return deserialize_message(serialize_message(msg), type(msg))
 
 
-def test_cached_kit_gives_the_classes_of_the_plain_kit() -> None:
-    for msgtype in ("sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray"):
-        assert KIT(msgtype) is c.RclpyKit()(msgtype)
-        assert KIT(msgtype) is KIT(msgtype)
+def test_the_kit_gives_the_installed_classes_once_imported() -> None:
+    c.message_class.cache_clear()
+    for msgtype, cls in (("sensor_msgs/msg/JointState", JointState),
+                         ("std_msgs/msg/Float64MultiArray", Float64MultiArray)):  # fmt: skip
+        assert KIT(msgtype) is cls and c.message_class(msgtype) is cls
+    assert c.message_class.cache_info().misses == 2  # one import per type, then the cache
 
 
 def test_executor_and_priority_defaults() -> None:

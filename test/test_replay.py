@@ -21,7 +21,7 @@ from ros_flood import first_value  # noqa: E402
 from ros_harness import Ros  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
-from deva_ros.nodes.common import message_class  # noqa: E402
+from deva_ros.contract import message_class  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
 SECONDS = 3.0  # the length of the sim_bag fixture (conftest.py)

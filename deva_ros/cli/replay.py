@@ -33,8 +33,8 @@ from rosgraph_msgs.msg import Clock
 
 from deva_ros.bag.reader import READ_ERRORS, check_bag_path
 from deva_ros.bag.writer import TYPESTORE
+from deva_ros.contract import message_class
 from deva_ros.errors import BagError
-from deva_ros.nodes.common import message_class
 
 LINGER = 0.5  # s the publishers stay after the last message (reliable retransmissions)
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import math
 import os
 import signal
@@ -33,7 +32,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from deva_ros.contract import QosSpec, RclpyKit
+from deva_ros.contract import QosSpec
 from deva_ros.errors import ConfigError
 from deva_ros.params import Spec, iter_specs, with_overrides
 
@@ -45,31 +44,6 @@ EXECUTORS: dict[str, Callable[[], Executor]] = {
     "events": EventsExecutor,
     "single": SingleThreadedExecutor,
 }
-
-
-class CachedKit(RclpyKit):
-    """RclpyKit with the class lookups cached (it imports per call: ~15 us per message)."""
-
-    def __init__(self) -> None:
-        self._classes: dict[str, Any] = {}
-
-    def __call__(self, msgtype: str) -> Any:
-        cls = self._classes.get(msgtype)
-        if cls is None:
-            cls = self._classes[msgtype] = super().__call__(msgtype)
-        return cls
-
-
-def set_stamp(msg: Any, t: float) -> None:
-    """Stamp a reused message with t [s] as contract's builders do (rounded to the ns)."""
-    sec, nanosec = divmod(round(t * 1e9), 1_000_000_000)
-    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-
-
-def message_class(msgtype: str) -> Any:
-    """The rclpy class of ``pkg/msg/Name``."""
-    package, _, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
 
 
 def to_qos(spec: QosSpec, *, reliable: bool | None = None) -> QoSProfile:

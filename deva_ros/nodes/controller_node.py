@@ -40,18 +40,16 @@ from deva_ros.nodes.common import (
     ERROR,
     OK,
     WARN,
-    CachedKit,
     Parameters,
     diagnostic,
     diagnostic_array,
     run_node,
-    set_stamp,
     to_qos,
 )
 from deva_ros.params import ControllerNodeParams
 from deva_ros.physics.plant import Measurement
 
-KIT = CachedKit()
+KIT = c.RclpyKit()
 RUNTIME = ("S_d", "b", "dob_gain", "admissibility", "u_min", "dob_enabled", "enabled")
 
 
@@ -213,7 +211,7 @@ class ControllerNode(Node):
         if self._state_msg is None:
             self._state_msg = c.controller_state(KIT, state)
         else:  # refilled: building one costs ~15 us
-            set_stamp(self._state_msg, state.t)
+            c.set_stamp(self._state_msg, state.t)
             self._state_msg.position = c.controller_state_values(state)
         self.pub_state.publish(self._state_msg)
         self.steps += 1

@@ -32,19 +32,17 @@ from deva_ros.nodes.common import (
     ERROR,
     OK,
     WARN,
-    CachedKit,
     Parameters,
     diagnostic,
     diagnostic_array,
     run_node,
-    set_stamp,
     to_qos,
 )
 from deva_ros.params import PlantNodeParams
 from deva_ros.physics.environment import Environment
 from deva_ros.physics.plant import FORCE_LIMIT, Plant
 
-KIT = CachedKit()
+KIT = c.RclpyKit()
 MAX_CATCH_UP = 0.05  # s of physics one real-time tick may integrate; beyond it time is dropped
 
 
@@ -268,13 +266,13 @@ class PlantNode(Node):
         m = self.plant.measure()
         t = self._epoch + m.t  # ROS time in real time; the model (= sim) time in lockstep
         joint, load, state = self._msgs
-        set_stamp(joint, t)
+        c.set_stamp(joint, t)
         joint.position[0] = m.delta
         self.pub_joint.publish(joint)
-        set_stamp(load, t)
+        c.set_stamp(load, t)
         load.wrench.force.z = m.force
         self.pub_load.publish(load)
-        set_stamp(state, t)
+        c.set_stamp(state, t)
         state.position = c.plant_state_values(self.plant.state)
         self.pub_state.publish(state)
         self._publish_diagnostics_on_change()

@@ -65,7 +65,6 @@ from deva_ros.nodes.common import (
     Parameters,
     diagnostic,
     diagnostic_array,
-    message_class,
     run_node,
     spin_once,
 )
@@ -284,7 +283,7 @@ class RecorderNode(Node):
             buffer.append((topic, clock.now().nanoseconds if sim_time[0] else wall_ns(), data))
 
         self._subs[topic] = self.create_subscription(
-            message_class(msgtype), topic, on_message, qos, raw=True
+            c.message_class(msgtype), topic, on_message, qos, raw=True
         )
         self.get_logger().info(f"subscribed {topic} [{msgtype}]")
 

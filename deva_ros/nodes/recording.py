@@ -12,7 +12,7 @@ from rclpy.node import Node
 
 from deva_ros import contract as c
 from deva_ros.bag.writer import ContractBagWriter
-from deva_ros.nodes.common import message_class, to_qos
+from deva_ros.nodes.common import to_qos
 
 
 class ContractRecorder(Node):
@@ -28,7 +28,7 @@ class ContractRecorder(Node):
             qos = to_qos(topic.qos, reliable=True if reliable else None)
             qos.depth = 1000
             self.create_subscription(
-                message_class(topic.msgtype),
+                c.message_class(topic.msgtype),
                 topic.name,
                 lambda data, name=topic.name: self._write(name, data),
                 qos,

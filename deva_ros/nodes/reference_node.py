@@ -22,12 +22,12 @@ from trajectory_msgs.msg import JointTrajectory
 
 from deva_ros import contract as c
 from deva_ros.errors import ConfigError
-from deva_ros.nodes.common import CachedKit, Parameters, run_node, to_qos
+from deva_ros.nodes.common import Parameters, run_node, to_qos
 from deva_ros.params import ReferenceNodeParams
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.closed_loop import scenario_inputs
 
-KIT = CachedKit()
+KIT = c.RclpyKit()
 
 
 class ReferenceNode(Node):
