@@ -73,8 +73,6 @@ from deva_ros.params import RecorderNodeParams
 DIAGNOSTICS_TOPIC = "/diagnostics"
 DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 _STOP = object()
-_ADD: Any = object()  # queue item (_ADD, topic, (msgtype, offered QoS)): a topic to add to
-# the bag at its first message
 IDLE_SLEEP = 0.002  # s: the writer's poll period when the queue is empty
 DRAIN_QUIET, DRAIN_LIMIT = 0.1, 1.0  # s: at exit, spin until this quiet, at most this long
 
@@ -210,11 +208,11 @@ class RecorderNode(Node):
         self.written = 0
         self.failure = ""
         self.unwritten = 0  # queued when the writer failed
-        self._failed = [False]  # read per message
         self.unmatched: dict[str, int] = {}  # contract topic -> publishers it cannot match
         self._publisher_counts: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
-        self._pending: dict[str, tuple[str, list[Qos]]] = {}  # writer thread: not yet in the bag
+        # topic -> (msgtype, offered QoS): the writer adds the connection at its first message
+        self._described: dict[str, tuple[str, list[Qos]]] = {}
         self.writer = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
         self.writer.start()
         self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
@@ -267,16 +265,16 @@ class RecorderNode(Node):
             self.unmatched[topic] = bad
 
     def _subscribe(self, topic: str, msgtype: str, offered: list[Qos], qos: QoSProfile) -> None:
-        # the writer thread owns the bag (sqlite3 objects are bound to their thread): it gets
-        # this request before any message of the topic, and adds the connection at the first
-        self.queue.append((_ADD, topic, (msgtype, offered)))
+        # the writer thread owns the bag (sqlite3 objects are bound to their thread): described
+        # before any message of the topic is queued, added by the writer at the first one
+        self._described[topic] = (msgtype, offered)
         counts = self.counts.setdefault(topic, TopicCounts())
         clock, sim_time, wall_ns = self.get_clock(), self._sim_time, time.time_ns
-        buffer, size, failed = self.queue, self.queue_size, self._failed
+        buffer, size, node = self.queue, self.queue_size, self
 
         def on_message(data: bytes) -> None:
             counts.received += 1
-            if len(buffer) >= size or failed[0]:
+            if len(buffer) >= size or node.failure:  # (after a failure: nothing is written)
                 counts.dropped += 1
                 return
             # ROS time is the system time unless sim time is active (time_ns: ~30x cheaper)
@@ -312,22 +310,17 @@ class RecorderNode(Node):
                     self.bag.flush()
                     next_flush = time.monotonic() + self.flush_period
         except Exception as err:  # reported in diagnostics and at exit; the bag is closed
-            self._failed[0] = True  # callbacks now count what they get as dropped
-            self.failure = f"{type(err).__name__}: {err}"
-            self.unwritten = sum(item[0] is not _ADD for item in self.queue if item is not _STOP)
+            self.failure = f"{type(err).__name__}: {err}"  # callbacks now count drops
+            self.unwritten = sum(item is not _STOP for item in self.queue)
             self.queue.clear()
         finally:
             self.bag.close()
 
     def _write(self, item: tuple[Any, Any, Any], connections: dict[str, Connection]) -> None:
-        if item[0] is _ADD:  # (_ADD, topic, (msgtype, offered QoS))
-            _, name, description = item
-            self._pending[name] = description
-            return
         topic, ns, data = item
         conn = connections.get(topic)
         if conn is None:
-            msgtype, offered = self._pending.pop(topic)
+            msgtype, offered = self._described[topic]
             conn = connections[topic] = self.bag.add_connection(
                 topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=offered
             )
