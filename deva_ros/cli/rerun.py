@@ -28,7 +28,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros import contract as c
-from deva_ros.bag.reader import Aligned, read_topics
+from deva_ros.analysis.metrics import error_stats
+from deva_ros.bag.reader import Aligned, Series, read_topics
 from deva_ros.bag.writer import KIT, ContractBagWriter
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
 from deva_ros.errors import DevaError
@@ -40,8 +41,6 @@ from deva_ros.params import (
 )
 from deva_ros.physics.plant import Measurement
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
-
-Series = dict[str, NDArray[np.float64]]
 
 
 @dataclass
@@ -58,9 +57,9 @@ class Rerun:
         ok = np.isfinite(diff).all(axis=1)
         out: dict[str, Any] = {"periods": len(self.t), "compared": int(ok.sum())}
         for i, name in enumerate(("V1", "V2")):
-            d = diff[ok, i]
-            out[f"{name}_rms_difference_V"] = float(np.sqrt(np.mean(d**2))) if d.size else None
-            out[f"{name}_max_difference_V"] = float(np.max(np.abs(d))) if d.size else None
+            stats = error_stats(diff[ok, i])
+            out[f"{name}_rms_difference_V"] = stats["rms"]
+            out[f"{name}_max_difference_V"] = stats["max_abs"]
             out[f"{name}_recorded_range_V"] = _range(self.recorded[ok, i])
             out[f"{name}_rerun_range_V"] = _range(self.rerun[ok, i])
         return out
@@ -182,10 +181,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         changes = {k.removeprefix("controller."): v for k, v in changes.items()}
         params = with_overrides(base_params(args.scenario, args.params), changes)
         fixed = {k: float(changes[k]) for k in ("S_d", "b") if k in changes}
+        if (args.out / "rerun_bag").exists():  # (before the work, not after)
+            raise DevaError(f"{args.out / 'rerun_bag'}: already exists; choose another --out")
         topics = read_topics(args.bag, args.namespace)
         result = rerun(topics, params, fixed)
-        if (args.out / "rerun_bag").exists():
-            raise DevaError(f"{args.out / 'rerun_bag'}: already exists; choose another --out")
         write_outputs(result, topics, args.out)
     except DevaError as err:
         print(f"rerun: error: {err}", file=sys.stderr)
