@@ -21,6 +21,8 @@ from deva_ros.control.controller import STATE_FIELDS, ControllerState
 from deva_ros.physics.plant import PlantState
 
 NAMESPACE = "/deva"
+DIAGNOSTICS_TOPIC = "/diagnostics"  # global: every node's diagnostic_msgs/DiagnosticArray
+DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 JOINT_NAME = "deva_output"  # the actuator's single prismatic joint (position = delta)
 
 CONTROLLER_STATE_NAMES = STATE_FIELDS  # every ControllerState field but t and fault

@@ -26,18 +26,16 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag1 import ReaderError as Rosbag1ReaderError
 from rosbags.rosbag2.errors import ReaderError as Rosbag2ReaderError
 from rosbags.serde import SerdeError
-from rosbags.typesys import Stores, get_typestore
 
 from deva_ros import contract as c
+from deva_ros.bag.repair import MAGIC as MCAP_MAGIC
+from deva_ros.bag.writer import EXTENSIONS, TYPESTORE
+from deva_ros.contract import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE
 from deva_ros.errors import BagError
 
 Series = dict[str, NDArray[np.float64]]
 
-DIAGNOSTICS_TOPIC = "/diagnostics"
-DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 BLOCK = 32768  # messages per topic decoded at once
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)  # for bags without message definitions
 
 # What rosbags raises on a damaged file (beyond its own error classes).
 READ_ERRORS = (
@@ -393,7 +391,7 @@ class DiagnosticsDecoder:
 
 # --- opening ---------------------------------------------------------------------------------
 
-STORAGE_SUFFIXES = (".mcap", ".db3")
+STORAGE_SUFFIXES = tuple(EXTENSIONS.values())
 
 
 def _repair_hint(path: Path) -> str:

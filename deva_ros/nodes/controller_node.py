@@ -88,7 +88,7 @@ class ControllerNode(Node):
             Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS, reliable=reliable)
         )
         self.pub_state = self.create_publisher(JointState, "controller_state", to_qos(c.STATE_QOS))
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
         sensor = to_qos(c.SENSOR_QOS, reliable=reliable)
         if not self.lockstep:
             sensor.depth = 1  # real time: act on the newest measurement, never on a backlog

@@ -78,7 +78,7 @@ class PlantNode(Node):
             WrenchStamped, "load_cell", to_qos(c.SENSOR_QOS, reliable=reliable)
         )
         self.pub_state = self.create_publisher(JointState, "plant_state", to_qos(c.STATE_QOS))
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
         self.create_subscription(
             Float64MultiArray,
             "voltage_command",

@@ -70,8 +70,6 @@ from deva_ros.nodes.common import (
 )
 from deva_ros.params import RecorderNodeParams
 
-DIAGNOSTICS_TOPIC = "/diagnostics"
-DIAGNOSTICS_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 _STOP = object()
 IDLE_SLEEP = 0.002  # s: the writer's poll period when the queue is empty
 DRAIN_QUIET, DRAIN_LIMIT = 0.1, 1.0  # s: at exit, spin until this quiet, at most this long
@@ -102,7 +100,7 @@ def wanted_topics(p: RecorderNodeParams, own_namespace: str) -> dict[str, Wanted
             else:
                 wanted[full] = Wanted(topic.msgtype, topic.qos if topic.qos.reliable else None)
     if p.diagnostics:
-        wanted[DIAGNOSTICS_TOPIC] = Wanted(DIAGNOSTICS_TYPE)
+        wanted[c.DIAGNOSTICS_TOPIC] = Wanted(c.DIAGNOSTICS_TYPE)
     return wanted
 
 
@@ -215,7 +213,7 @@ class RecorderNode(Node):
         self._described: dict[str, tuple[str, list[Qos]]] = {}
         self.writer = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
         self.writer.start()
-        self.pub_diag = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
         self.create_timer(p.discovery_period, self._discover)
         self.create_timer(1.0, self._publish_diagnostics)
         self._subscribe_contract_topics()
