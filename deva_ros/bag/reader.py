@@ -269,6 +269,14 @@ class ColumnStore:
         return self.t[:n], self.logs[:n], [column[:n] for column in self.columns]
 
 
+def deserialize(reader: AnyReader, raw: bytes, msgtype: str, topic: str) -> Any:
+    """One message of ``topic``; a message rosbags cannot decode is a damaged bag."""
+    try:
+        return reader.deserialize(raw, msgtype)
+    except READ_ERRORS as err:
+        raise BagDamagedError(f"a {topic} message cannot be decoded ({err})") from err
+
+
 class TopicDecoder:
     """Collects one contract topic's raw messages and decodes them block by block."""
 
@@ -283,10 +291,7 @@ class TopicDecoder:
         self._store = ColumnStore(len(NAMES[topic]), expected)
 
     def _deserialize(self, raw: bytes) -> Any:
-        try:
-            return self.reader.deserialize(raw, self.msgtype)
-        except READ_ERRORS as err:
-            raise BagDamagedError(f"a {self.topic} message cannot be decoded ({err})") from err
+        return deserialize(self.reader, raw, self.msgtype, self.topic)
 
     def _learn(self, raw: bytes) -> Layout | None:
         """A new layout from ``raw``, if one can be found (and room is left)."""
@@ -377,10 +382,7 @@ class DiagnosticsDecoder:
 
     def flush(self) -> None:
         for raw, log_ns in zip(self.raws, self.logs, strict=True):
-            try:
-                msg = self.reader.deserialize(raw, DIAGNOSTICS_TYPE)
-            except READ_ERRORS as err:
-                raise BagDamagedError(f"a /diagnostics message cannot be decoded ({err})") from err
+            msg = deserialize(self.reader, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
             t = _time(msg, log_ns)
             for s in msg.status:
                 level = s.level if isinstance(s.level, int) else ord(s.level)
