@@ -31,17 +31,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 TEST_DIR = Path(__file__).resolve().parent
 REPO = TEST_DIR.parent
 sys.path.insert(0, str(TEST_DIR))
 sys.path.insert(0, str(REPO))
 
-from ros_harness import claim_domain  # noqa: E402
-
-from deva_ros.params import read_yaml  # noqa: E402
-from deva_ros.scenarios import scenario_path  # noqa: E402
+from ros_harness import claim_domain, write_scenario  # noqa: E402
 
 MARK_START, MARK_END = "<!-- soak:start -->", "<!-- soak:end -->"
 FORCES = (0.05, -0.05, 0.1, -0.1)  # N, fig8's F_int steps
@@ -50,16 +45,14 @@ SAMPLE_EVERY = 10.0  # s between RSS samples
 
 
 def soak_scenario(path: Path, seconds: float) -> Path:
-    data = read_yaml(scenario_path("fig8"))
-    data["description"] = f"soak: F_int steps every {STEP_EVERY:g} s for {seconds:g} s"
-    data["duration"] = seconds + 30.0  # the reference keeps playing past the stop
-    data["delta_d"] = {"offset": 0.0}
     times = [STEP_EVERY * (k + 1) for k in range(int(seconds // STEP_EVERY))]
-    data["external_force"] = {
-        "step_times": times, "step_values": [FORCES[k % 4] for k in range(len(times))]
-    }  # fmt: skip
-    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
-    return path
+    return write_scenario(path, {
+        "description": f"soak: F_int steps every {STEP_EVERY:g} s for {seconds:g} s",
+        "duration": seconds + 30.0,  # the reference keeps playing past the stop
+        "delta_d": {"offset": 0.0},
+        "external_force": {"step_times": times,
+                           "step_values": [FORCES[k % 4] for k in range(len(times))]},
+    })  # fmt: skip
 
 
 def rss_kib(pid: int) -> int:
