@@ -130,10 +130,7 @@ def cap_note(steps: list[dict[str, Any]]) -> str:
 
 def best(steps: list[dict[str, Any]], who: str) -> float:
     """The highest msg/s a subject took with nothing lost."""
-    clean = [
-        s["offered"] for s in steps if s["who"] == who and not (s["lost"] or s.get("dropped"))
-    ]
-    return max(clean, default=0.0)
+    return max((s["offered"] for s in steps if s["who"] == who and not _lossy(s)), default=0.0)
 
 
 def main() -> int:
