@@ -42,7 +42,7 @@ def test_compiled_kernels_equal_python_kernels() -> None:
     plant.command(6000.0, 2500.0)
     s1, s2 = plant.supplies
     args = (5, 2e-4, 0.0, (0.0, 0.0, 0.0, 0.0), s1.kernel_state(), s2.kernel_state(), 0.1,
-            (0.3, 0.0), plant._film, plant._env_constants(), plant._sup)  # fmt: skip
+            (0.3, 0.0), plant._film, plant.kernel_environment(), plant._sup)  # fmt: skip
     compiled = kernels.advance(*args)
     python = kernels.advance.py_func(*args)  # type: ignore[attr-defined]
     assert abs(compiled[2]) > 1e-6  # it moved (1.5 um in 1 ms)

@@ -11,6 +11,10 @@ class Environment:
     def __init__(self, params: EnvironmentParams) -> None:
         self.params = params
         self._sign = 1.0 if params.wall_side == "positive" else -1.0
+        # ENV of the plant's kernels (deva_ros.physics.kernels)
+        self.kernel_constants = (params.external_force, float(params.contact_enabled),
+                                 self._sign, params.wall_position, params.wall_stiffness,
+                                 params.wall_damping)  # fmt: skip
 
     def force(self, delta: float, velocity: float, f_input: float) -> tuple[float, float, float]:
         """F_int [N] and its partial derivatives dF/ddelta [N/m], dF/dvelocity [N s/m].

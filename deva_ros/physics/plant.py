@@ -85,7 +85,6 @@ class Plant:
         self.supplies = (HVSupply(params.supply, "supply1"), HVSupply(params.supply, "supply2"))
         self._film = film_constants(self.films)
         self._sup = self.supplies[0].kernel_constants()
-        self._env: tuple[Environment, tuple[float, ...]] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -217,18 +216,8 @@ class Plant:
         return self._sup
 
     def kernel_environment(self) -> tuple[float, ...]:
-        """ENV of the kernels for the current environment."""
-        return self._env_constants()
-
-    def _env_constants(self) -> tuple[float, ...]:
         """ENV of the kernels for the current environment (which a node may replace)."""
-        if self._env is None or self._env[0] is not self.environment:
-            p = self.environment.params
-            sign = 1.0 if p.wall_side == "positive" else -1.0
-            consts = (p.external_force, float(p.contact_enabled), sign, p.wall_position,
-                      p.wall_stiffness, p.wall_damping)  # fmt: skip
-            self._env = (self.environment, consts)
-        return self._env[1]
+        return self.environment.kernel_constants
 
     def _advance(self, n: int, h: float) -> None:
         """n SDIRK3 sub-steps of h [s] (kernels.advance), then the state is taken back."""
@@ -236,7 +225,7 @@ class Plant:
         y = kernels.advance(
             n, h, self.t, (self.delta, self.velocity, self.gamma[0], self.gamma[1]),
             s1.kernel_state(), s2.kernel_state(), self.params.mass, (self.f_input, self.f_dist),
-            self._film, self._env_constants(), self._sup,
+            self._film, self.environment.kernel_constants, self._sup,
         )  # fmt: skip
         self.t, self.delta, self.velocity = y[1], y[2], y[3]
         self.gamma = [y[4], y[5]]
