@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from pathlib import Path
@@ -16,28 +15,18 @@ from deva_ros.analysis.metrics import has
 from deva_ros.analysis.report import Analysis
 
 Array = NDArray[np.float64]
-CSV_BLOCK = 20000  # rows formatted at once
 MAX_PLOT_POINTS = 60_000  # samples per line in a figure (longer runs are strided)
 MAX_IDEAL_SAMPLES = 200_000  # the Eq 28 reference response is integrated up to this length
 
 
-def write_csv(analysis: Analysis, path: Path, every: int = 1) -> int:
-    """Aligned columns (and the derived ones), every ``every``-th row, SI units, as the
-    shortest round-trip decimal; returns the number of rows."""
+def write_csv(analysis: Analysis, path: Path, every: int = 1) -> None:
+    """Aligned columns (and the derived ones), every ``every``-th row, SI units."""
+    from deva_ros.sim.output import write_columns_csv  # (the simulator's stack: on demand)
+
     cols = analysis.columns
     names = [*cols, *analysis.derived]
-    n = len(cols.t)
-    picks = np.arange(0, n, every)
-    with path.open("w", newline="", encoding="utf-8") as stream:
-        writer = csv.writer(stream)
-        writer.writerow(names)
-        for start in range(0, len(picks), CSV_BLOCK):
-            rows = picks[start : start + CSV_BLOCK]
-            block = [
-                (cols[name] if name in cols else analysis.derived[name])[rows] for name in names
-            ]
-            writer.writerows(np.column_stack(block).tolist())
-    return len(picks)
+    picked = {n: (cols[n] if n in cols else analysis.derived[n])[::every] for n in names}
+    write_columns_csv(picked, path)
 
 
 def _json_ready(value: Any) -> Any:

@@ -29,13 +29,20 @@ def write_bag(result: ClosedLoopResult, path: Path, *, storage: str = "mcap") ->
             bag.write("external_force", t, c.load_cell(KIT, t, p.external_force))
 
 
+CSV_BLOCK = 20000  # rows formatted at once (a long run never becomes Python floats at once)
+
+
 def write_columns_csv(columns: Mapping[str, NDArray[np.float64]], path: Path) -> None:
-    """Named columns as CSV, one row per sample (SI units)."""
+    """Named columns (of equal length) as CSV, one row per sample (SI units), as the shortest
+    round-trip decimal."""
     names = list(columns)
+    n = len(columns[names[0]]) if names else 0
     with path.open("w", newline="", encoding="utf-8") as stream:
         writer = csv.writer(stream)
         writer.writerow(names)
-        writer.writerows(zip(*(columns[n].tolist() for n in names), strict=True))
+        for start in range(0, n, CSV_BLOCK):
+            block = (columns[name][start : start + CSV_BLOCK].tolist() for name in names)
+            writer.writerows(zip(*block, strict=True))
 
 
 def write_csv(result: ClosedLoopResult, path: Path) -> None:
