@@ -23,7 +23,7 @@ from deva_ros.errors import ConfigError, SimulationError
 from deva_ros.params import PlantParams, SensorParams
 from deva_ros.physics import kernels
 from deva_ros.physics.films import FilmModel
-from deva_ros.physics.plant import film_constants
+from deva_ros.physics.plant import film_constants, sub_steps
 
 Arr = NDArray[np.float64]
 
@@ -124,7 +124,7 @@ class BatchPlant:
 
     def step(self, dt: float) -> None:
         """Advance every member by dt [s] in sub-steps at the physics rate."""
-        n = max(1, math.ceil(dt * self.physics_rate_hz - 1e-9))
+        n = sub_steps(dt, self.physics_rate_hz)
         h, t0 = dt / n, self.t
         for i in range(1, n + 1):
             self._substep(h)

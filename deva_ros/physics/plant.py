@@ -145,7 +145,7 @@ class Plant:
         if command is not None:
             self.command(*command)
         self.set_inputs(external_force, disturbance)
-        n = max(1, math.ceil(dt * self.params.physics_rate_hz - 1e-9))
+        n = sub_steps(dt, self.params.physics_rate_hz)
         self._advance(n, dt / n)
         return self.measure()
 
@@ -234,6 +234,12 @@ class Plant:
         self._f_int = self.environment.force(self.delta, self.velocity, self.f_input)[0]
         if y[0] == 0.0:
             raise SimulationError(f"implicit stage did not converge at t = {self.t:.6f} s")
+
+
+def sub_steps(dt: float, physics_rate_hz: float) -> int:
+    """Sub-steps of a step of dt [s] at the physics rate: the fewest, at least one, of at
+    most 1 / rate each."""
+    return max(1, math.ceil(dt * physics_rate_hz - 1e-9))
 
 
 def film_constants(films: FilmModel) -> tuple[float, ...]:

@@ -43,7 +43,7 @@ SHARED = ("duration", "delta_d", "S_d", "b", "external_force", "disturbance")
 @lru_cache(maxsize=64)
 def _gains(params: ControllerParams) -> tuple[tuple[float, ...], ...]:
     """Observer gains for 1 .. GAIN_INTERVALS periods (one Riccati solve per distinct set)."""
-    return tuple(StateObserver(FilmModel(params.films), params)._gains)
+    return StateObserver(FilmModel(params.films), params).gains
 
 
 def _check_controller(p: ControllerParams) -> None:

@@ -24,7 +24,7 @@ from deva_ros.contract import (
 )
 from deva_ros.control import loop as fused
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
-from deva_ros.physics.plant import FORCE_LIMIT, Measurement, Plant, PlantState
+from deva_ros.physics.plant import FORCE_LIMIT, Measurement, Plant, PlantState, sub_steps
 from deva_ros.scenarios import ClosedLoopScenario
 
 
@@ -182,7 +182,7 @@ def run_fused(scenario: ClosedLoopScenario) -> ClosedLoopResult | None:
     if inputs is None or loop.steps < 1:
         return None
     plant, ctrl, cp = loop.plant, loop.controller, scenario.controller
-    n_sub = max(1, math.ceil(loop.period * plant.params.physics_rate_hz - 1e-9))
+    n_sub = sub_steps(loop.period, plant.params.physics_rate_hz)
     plant_c = (plant.params.mass, loop.period / n_sub, plant.params.supply.v_max)
     phi = math.exp(-cp.dob_gain * cp.period)  # DisturbanceObserver: exp(-L T)
     ctrl_c = (cp.mass, cp.period, cp.v_max, cp.field_limit, float(cp.dob_enabled), cp.dob_gain,
