@@ -138,13 +138,14 @@ class BatchPlant:
         error = target - v0
         excess = np.abs(error) - band
         t_slew = np.maximum(excess, 0.0) / slew
+        limited = excess > 0.0  # beyond the linear band: slewing first
+        tail = np.where(limited, np.copysign(band, error), error)  # (the same at every stage)
         out = []
         for c in kernels.C:
             tau = c * h
-            tail = np.where(excess > 0.0, np.copysign(band, error), error)
             linear = target - tail * np.exp(-decay * np.maximum(tau - t_slew, 0.0))
             slewing = v0 + np.copysign(slew * tau, error)
-            v = np.where((excess > 0.0) & (tau <= t_slew), slewing, linear)
+            v = np.where(limited & (tau <= t_slew), slewing, linear)
             out.append(np.where(tripped, 0.0, v))
         return out
 
