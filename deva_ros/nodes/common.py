@@ -34,6 +34,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from deva_ros.contract import QosSpec
 from deva_ros.errors import ConfigError
+from deva_ros.nodes.teardown import Teardown
 from deva_ros.params import Spec, iter_specs, with_overrides
 
 T = TypeVar("T")
@@ -240,7 +241,9 @@ def run_node(
     """Jazzy-style main: init, spin until Ctrl-C / SIGTERM, clean up (``on_exit`` first, with
     the node still alive). A bad parameter is one clear line on stderr and exit status 2.
     The executor is the node's ``executor`` parameter if it has one, else ``executor()``; a
-    real-time node with a ``realtime_priority`` gets SCHED_FIFO (see set_realtime_priority)."""
+    real-time node with a ``realtime_priority`` gets SCHED_FIFO (see set_realtime_priority).
+    Every clean-up step runs under a time limit (deva_ros.nodes.teardown): a DDS destruction
+    that deadlocks ends the process instead of hanging it."""
     argv = list(sys.argv if args is None else args)
     if "-h" in argv[1:] or "--help" in argv[1:]:
         print(f"usage: {prog} [--ros-args ...]\n\n{make_node.__doc__ or ''}".rstrip())
@@ -250,6 +253,7 @@ def run_node(
         signal.signal(sig, _request_stop)
     node = None
     spinner = None
+    status = 1  # an unexpected exception propagates; its teardown still ends
     try:
         node = make_node()
         spinner = _executor_of(node, executor)
@@ -260,22 +264,46 @@ def run_node(
                 log = node.get_logger()
                 (log.warning if "not granted" in done else log.info)(done)
         spin(spinner, node)
+        status = 0
     except ConfigError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
-        return 2
+        status = 2
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        status = 0
     except RCLError:
         if rclpy.ok():  # a real failure, not a callback cut short by the shutdown
             raise
+        status = 0
     finally:
-        try:
-            if on_exit is not None:
-                on_exit()
-        finally:
-            if spinner is not None:
-                spinner.shutdown()
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-    return 0
+        shutdown(prog, status, node=node, spinner=spinner, on_exit=on_exit)
+    return status
+
+
+OUTPUTS_LIMIT = 40.0  # s for on_exit (a recorder's last messages and the bag's close)
+
+
+def shutdown(
+    prog: str,
+    status: int,
+    *,
+    node: Node | None,
+    spinner: Executor | None,
+    on_exit: Callable[[], None] | None = None,
+    context: Any = None,
+) -> None:
+    """The bounded clean-up of a ROS process: ``on_exit`` (outputs: close the bag), then the
+    executor, the node and the context, each step under a time limit; a step that hangs ends
+    the process with ``status`` (deva_ros.nodes.teardown)."""
+    teardown = Teardown(prog, status=status)
+    try:
+        if on_exit is not None:
+            teardown.step("close outputs", on_exit, OUTPUTS_LIMIT)
+    finally:
+        if spinner is not None:
+            teardown.step("executor shutdown", spinner.shutdown)
+        if node is not None:
+            teardown.step("destroy node", node.destroy_node)
+        if context is None:
+            teardown.step("rclpy shutdown", rclpy.try_shutdown)
+        else:
+            teardown.step("context shutdown", context.try_shutdown)

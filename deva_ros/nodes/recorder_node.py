@@ -326,14 +326,13 @@ class RecorderNode(Node):
         self.written += 1
 
     def finish(self, timeout: float = 30.0) -> str:
-        """Take what DDS still holds, write what is queued, close the bag; the summary line."""
+        """Take what DDS still holds, write what is queued and close the bag, all before any
+        DDS entity is destroyed (a destruction that hangs cannot cost the bag: see
+        deva_ros.nodes.teardown); the summary line. Nothing is taken after it (no spinning)."""
         try:
             self._drain()
         except BaseException as err:  # (a second Ctrl-C, a failing callback): close the bag
             self.get_logger().error(f"stopped taking the last messages: {err!r}")
-        for sub in self._subs.values():
-            self.destroy_subscription(sub)
-        self._subs.clear()
         if self.writer.is_alive():
             self.queue.append(_STOP)
             self.writer.join(timeout)
