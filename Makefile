@@ -34,11 +34,16 @@ run: $(STAMP)
 	ROS_DOMAIN_ID=$(RUN_DOMAIN) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 		$(VENV)/bin/bringup --scenario fig8 --mode realtime --out out/run
 
-# pytest exits 5 when it collected no test: that is a failure here, loudly.
+# pytest exits 5 when it collected no test: that is a failure here, loudly. A test that hung
+# in C code ends the run (test/hang_guard.py): its stacks are in out/test-hang.log, shown here.
+HANG_LOG := out/test-hang.log
 test: $(STAMP)
 	@status=0; $(VENV)/bin/python -m pytest $(PYTEST_ARGS) || status=$$?; \
 	if [ $$status -eq 5 ]; then \
 		echo 'ERROR: pytest collected no tests' >&2; exit 1; \
+	fi; \
+	if [ $$status -ne 0 ] && grep -qs 'most recent call first' $(HANG_LOG); then \
+		echo "ERROR: a test hung; the stacks from $(HANG_LOG):" >&2; cat $(HANG_LOG) >&2; \
 	fi; \
 	exit $$status
 

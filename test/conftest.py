@@ -9,7 +9,30 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+import hang_guard
 import pytest
+
+BACKSTOP_MARGIN = 60.0  # s after a test's timeout: the C-level watchdog ends the run
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    hang_guard.install()
+
+
+@pytest.fixture(autouse=True)
+def _hang_backstop(request: pytest.FixtureRequest) -> Iterable[None]:
+    """The C-level watchdog (hang_guard) over the whole test, its fixtures' teardown included
+    (autouse: set up first, torn down last): a hang that pytest-timeout cannot interrupt ends
+    the run with every thread's stack in out/test-hang.log instead of freezing it."""
+    marker = request.node.get_closest_marker("timeout")
+    timeout = (
+        float(marker.args[0])
+        if marker and marker.args
+        else float(request.config.getini("timeout") or 300)
+    )
+    hang_guard.arm(timeout + BACKSTOP_MARGIN, request.node.nodeid)
+    yield
+    hang_guard.disarm()
 
 
 @pytest.fixture

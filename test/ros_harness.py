@@ -26,6 +26,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import hang_guard
 import numpy as np
 import pytest
 import rclpy
@@ -48,7 +49,8 @@ from deva_ros.sim.closed_loop import run_closed_loop
 REPO = Path(__file__).resolve().parent.parent
 NS = c.NAMESPACE
 KIT = RclpyKit()
-STOP_GRACE = 5.0  # s a process gets after SIGINT before SIGKILL
+STOP_GRACE = 12.0  # s a process gets after SIGINT before SIGKILL (> its own bounded teardown)
+TEARDOWN_LIMIT = 15.0  # s each step of the test node's own DDS teardown may take
 # One ROS domain per test, from DOMAINS. A domain is claimed with a lock file (other runs of
 # this file at the same time skip it) and only if no ROS node is found in it (other test
 # suites, leftover processes): cross-talk would make nodes of two tests drive each other.
@@ -221,14 +223,22 @@ class Ros:
         return codes
 
     def close(self) -> None:
+        """Destroy the test node first, while the processes it talks to are alive (a
+        participant killed meanwhile, whose lease expires during the destruction, is what
+        deadlocks Fast DDS: deva_ros.nodes.teardown), each step bounded (hang_guard); then
+        stop the processes."""
         try:
-            self.stop()
+            for step, call in (("executor shutdown", self.executor.shutdown),
+                               ("destroy the test node", self.node.destroy_node),
+                               ("context shutdown", self.ctx.try_shutdown)):  # fmt: skip
+                with hang_guard.within(TEARDOWN_LIMIT, f"Ros.close: {step}"):
+                    call()
         finally:
-            for f in self._files:
-                f.close()
-            self.executor.shutdown()
-            self.node.destroy_node()
-            self.ctx.try_shutdown()
+            try:
+                self.stop()
+            finally:
+                for f in self._files:
+                    f.close()
 
     # observing
 
