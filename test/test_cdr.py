@@ -1,0 +1,145 @@
+"""The contract's messages read off their serialised bytes (deva_ros.cdr) equal what rclpy
+deserialises, for odd frame ids, names and lengths; anything beyond the contract's limits, or
+truncated, or mangled, is a ShapeError (never another exception), without reading its body."""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+pytest.importorskip("rclpy")
+
+import contextlib
+
+from geometry_msgs.msg import WrenchStamped
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from deva_ros import cdr
+from deva_ros import contract as c
+
+KIT = c.RclpyKit()
+FRAMES = ["", "a", "ab", "abc", "abcd", "encoder-17", "ü" * 5]
+TIMES = [0.0, 1e-3, 0.123456789, 1.7e9 + 0.0004999]
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("t", TIMES)
+def test_stamped_contract_messages_read_as_rclpy_deserialises_them(t: float, frame: str) -> None:
+    joint = c.joint_states(KIT, t, -0.012345)
+    joint.header.frame_id = frame
+    data = serialize_message(joint)
+    back = deserialize_message(data, JointState)
+    assert cdr.joint_states(data) == (c.stamp_seconds(back), back.position[0])
+    assert cdr.stamp_of(data) == c.stamp_seconds(back)
+    for topic in ("load_cell", "external_force"):
+        wrench = c.load_cell(KIT, t, 3.25)
+        wrench.header.frame_id = frame
+        data = serialize_message(wrench)
+        back = deserialize_message(data, WrenchStamped)
+        assert cdr.wrench_stamped(topic, data) == (c.stamp_seconds(back), 3.25)
+
+
+@pytest.mark.parametrize(
+    "names", [["deva_output"], ["other", "deva_output"], ["deva_output", "x" * 33, "yy"], ["q"]]
+)
+def test_joint_states_position_of_the_output_by_name(names: list[str]) -> None:
+    msg = JointState(name=names, position=[0.5 * (i + 1) for i in range(len(names))],
+                     velocity=[1.0] * 3, effort=[2.0])  # fmt: skip
+    delta = cdr.joint_states(serialize_message(msg)).value
+    if c.JOINT_NAME in names:
+        assert delta == 0.5 * (names.index(c.JOINT_NAME) + 1)
+    else:
+        assert math.isnan(delta)  # as contract.joint_position: a measurement fault
+
+
+@pytest.mark.parametrize("n", range(0, 17))
+def test_float_arrays_of_any_length_and_layout(n: int) -> None:
+    msg = Float64MultiArray(data=[float(i) - 0.5 for i in range(n)])
+    if n % 3 == 0:
+        msg.layout.dim = [MultiArrayDimension(label="d" * n, size=n, stride=1)] * (n % 4 + 1)
+        msg.layout.data_offset = n
+    values = cdr.float_array("voltage_command", serialize_message(msg))
+    assert values == tuple(deserialize_message(serialize_message(msg), Float64MultiArray).data)
+
+
+def test_a_contract_reference_passes_the_trajectory_check() -> None:
+    cdr.check_trajectory(serialize_message(c.reference(KIT, 1.5, 0.002, 0.01, -0.1)))
+    points = [JointTrajectoryPoint(positions=[0.001 * k]) for k in range(cdr.MAX_POINTS)]
+    cdr.check_trajectory(serialize_message(JointTrajectory(joint_names=[c.JOINT_NAME],
+                                                           points=points)))  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("topic", "msg", "words"),
+    [
+        ("voltage_command", Float64MultiArray(data=[1.0] * 1_000_000), "8000020 bytes"),
+        ("voltage_command", Float64MultiArray(data=[1.0] * 17), "17 entries, at most 16"),
+        ("joint_states", JointState(name=["j"] * 100_000), "bytes, at most 65536"),
+        ("joint_states", JointState(name=["j"] * 65), "65 entries, at most 64"),
+        (
+            "joint_states",
+            JointState(header=c.joint_states(KIT, 0.0, 0.0).header, name=["x" * 300]),
+            "name length: 301",
+        ),
+        (
+            "reference",
+            JointTrajectory(points=[JointTrajectoryPoint()] * (cdr.MAX_POINTS + 1)),
+            "points: 1001 entries",
+        ),
+    ],
+)
+def test_messages_beyond_the_limits_are_refused_with_a_bounded_reason(
+    topic: str, msg: object, words: str
+) -> None:
+    data = serialize_message(msg)
+    read = {"voltage_command": lambda d: cdr.float_array(topic, d), "joint_states":
+            cdr.joint_states, "reference": cdr.check_trajectory}[topic]  # fmt: skip
+    with pytest.raises(cdr.ShapeError, match=words) as err:
+        read(data)
+    assert len(str(err.value)) < 120
+
+
+def test_a_claimed_huge_sequence_is_refused_before_anything_is_read() -> None:
+    """A 64-byte message claiming 2^31 - 1 names: refused at its count (no allocation)."""
+    data = bytearray(serialize_message(c.joint_states(KIT, 1.0, 0.0)))
+    names_at = 4 + 8 + 4 + 4  # header: stamp (8), frame_id "" (length 1 + NUL, aligned 4)
+    struct.pack_into("<I", data, names_at, 2**31 - 1)
+    t0 = time.perf_counter()
+    with pytest.raises(cdr.ShapeError, match="2147483647 entries"):
+        cdr.joint_states(bytes(data))
+    assert time.perf_counter() - t0 < 1.0  # (a generous bound: it is a few microseconds)
+
+
+def _samples() -> list[bytes]:
+    return [serialize_message(m) for m in (
+        c.joint_states(KIT, 12.5, 0.003), c.load_cell(KIT, 1.0, -0.5),
+        c.voltage_command(KIT, 6700.0, 1.0), c.reference(KIT, 2.0, 0.004, 0.0, 0.0),
+    )]  # fmt: skip
+
+
+READERS = [cdr.joint_states, lambda d: cdr.wrench_stamped("load_cell", d),
+           lambda d: cdr.float_array("voltage_command", d), cdr.check_trajectory]  # fmt: skip
+
+
+@settings(max_examples=300, deadline=None)
+@given(which=st.integers(0, 3), cut=st.integers(0, 400), flips=st.lists(
+    st.tuples(st.integers(0, 400), st.integers(0, 255)), max_size=6))  # fmt: skip
+def test_mangled_or_truncated_bytes_are_refused_or_read_never_raising_otherwise(
+    which: int, cut: int, flips: list[tuple[int, int]]
+) -> None:
+    data = bytearray(_samples()[which])
+    for pos, value in flips:
+        if pos < len(data):
+            data[pos] = value
+    data = data[: max(len(data) - cut, 0)] if cut < len(data) else data[:cut]
+    for read in READERS:
+        with contextlib.suppress(cdr.ShapeError):
+            read(bytes(data))
