@@ -50,7 +50,11 @@
     sensor_rate_hz: 1000.0  # measurement rate (the period in lockstep) [Hz]; >= 1, <= 20000
     lockstep_sync_inputs: false  # lockstep: wait each period for external_force stamped with that period (set when a reference node plays the force profile)
     lockstep_timeout: 10.0  # lockstep: complain after waiting this long [s]; > 0
-    lockstep_subscribers: 1  # lockstep: start the clock once joint_states and load_cell have this many subscribers and plant_state one less (all but the controller; bringup: 2, the controller and its recorder), so that they read the plant's topics from period 0 on; >= 1
+    start_gate: false  # wait for start_subscribers matched readers of the node's topics before its first message, so that nothing is lost to DDS matching (bringup: on; a lockstep plant always waits)
+    start_subscribers: 1  # readers the start gate waits for: this many on joint_states and load_cell and one less on plant_state (all but the controller; bringup: 2, the controller and the recorder), and a voltage_command publisher, so that they read the plant's topics from period 0 on; >= 1, <= 64
+    stop_after: 0.0  # stop (exit 0) once the model time reaches this (bringup: the scenario's duration); 0: run until stopped [s]; >= 0
+    acknowledging_readers: 0  # readers that must not lose data (bringup: its recorder), acknowledging on reader_ack: period 0 waits for their ready message and, in lockstep, period k + 1 for their acknowledgement of period k + 1 - lockstep_window; >= 0, <= 16
+    lockstep_window: 50  # lockstep: periods the plant may run ahead of the acknowledging readers (below the lockstep history depth of 1000); >= 1, <= 900
     realtime_schedule: deadline  # realtime: deadline runs each period at absolute deadlines t0 + k T from the spin loop; timer uses an rclpy timer; one of deadline, timer
     executor: events  # rclpy executor: events (rclpy.experimental.EventsExecutor, about a third of the CPU per message) or single (SingleThreadedExecutor); one of events, single
     realtime_priority: 10  # realtime mode: SCHED_FIFO priority of the node's threads (1-99; needs CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal scheduling. Lockstep ignores it; >= 0, <= 99

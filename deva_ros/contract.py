@@ -45,10 +45,11 @@ class QosSpec:
 SENSOR_QOS = QosSpec(
     "sensor", reliable=False, transient_local=False, depth=5
 )  # rclpy's sensor data
-COMMAND_QOS = QosSpec("command", reliable=True, transient_local=False, depth=10)
-STATE_QOS = QosSpec(
-    "state", reliable=True, transient_local=False, depth=1000
-)  # 1 s at 1 kHz: a lagging recorder loses nothing
+# Depths are the publishers' history (what they keep for a lagging reliable reader, e.g. a
+# recorder starved by the loop: 1 s of commands, 5 s of state at 1 kHz); readers choose their
+# own (the plant keeps 10 commands, the controller acts on the newest measurement)
+COMMAND_QOS = QosSpec("command", reliable=True, transient_local=False, depth=1000)
+STATE_QOS = QosSpec("state", reliable=True, transient_local=False, depth=5000)
 SETPOINT_QOS = QosSpec(
     "setpoint", reliable=True, transient_local=True, depth=1
 )  # latched: late joiners
@@ -85,6 +86,16 @@ TOPICS: dict[str, Topic] = {
               "force other nodes apply to the output [N] in wrench.force.z (part of F_int)"),
     )
 }  # fmt: skip
+
+
+# Flow control (not recorded): a reader that must not lose data (a recorder) publishes its node
+# name in frame_id and in stamp either a negative time (ready: matched with the loop's
+# publishers) or t_k, the last period whose plant_state and controller_state it has received;
+# the plant waits for it before period 0 and, in lockstep, before running ahead of it
+# (acknowledging_readers, lockstep_window)
+READER_ACK_TOPIC = "reader_ack"
+READER_ACK_TYPE = "std_msgs/msg/Header"
+ACK_QOS = QosSpec("ack", reliable=True, transient_local=False, depth=100)
 
 
 def full_name(topic: str, namespace: str = NAMESPACE) -> str:

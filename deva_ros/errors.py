@@ -17,3 +17,7 @@ class SimulationError(DevaError, RuntimeError):
 
 class BagError(DevaError, OSError):
     """A bag cannot be written or read (exists already, corrupt, truncated, missing topics)."""
+
+
+class ProcessError(DevaError, RuntimeError):
+    """A process a host started failed (exited early, did not finish in time)."""

@@ -445,13 +445,27 @@ TIME_MODES = ("realtime", "lockstep")
 EXECUTOR_KINDS = ("events", "single")
 
 
-def realtime_priority_param() -> Any:
+def realtime_priority_param(default: int = 10) -> Any:
     """The ``realtime_priority`` parameter of the real-time nodes."""
     return param(
-        10, "", "realtime mode: SCHED_FIFO priority of the node's threads (1-99; needs "
+        default, "", "realtime mode: SCHED_FIFO priority of the node's threads (1-99; needs "
         "CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal "
         "scheduling. Lockstep ignores it", low=0, high=99,
     )  # fmt: skip
+
+
+def start_gate_param() -> Any:
+    """The ``start_gate`` parameter of the real-time nodes."""
+    return param(
+        False, "", "wait for start_subscribers matched readers of the node's topics before "
+        "its first message, so that nothing is lost to DDS matching (bringup: on; a lockstep "
+        "plant always waits)",
+    )  # fmt: skip
+
+
+def start_subscribers_param(readers: str) -> Any:
+    """The ``start_subscribers`` parameter: how many readers the start gate waits for."""
+    return param(1, "", f"readers the start gate waits for: {readers}", low=1, high=64)
 
 
 def executor_param() -> Any:
@@ -477,11 +491,24 @@ class PlantNodeParams(PlantParams):
         "(set when a reference node plays the force profile)",
     )  # fmt: skip
     lockstep_timeout: float = positive(10.0, "s", "lockstep: complain after waiting this long")
-    lockstep_subscribers: int = param(
-        1, "", "lockstep: start the clock once joint_states and load_cell have this many "
-        "subscribers and plant_state one less (all but the controller; bringup: 2, the "
-        "controller and its recorder), so that they read the plant's topics from period 0 on",
-        low=1,
+    start_gate: bool = start_gate_param()
+    start_subscribers: int = start_subscribers_param(
+        "this many on joint_states and load_cell and one less on plant_state (all but the "
+        "controller; bringup: 2, the controller and the recorder), and a voltage_command "
+        "publisher, so that they read the plant's topics from period 0 on"
+    )
+    stop_after: float = non_negative(
+        0.0, "s", "stop (exit 0) once the model time reaches this (bringup: the scenario's "
+        "duration); 0: run until stopped",
+    )  # fmt: skip
+    acknowledging_readers: int = param(
+        0, "", "readers that must not lose data (bringup: its recorder), acknowledging on "
+        "reader_ack: period 0 waits for their ready message and, in lockstep, period k + 1 "
+        "for their acknowledgement of period k + 1 - lockstep_window", low=0, high=16,
+    )  # fmt: skip
+    lockstep_window: int = param(
+        50, "", "lockstep: periods the plant may run ahead of the acknowledging readers "
+        "(below the lockstep history depth of 1000)", low=1, high=900,
     )  # fmt: skip
     realtime_schedule: str = param(
         "deadline", "", "realtime: deadline runs each period at absolute deadlines t0 + k T from "
@@ -505,6 +532,11 @@ class ControllerNodeParams(ControllerParams):
     )  # fmt: skip
     stale_timeout: float = positive(0.05, "s", "measurements older than this: 0 V and a report")
     enabled: bool = param(True, "", "start enabled (disabled commands 0 V)")
+    start_gate: bool = start_gate_param()
+    start_subscribers: int = start_subscribers_param(
+        "this many on voltage_command and one less on controller_state (all but the plant; "
+        "bringup: 2, the plant and the recorder); the measurements are subscribed only then"
+    )
     executor: str = executor_param()
     realtime_priority: int = realtime_priority_param()
 
@@ -523,6 +555,11 @@ class ReferenceNodeParams(Validated):
         "grid)", low=1.0, high=20000.0,
     )  # fmt: skip
     play_external_force: bool = param(True, "", "publish the scenario's external force")
+    start_gate: bool = start_gate_param()
+    start_subscribers: int = start_subscribers_param(
+        "this many on reference, impedance and external_force (bringup: 2, the controller or "
+        "the plant, and the recorder); the scenario's time starts then"
+    )
     lockstep_lookahead: int = param(
         50, "", "lockstep: publish the inputs of this many periods ahead of /clock (0: each "
         "period's on its tick; needs 1/rate_hz a whole number of ns)", low=0, high=500,
@@ -566,6 +603,21 @@ class RecorderNodeParams(Validated):
         "at start-up, and of contract topics with a QoS the contract cannot match", low=0.01,
         high=10.0,
     )  # fmt: skip
+    max_message_bytes: int = param(
+        8 * 2**20, "B", "larger messages are not recorded (counted per topic as refused), so a "
+        "flood of huge messages cannot fill the disk or stall the other topics",
+        low=1024, high=2**31 - 1,
+    )  # fmt: skip
+    queue_bytes: int = param(
+        512 * 2**20, "B", "bytes buffered between the subscriptions and the writer thread; "
+        "when full, new messages are dropped and counted", low=2**20, high=2**31 - 1,
+    )  # fmt: skip
+    acknowledge: bool = param(
+        False, "", "publish reader_ack: ready once the loop's topics of the node's namespace "
+        "have publishers matched, then the last period whose plant_state and controller_state "
+        "were received (the plant's acknowledging_readers waits for it; bringup: on)",
+    )  # fmt: skip
+    realtime_priority: int = realtime_priority_param(5)
 
 
 def load_params(cls: type[T], path: str | Path, node_name: str) -> T:

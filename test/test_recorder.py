@@ -134,7 +134,9 @@ def test_reliable_contract_topics_are_subscribed_before_any_publisher(
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     (topic,) = info["topics_with_message_count"]  # topics without a message are not in the bag
     qos = topic["topic_metadata"]["offered_qos_profiles"][0]
-    assert (qos["reliability"], qos["durability"], qos["depth"]) == ("reliable", "volatile", 1000)
+    assert (qos["reliability"], qos["durability"], qos["depth"]) == (
+        "reliable", "volatile", c.STATE_QOS.depth
+    )  # fmt: skip
 
 
 def test_log_times_follow_the_sim_clock(ros: Ros, tmp_path: Path) -> None:
@@ -246,12 +248,12 @@ def test_a_failing_writer_is_reported_and_the_bag_closed(domain: int, tmp_path: 
         node.bag.write = disk_full  # type: ignore[method-assign]
         on_message = node._subs[c.full_name("plant_state")].callback
         data = bytes(serialize_message(JointState(position=[1.0])))
-        on_message(data)
+        on_message(data, {"publication_sequence_number": 1})
         deadline = time.monotonic() + 10.0
         while not node.failure and time.monotonic() < deadline:
             time.sleep(0.01)
-        for _ in range(5):
-            on_message(data)
+        for k in range(5):
+            on_message(data, {"publication_sequence_number": k + 2})
         summary = node.finish()
         node.destroy_node()
     finally:

@@ -90,7 +90,7 @@ def test_clock_jumps_in_lockstep_leave_nodes_up_and_safe(ros: Ros) -> None:
     V1, V2 within [0, v_max]."""
     lockstep = {"time_mode": "lockstep", "use_sim_time": True}
     ps = plant_state(ros)
-    ros.start_node("plant", {"time_mode": "lockstep", "lockstep_subscribers": 1})
+    ros.start_node("plant", {"time_mode": "lockstep", "start_subscribers": 1})
     ros.start_node("controller", lockstep)
     ros.spin_until(lambda: ps.t and ps.t[-1] > 0.5, 60, "lockstep to pass 0.5 s")
     clock = ros.node.create_publisher(Clock, "/clock", to_qos(c.COMMAND_QOS, reliable=True))

@@ -132,7 +132,7 @@ def test_lockstep_nodes_equal_offline(ros: Ros, tmp_path: Path) -> None:
     ps = plant_state(ros)
     # the plant first: it waits for the controller and the force player, and its first
     # (volatile) plant_state must not go out before this test's subscription is matched
-    ros.start_node("plant", {"lockstep_subscribers": 1}, params_file=files["plant"])
+    ros.start_node("plant", params_file=files["plant"])
     ros.spin_until(lambda: ps.sub.get_publisher_count() > 0, 30.0, "the plant's plant_state")
     ros.start_node("controller", params_file=files["controller"])
     ros.start_node("reference", {"scenario": str(path)}, params_file=files["reference"])

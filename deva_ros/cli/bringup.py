@@ -1,14 +1,24 @@
-"""``bringup``: run a scenario over ROS: plant, controller and reference as separate processes,
-recorded into a bag, stopped cleanly after the scenario (or on Ctrl-C).
+"""``bringup``: run a closed-loop scenario over ROS: recorder, controller, reference and plant as
+separate processes, the recorder node writing the bag; the plant stops at the scenario's end,
+then the others in order; then what the run lost, end to end.
 
-``bringup --scenario fig8 --mode realtime|lockstep --out DIR [--ns /deva] [--set key=value]``
-writes DIR/NAME_bag (the contract topics, as ``sim`` writes them), DIR/NAME.csv, DIR/NAME.png
-and DIR/params/*.yaml (the parameter files the nodes were started with, from the scenario).
+``bringup --scenario fig8 --mode realtime|lockstep --out DIR [--ns /deva] [--set key=value]
+[--strict]`` writes DIR/NAME_bag (the contract topics, as ``sim`` writes them), DIR/NAME.csv,
+DIR/NAME.png, DIR/params/*.yaml (the parameter files the nodes were started with) and
+DIR/logs/*.log, and prints per topic what was published, recorded and lost, with a WARNING line
+for each loss (and its cause) or an overload; ``--strict`` makes any of them exit 1.
+
+Nothing is lost to DDS matching: every node's start gate waits for its readers (the recorder
+among them) and the plant's period 0 for the recorder's ready message; in lockstep the plant
+also waits for the recorder's acknowledgements (reader_ack). bringup itself holds no DDS
+entity: it starts, watches and stops processes (each in a session of its own, ended with
+bringup: PR_SET_PDEATHSIG).
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import signal
 import subprocess
@@ -17,33 +27,31 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import Executor, ExternalShutdownException
-from rclpy.experimental import EventsExecutor
-
 from deva_ros.contract import NAMESPACE
-from deva_ros.errors import BagError, DevaError
-from deva_ros.nodes.common import spin_once
-from deva_ros.nodes.recording import ContractRecorder
+from deva_ros.errors import BagError, DevaError, ProcessError
 from deva_ros.params import (
     ControllerNodeParams,
     PlantNodeParams,
+    RecorderNodeParams,
     parse_override,
     to_ros_yaml,
     to_yaml,
 )
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
 
-NODES = ("plant", "controller", "reference")
-STOP_GRACE = 5.0  # s a node gets to exit after SIGINT before it is killed
+START_ORDER = ("recorder", "controller", "reference", "plant")  # the plant (the clock) last
+STOP_ORDER = ("plant", "reference", "controller", "recorder")  # the recorder takes the rest
+STOP_GRACE = 20.0  # s a node gets to exit after SIGINT (its own teardown is bounded) or killed
+READERS = 2  # each loop topic's readers: the node at the other end and the recorder
+START_ALLOWANCE = 60.0  # s for the processes to start and match (a loaded machine)
+PR_SET_PDEATHSIG = 1
 
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bringup",
-        description="Run a closed-loop scenario over ROS 2 (plant, controller, reference as "
-        "separate processes) and record it into a bag in --out.",
+        description="Run a closed-loop scenario over ROS 2 (recorder, controller, reference, "
+        "plant as separate processes) and record it into a bag in --out.",
     )
     parser.add_argument("--scenario", default="fig8", help="scenario name or YAML path")
     parser.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
@@ -53,61 +61,107 @@ def _parser() -> argparse.ArgumentParser:
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="override a scenario value by dotted key, as for sim",
     )  # fmt: skip
+    parser.add_argument(
+        "--strict", action="store_true",
+        help="exit 1 if any message was lost or more than 1 %% of the periods were missed",
+    )  # fmt: skip
     return parser
 
 
-def node_params(scenario: ClosedLoopScenario, mode: str) -> dict[str, str]:
-    """ROS params-file texts for plant, controller and reference from the scenario."""
+def node_params(
+    scenario: ClosedLoopScenario, mode: str, bag: Path | None = None
+) -> dict[str, str]:
+    """ROS params-file texts for the nodes from the scenario. With ``bag`` (bringup): a
+    recorder writing it is among the readers every start gate waits for, the plant waits for
+    its acknowledgements and stops at the scenario's end. Without: plant, controller and
+    reference alone (the caller stops them)."""
     lockstep = mode == "lockstep"
+    readers = READERS if bag is not None else 1
+    gate = {"start_gate": True, "start_subscribers": readers}
     plant = PlantNodeParams(
         **vars(scenario.plant),
         time_mode=mode,
         sensor_rate_hz=scenario.controller.control_rate_hz,
         lockstep_sync_inputs=lockstep,
-        lockstep_subscribers=2,  # the controller and bringup's recorder
+        stop_after=scenario.duration if bag is not None else 0.0,
+        acknowledging_readers=1 if bag is not None else 0,
+        **gate,
     )
     controller = ControllerNodeParams(
-        **vars(scenario.controller), time_mode=mode, lockstep_sync_setpoints=lockstep
+        **vars(scenario.controller), time_mode=mode, lockstep_sync_setpoints=lockstep, **gate
     )
     header = "Written by bringup from the scenario; see config/ for the documented defaults.\n"
     texts = {
         "plant": to_ros_yaml(plant, "plant", header),
         "controller": to_ros_yaml(controller, "controller", header),
     }
+    if bag is not None:
+        recorder = RecorderNodeParams(output=str(bag), acknowledge=True)
+        texts["recorder"] = to_ros_yaml(recorder, "recorder", header)
     texts["reference"] = (
         f"/**/reference:\n  ros__parameters:\n    time_mode: {mode}\n"
         f"    rate_hz: {scenario.controller.control_rate_hz!r}\n"
+        f"    start_gate: true\n    start_subscribers: {readers}\n"
     )
     if lockstep:  # sim time from the plant's /clock
-        for name in ("controller", "reference"):
-            texts[name] += "    use_sim_time: true\n"
+        for name in ("controller", "reference", "recorder"):
+            if name in texts:
+                texts[name] += "    use_sim_time: true\n"
     return texts
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when bringup dies (even by SIGKILL)."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def _spawn(name: str, params: Path, ns: str, extra: Sequence[str], log: Path) -> subprocess.Popen:
     cmd = [sys.executable, "-m", f"deva_ros.nodes.{name}_node", "--ros-args",
            "--params-file", str(params), "-r", f"__ns:={ns}", *extra]  # fmt: skip
-    stream = log.open("w", encoding="utf-8")
-    return subprocess.Popen(cmd, stdout=stream, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    with log.open("w", encoding="utf-8") as stream:
+        return subprocess.Popen(
+            cmd, stdout=stream, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            start_new_session=True, preexec_fn=_die_with_parent,
+        )  # fmt: skip
 
 
-def _stop(procs: dict[str, subprocess.Popen]) -> None:
-    for proc in procs.values():
+def _stop(procs: dict[str, subprocess.Popen], names: Sequence[str] = STOP_ORDER) -> None:
+    """SIGINT to each node in ``names`` order, waiting for each; SIGKILL after STOP_GRACE."""
+    for name in names:
+        proc = procs.get(name)
+        if proc is None:
+            continue
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + STOP_GRACE
-    for proc in procs.values():
         try:
-            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            proc.wait(timeout=STOP_GRACE)
         except subprocess.TimeoutExpired:
+            print(f"bringup: {name} did not exit within {STOP_GRACE:g} s: killed",
+                  file=sys.stderr)  # fmt: skip
             proc.kill()
             proc.wait()
 
 
-def run(args: argparse.Namespace) -> str:
-    """Run the scenario; return a report of where everything is."""
-    from deva_ros.bag.writer import ContractBagWriter
+def _wait_for_plant(procs: dict[str, subprocess.Popen], limit: float, logs: Path) -> None:
+    """Until the plant exits at the scenario's end; any node exiting first is an error."""
+    deadline = time.monotonic() + limit
+    while True:
+        for name, proc in procs.items():
+            status = proc.poll()
+            if status is None:
+                continue
+            if name == "plant" and status == 0:
+                return
+            raise ProcessError(f"{name} exited with status {status} (see {logs / name}.log)")
+        if time.monotonic() > deadline:
+            raise ProcessError(f"the plant did not reach the scenario's end within {limit:g} s "
+                            f"(see {logs}/*.log)")  # fmt: skip
+        time.sleep(0.1)
 
+
+def run(args: argparse.Namespace) -> int:
+    """Run the scenario, print the report; the exit status."""
     scenario = load_scenario(args.scenario, dict(map(parse_override, args.overrides)))
     if not isinstance(scenario, ClosedLoopScenario):
         raise DevaError(f"scenario {args.scenario!r}: bringup runs closed-loop scenarios only")
@@ -117,78 +171,46 @@ def run(args: argparse.Namespace) -> str:
     if bag_path.exists():
         raise BagError(f"{bag_path}: already exists; remove it or choose another --out")
     (out / "params").mkdir(parents=True, exist_ok=True)
-    (out / "logs").mkdir(exist_ok=True)
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     files = {}
-    for node, text in node_params(scenario, args.mode).items():
+    for node, text in node_params(scenario, args.mode, bag_path.resolve()).items():
         files[node] = out / "params" / f"{node}.yaml"
         files[node].write_text(text, encoding="utf-8")
     played = out / "params" / "scenario.yaml"  # the scenario with the --set overrides applied
     played.write_text(to_yaml(scenario), "utf-8")
     extra = {"reference": ["-p", f"scenario:={played.resolve()}"]}
-    lockstep = args.mode == "lockstep"
-    period = scenario.controller.period
-    rclpy.init(args=["bringup", "--ros-args", "-p", f"use_sim_time:={str(lockstep).lower()}"])
     procs: dict[str, subprocess.Popen] = {}
-    executor = EventsExecutor()  # ~1/3 of the CPU per message of SingleThreadedExecutor
+    interrupted = False
     try:
-        with ContractBagWriter(bag_path, namespace=args.ns) as bag:
-            recorder = ContractRecorder(bag, namespace=args.ns, reliable=lockstep)
-            executor.add_node(recorder)
-            for node in ("controller", "reference", "plant"):  # the plant (clock) last
-                procs[node] = _spawn(
-                    node, files[node], args.ns, extra.get(node, []), out / "logs" / f"{node}.log"
-                )
-            _wait(executor, recorder, procs, scenario.duration - 0.5 * period, lockstep)
-            _stop(procs)
-            end = time.monotonic() + 0.5
-            while time.monotonic() < end:  # drain what is still in flight
-                spin_once(executor, 0.05)
-            recorder.destroy_node()
+        for node in START_ORDER:
+            procs[node] = _spawn(node, files[node], args.ns, extra.get(node, []),
+                                 logs / f"{node}.log")  # fmt: skip
+        _wait_for_plant(procs, START_ALLOWANCE + 3.0 * scenario.duration, logs)
+    except KeyboardInterrupt:
+        interrupted = True
+        print("bringup: interrupted; stopping the nodes", file=sys.stderr)
     finally:
         _stop(procs)
-        executor.shutdown()
-        rclpy.try_shutdown()
-    return _finish(bag_path, out, name, scenario, recorder.counts)
+    if not bag_path.exists():
+        raise ProcessError(f"the recorder wrote no bag (see {logs}/recorder.log)")
+    status = _report(bag_path, out, name, scenario, args.ns, args.strict)
+    return 130 if interrupted else status
 
 
-def _wait(
-    executor: Executor,
-    recorder: ContractRecorder,
-    procs: dict[str, subprocess.Popen],
-    duration: float,
-    lockstep: bool,
-) -> None:
-    """Record until the plant's time reaches the scenario's end (or a node dies)."""
-    start = None
-    checked = time.monotonic()
-    while True:
-        spin_once(executor, 0.01)
-        if time.monotonic() - checked < 0.05:
-            continue
-        checked = time.monotonic()
-        if not rclpy.ok():
-            raise KeyboardInterrupt
-        for name, proc in procs.items():
-            if proc.poll() is not None:
-                raise DevaError(f"{name} exited with status {proc.returncode} (see its log)")
-        now = recorder.get_clock().now().nanoseconds * 1e-9
-        if recorder.counts["plant_state"] and start is None:
-            start = 0.0 if lockstep else now
-        if start is not None and now - start >= duration:
-            return
-
-
-def _finish(bag_path: Path, out: Path, name: str, scenario: ClosedLoopScenario,
-            counts: dict[str, int]) -> str:  # fmt: skip
+def _report(bag_path: Path, out: Path, name: str, scenario: ClosedLoopScenario, ns: str,
+            strict: bool) -> int:  # fmt: skip
+    """The CSV, the figure, what was recorded and lost; 1 if strict and anything was."""
     import numpy as np
 
+    from deva_ros.analysis.losses import loss_report
     from deva_ros.bag.reader import aligned_columns, read_topics
     from deva_ros.plotting import plot_closed_loop
     from deva_ros.sim.closed_loop import ideal_response
     from deva_ros.sim.output import write_columns_csv
 
-    columns = aligned_columns(read_topics(bag_path))
+    columns = aligned_columns(read_topics(bag_path, ns))
     write_columns_csv(columns, out / f"{name}.csv")
     needed = ("delta_d", "delta_d_dot", "delta_d_ddot", "S_d_command", "b_command", "plant_F_int")
     complete = len(columns["t"]) > 2 and all(
@@ -196,22 +218,28 @@ def _finish(bag_path: Path, out: Path, name: str, scenario: ClosedLoopScenario,
     )
     ideal = ideal_response(columns, mass=scenario.controller.mass) if complete else None
     plot_closed_loop(columns, out / f"{name}.png", scenario.description + " (over ROS)", ideal)
-    recorded = ", ".join(f"{k} {v}" for k, v in counts.items())
-    return f"recorded: {recorded}\nwrote {bag_path}, {out / name}.csv, {out / name}.png"
+    losses = loss_report(bag_path, ns)
+    print(losses.table())
+    for line in losses.findings:
+        print(f"WARNING: {line}", file=sys.stderr)
+    print(f"wrote {bag_path}, {out / name}.csv, {out / name}.png")
+    return 1 if strict and losses.findings else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``bringup``."""
     args = _parser().parse_args(argv)
     try:
-        print(run(args))
+        return run(args)
+    except ProcessError as err:
+        print(f"bringup: error: {err}", file=sys.stderr)
+        return 1
     except (DevaError, OSError) as err:
         print(f"bringup: error: {err}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException, RCLError):
-        print("bringup: interrupted; the nodes were stopped", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("bringup: interrupted", file=sys.stderr)
         return 130
-    return 0
 
 
 if __name__ == "__main__":

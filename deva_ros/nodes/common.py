@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import signal
@@ -20,6 +21,8 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
@@ -47,12 +50,14 @@ EXECUTORS: dict[str, Callable[[], Executor]] = {
 }
 
 
-def to_qos(spec: QosSpec, *, reliable: bool | None = None) -> QoSProfile:
-    """rclpy QoS of a contract profile; ``reliable`` overrides the reliability (lockstep)."""
+def to_qos(spec: QosSpec, *, reliable: bool | None = None, depth: int | None = None) -> QoSProfile:
+    """rclpy QoS of a contract profile; ``reliable`` overrides the reliability (lockstep),
+    ``depth`` the history depth (a reader's own: the contract's is the publishers')."""
     is_reliable = spec.reliable if reliable is None else reliable
+    depth = spec.depth if depth is None else depth
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=max(spec.depth, 1000) if reliable else spec.depth,  # lockstep: room to catch up
+        depth=max(depth, 1000) if reliable else depth,  # lockstep: room to catch up
         reliability=ReliabilityPolicy.RELIABLE if is_reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL
         if spec.transient_local
@@ -151,6 +156,52 @@ def diagnostic_array(node: Node, statuses: Sequence[DiagnosticStatus]) -> Diagno
     return msg
 
 
+def steady_timer(node: Node, period: float, callback: Callable[[], None]) -> Any:
+    """A timer on the steady clock: it runs before (and whatever) sim time does, e.g. the
+    start gate of a lockstep node, which waits for the /clock that only starts after it."""
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def wait_acked(publisher: Any, seconds: float) -> None:
+    """Wait up to ``seconds`` for every reader to acknowledge what ``publisher`` sent."""
+    publisher.wait_for_all_acked(Duration(seconds=seconds))
+
+
+class StartGate:
+    """Holds a node's first message until its publishers have their readers matched: DDS
+    matching took up to 2 s under load here, and what a volatile publisher sends before it is
+    lost. ``needs`` pairs each publisher with the readers it waits for; ``extra`` is any other
+    condition. The wait is logged every 5 s and its length kept (``waited``: a late start)."""
+
+    def __init__(
+        self,
+        node: Node,
+        needs: Sequence[tuple[Any, int]],
+        extra: Callable[[], bool] | None = None,
+    ) -> None:
+        self._node = node
+        self._needs = list(needs)
+        self._extra = extra
+        self._since = self._told = time.monotonic()
+        self.waited: float | None = None  # s from construction to open (None: closed)
+
+    def open(self) -> bool:
+        """True once every publisher has its readers (and ``extra()`` holds)."""
+        if self.waited is not None:
+            return True
+        counts = [(pub, pub.get_subscription_count(), n) for pub, n in self._needs]
+        now = time.monotonic()
+        if all(have >= n for _, have, n in counts) and (self._extra is None or self._extra()):
+            self.waited = now - self._since
+            self._node.get_logger().info(f"start gate open after {self.waited:.2f} s")
+            return True
+        if now - self._told >= 5.0:
+            self._told = now
+            short = ", ".join(f"{pub.topic_name} {have} of {n}" for pub, have, n in counts)
+            self._node.get_logger().warning(f"start gate: waiting for readers ({short})")
+        return False
+
+
 _stop = {"requested": False}
 
 
@@ -161,6 +212,11 @@ def _request_stop(signum: int, frame: object) -> None:
     raises KeyboardInterrupt."""
     if _stop["requested"]:
         raise KeyboardInterrupt
+    _stop["requested"] = True
+
+
+def request_stop() -> None:
+    """Stop spinning at the next wake-up, as a SIGINT does (a node that is done: stop_after)."""
     _stop["requested"] = True
 
 
@@ -238,8 +294,9 @@ def run_node(
     executor: Callable[[], Executor] = SingleThreadedExecutor,
     on_exit: Callable[[], None] | None = None,
 ) -> int:
-    """Jazzy-style main: init, spin until Ctrl-C / SIGTERM, clean up (``on_exit`` first, with
-    the node still alive). A bad parameter is one clear line on stderr and exit status 2.
+    """Jazzy-style main: init, spin until Ctrl-C / SIGTERM, clean up (``on_exit``, by default
+    the node's ``finish()`` if it has one, whose summary line goes to stderr, first, with the
+    node still alive). A bad parameter is one clear line on stderr and exit status 2.
     The executor is the node's ``executor`` parameter if it has one, else ``executor()``; a
     real-time node with a ``realtime_priority`` gets SCHED_FIFO (see set_realtime_priority).
     Every clean-up step runs under a time limit (deva_ros.nodes.teardown): a DDS destruction
@@ -275,8 +332,17 @@ def run_node(
             raise
         status = 0
     finally:
+        if on_exit is None and node is not None and hasattr(node, "finish"):
+            on_exit = functools.partial(_finish, prog, node)
         shutdown(prog, status, node=node, spinner=spinner, on_exit=on_exit)
     return status
+
+
+def _finish(prog: str, node: Any) -> None:
+    """A node's ``finish()`` (its last reports, outputs closed) and its summary on stderr."""
+    summary = node.finish()
+    if summary:
+        print(f"{prog}: {summary}", file=sys.stderr, flush=True)
 
 
 OUTPUTS_LIMIT = 40.0  # s for on_exit (a recorder's last messages and the bag's close)

@@ -1,6 +1,8 @@
 """``controller``: observer + impedance law + DOB as a ROS 2 node.
 
-Subscribes joint_states and load_cell and runs one control period on each measurement: in
+Subscribes joint_states and load_cell (raw: each message's shape is checked on its serialised
+bytes before it is read, deva_ros.cdr; with start_gate only once voltage_command and
+controller_state have their readers) and runs one control period on each measurement: in
 real time on each joint_states with the latest load-cell force, in lockstep on each pair with
 equal stamps. The plant publishes both together at the sensor rate (1 kHz by default), so the
 control rate is the sensor rate, no timer of its own adds jitter, and the observer integrates
@@ -27,11 +29,13 @@ from collections.abc import Sequence
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 from trajectory_msgs.msg import JointTrajectory
 
+from deva_ros import cdr
 from deva_ros import contract as c
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
 from deva_ros.control.trajectory import Trajectory, TrajectoryPoint
@@ -41,16 +45,23 @@ from deva_ros.nodes.common import (
     OK,
     WARN,
     Parameters,
+    StartGate,
     diagnostic,
     diagnostic_array,
     run_node,
+    steady_timer,
     to_qos,
+    wait_acked,
 )
+from deva_ros.nodes.intake import RefusalLog, TopicIntake, subscribe_raw
 from deva_ros.params import ControllerNodeParams
 from deva_ros.physics.plant import Measurement
 
 KIT = c.RclpyKit()
 RUNTIME = ("S_d", "b", "dob_gain", "admissibility", "u_min", "dob_enabled", "enabled")
+INPUTS = ("joint_states", "load_cell", "reference", "impedance")
+SETPOINTS = ("reference", "impedance")
+ACK_WAIT = 1.0  # s the last /diagnostics may take to be acknowledged by its readers
 
 
 class ControllerNode(Node):
@@ -65,6 +76,10 @@ class ControllerNode(Node):
         if p.observer == "exact":
             raise ConfigError("observer: 'exact' needs the plant's ground truth (offline only)")
         self.controller = Controller(p)
+        for k in range(2):  # load the compiled kernels now, not in the first control periods
+            self.controller.step(Measurement(k * p.period, 0.0, 0.0), Reference(0.0),
+                                 Impedance(p.S_d, p.b))  # fmt: skip
+        self.controller.reset()
         self.enabled = p.enabled
         self.lockstep = p.time_mode == "lockstep"
         self.trajectory = Trajectory([TrajectoryPoint(0.0, 0.0)])
@@ -78,7 +93,12 @@ class ControllerNode(Node):
         self._stale = False
         self.last_state: ControllerState | None = None
         self.steps = 0
-        self.refused = {"reference": 0, "impedance": 0}  # malformed setpoint messages
+        self.published = dict.fromkeys(("voltage_command", "controller_state"), 0)
+        self.intake = {  # real time: a setpoint supersedes the last (depth 1, latched)
+            topic: TopicIntake(topic, latest_only=topic in SETPOINTS and not self.lockstep)
+            for topic in INPUTS
+        }
+        self.refusals = RefusalLog(self.get_logger().error)
         self._last_refusal = ""
         self._refusal_reported: float | None = None  # monotonic [s]
         self._cmd_msg = c.voltage_command(KIT, 0.0, 0.0)
@@ -89,22 +109,46 @@ class ControllerNode(Node):
         )
         self.pub_state = self.create_publisher(JointState, "controller_state", to_qos(c.STATE_QOS))
         self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
-        sensor = to_qos(c.SENSOR_QOS, reliable=reliable)
-        if not self.lockstep:
-            sensor.depth = 1  # real time: act on the newest measurement, never on a backlog
-        self.create_subscription(JointState, "joint_states", self._on_joint, sensor)
-        self.create_subscription(WrenchStamped, "load_cell", self._on_load, sensor)
         setpoint = to_qos(c.SETPOINT_QOS, reliable=reliable)  # lockstep: inputs sent ahead
-        self.create_subscription(JointTrajectory, "reference", self._on_reference, setpoint)
-        self.create_subscription(Float64MultiArray, "impedance", self._on_impedance, setpoint)
+        subscribe_raw(self, JointTrajectory, "reference", setpoint, self._on_reference,
+                      self.intake["reference"])  # fmt: skip
+        subscribe_raw(self, Float64MultiArray, "impedance", setpoint, self._on_impedance,
+                      self.intake["impedance"])  # fmt: skip
         self.create_service(SetBool, "~/enable", self._on_enable)
         self.create_timer(1.0, self._publish_diagnostics)
+        self.gate: StartGate | None = None
+        if p.start_gate:  # the measurements are subscribed once the outputs have readers
+            n = p.start_subscribers
+            self.gate = StartGate(self, [(self.pub_cmd, n), (self.pub_state, n - 1)])
+            self._gate_timer = steady_timer(self, 0.01, self._open_gate)
+        else:
+            self._subscribe_measurements()
         if not self.lockstep:
             self.create_timer(min(p.stale_timeout / 2.0, 0.01), self._check_stale)
         self.get_logger().info(
             f"controller up: {p.time_mode}, S_d = {p.S_d:g} N/m, b = {p.b:g} N s/m, "
             f"{p.admissibility}, DOB {'on' if p.dob_enabled else 'off'}"
         )
+
+    def _subscribe_measurements(self) -> None:
+        sensor = to_qos(c.SENSOR_QOS, reliable=True if self.lockstep else None)
+        if not self.lockstep:
+            sensor.depth = 1  # real time: act on the newest measurement, never on a backlog
+        subscribe_raw(self, JointState, "joint_states", sensor, self._on_joint,
+                      self.intake["joint_states"])  # fmt: skip
+        subscribe_raw(self, WrenchStamped, "load_cell", sensor, self._on_load,
+                      self.intake["load_cell"])  # fmt: skip
+
+    def _open_gate(self) -> None:
+        if self.gate is not None and self.gate.open():
+            self._gate_timer.cancel()
+            self.destroy_timer(self._gate_timer)
+            self._subscribe_measurements()
+
+    @property
+    def refused(self) -> dict[str, int]:
+        """Malformed setpoint messages refused so far, per topic."""
+        return {t: sum(self.intake[t].refused.values()) for t in SETPOINTS}
 
     # --- parameters and services -----------------------------------------------------------
 
@@ -124,10 +168,15 @@ class ControllerNode(Node):
 
     # --- inputs ----------------------------------------------------------------------------
 
-    def _on_reference(self, msg: JointTrajectory) -> None:
+    def _on_reference(self, data: bytes) -> None:
         now = self.get_clock().now().nanoseconds * 1e-9
         try:
-            points = c.trajectory_points(msg, now)
+            cdr.check_trajectory(data)
+        except cdr.ShapeError as err:
+            self._refuse("reference", f"JointTrajectory of {len(data)} bytes: {err}", "shape")
+            return
+        try:
+            points = c.trajectory_points(deserialize_message(data, JointTrajectory), now)
             if self.lockstep and self.cfg.current.lockstep_sync_setpoints:
                 t, delta, vel, acc = points[0]
                 self._references[round(t * 1e9)] = Reference(delta, vel, acc)
@@ -137,10 +186,14 @@ class ControllerNode(Node):
         except ValueError as err:
             self._refuse("reference", str(err).removeprefix("reference: "))
 
-    def _on_impedance(self, msg: Float64MultiArray) -> None:
-        values = list(msg.data)
+    def _on_impedance(self, data: bytes) -> None:
+        try:
+            values = cdr.float_array("impedance", data)
+        except cdr.ShapeError as err:
+            self._refuse("impedance", f"Float64MultiArray of {len(data)} bytes: {err}", "shape")
+            return
         if len(values) != 2:
-            self._refuse("impedance", f"need [S_d, b], got {values}")
+            self._refuse("impedance", f"need [S_d, b], got {cdr.describe_values(values)}")
             return
         impedance = Impedance(values[0], values[1])  # validated by the controller
         if self.lockstep and self.cfg.current.lockstep_sync_setpoints:
@@ -149,8 +202,12 @@ class ControllerNode(Node):
         else:
             self.impedance = impedance
 
-    def _on_joint(self, msg: JointState) -> None:
-        t, delta = c.stamp_seconds(msg), c.joint_position(msg)
+    def _on_joint(self, data: bytes) -> None:
+        try:
+            t, delta = cdr.joint_states(data)
+        except cdr.ShapeError as err:
+            self._refuse("joint_states", f"JointState of {len(data)} bytes: {err}", "shape")
+            return
         if not self.lockstep:  # real time: step on each position with the latest load cell
             if self._force is not None:
                 measurement = Measurement(t, delta, self._force)
@@ -160,10 +217,14 @@ class ControllerNode(Node):
         self._joint[ns] = delta
         self._pair(ns)
 
-    def _on_load(self, msg: WrenchStamped) -> None:
-        self._force = c.axial_force(msg)
+    def _on_load(self, data: bytes) -> None:
+        try:
+            t, self._force = cdr.wrench_stamped("load_cell", data)
+        except cdr.ShapeError as err:
+            self._refuse("load_cell", f"WrenchStamped of {len(data)} bytes: {err}", "shape")
+            return
         if self.lockstep:
-            ns = round(c.stamp_seconds(msg) * 1e9)
+            ns = round(t * 1e9)
             self._load[ns] = self._force
             self._pair(ns)
 
@@ -189,11 +250,11 @@ class ControllerNode(Node):
         self.impedance = self._impedances.popleft()
         self._step(measurement, self._references.pop(ns), self.impedance)
 
-    def _refuse(self, what: str, reason: str) -> None:
-        """Count a malformed setpoint message, log it (1/s) and report it (at most 10/s)."""
-        self.refused[what] += 1
-        self._last_refusal = f"{what}: {reason}"
-        self.get_logger().error(f"{what} refused: {reason}", throttle_duration_sec=1.0)
+    def _refuse(self, what: str, reason: str, kind: str = "value") -> None:
+        """Count a malformed input message, log it (bounded, summarised at most once per
+        second) and report it (at most 10/s)."""
+        self.refusals.refuse(self.intake[what], kind, reason)
+        self._last_refusal = f"{what}: {reason}"[:200]
         now = time.monotonic()  # (not the ROS clock: sim time may start at 0 or jump back)
         if self._refusal_reported is None or now - self._refusal_reported >= 0.1:
             self._refusal_reported = now
@@ -214,6 +275,7 @@ class ControllerNode(Node):
             c.set_stamp(self._state_msg, state.t)
             self._state_msg.position = c.controller_state_values(state)
         self.pub_state.publish(self._state_msg)
+        self.published["controller_state"] += 1
         self.steps += 1
         previous, self.last_state = self.last_state, state
         changed = previous is None or (previous.fault, previous.infeasible) != (
@@ -226,6 +288,7 @@ class ControllerNode(Node):
     def _publish_command(self, v1: float, v2: float) -> None:
         self._cmd_msg.data = (v1, v2)  # the message is refilled, not rebuilt
         self.pub_cmd.publish(self._cmd_msg)
+        self.published["voltage_command"] += 1
 
     def _check_stale(self) -> None:
         now = self.get_clock().now().nanoseconds
@@ -261,15 +324,45 @@ class ControllerNode(Node):
                 "infeasible": s.infeasible,
                 "e_m": f"{s.e:.6g}" if math.isfinite(s.e) else "nan",
             }
+        values["kind"] = "control"
         status = diagnostic(name, level, msg, values, self.get_namespace())
-        self.pub_diag.publish(diagnostic_array(self, [status, self._setpoints_status()]))
+        self.refusals.flush()
+        statuses = [status, self._setpoints_status(), self._traffic_status()]
+        self.pub_diag.publish(diagnostic_array(self, statuses))
 
     def _setpoints_status(self) -> DiagnosticStatus:
         """Malformed reference / impedance messages refused so far (WARN once there is one)."""
         n = sum(self.refused.values())  # (the counts are in the values: a stable message)
         message = f"setpoint messages refused; last: {self._last_refusal}" if n else "ok"
         return diagnostic(f"{self.get_fully_qualified_name()}: setpoints", WARN if n else OK,
-                          message, dict(self.refused), self.get_namespace())  # fmt: skip
+                          message, {"kind": "refused", **self.refused},
+                          self.get_namespace())  # fmt: skip
+
+    def _traffic_status(self) -> DiagnosticStatus:
+        """Messages published, inputs received, lost on the way (sequence numbers), refused."""
+        values: dict[str, object] = {"kind": "traffic", "periods": self.steps}
+        if self.gate is not None and self.gate.waited is not None:
+            values["start_gate_wait_s"] = f"{self.gate.waited:.3f}"
+        values |= {f"published {topic}": n for topic, n in self.published.items()}
+        for topic, intake in self.intake.items():
+            values |= {f"{topic} {k}": v for k, v in intake.values().items()}
+        lost = {t: x.gaps.lost for t, x in self.intake.items() if x.gaps.lost}
+        refused = {t: sum(x.refused.values()) for t, x in self.intake.items() if x.refused}
+        problems = [f"lost {lost}"] if lost else []
+        if refused:
+            problems.append(f"refused {refused}")
+        return diagnostic(f"{self.get_fully_qualified_name()}: traffic",
+                          WARN if problems else OK, "; ".join(problems) or "ok", values,
+                          self.get_namespace())  # fmt: skip
+
+    def finish(self) -> str:
+        """At exit: the last /diagnostics (every count, for recorders and bringup), then the
+        summary line."""
+        self._publish_diagnostics()
+        wait_acked(self.pub_diag, ACK_WAIT)
+        lost = {t: x.gaps.lost for t, x in self.intake.items() if x.gaps.lost}
+        return (f"{self.steps} periods; published {self.published}; inputs lost "
+                f"{lost or 0}, refused {sum(self.refused.values())} setpoints")  # fmt: skip
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -1,15 +1,21 @@
 """``plant``: the simulated actuator (films, HV supplies, load) as a ROS 2 node.
 
 Publishes joint_states and load_cell (sensor rate, sensor-data QoS), plant_state (ground
-truth) and /diagnostics; subscribes voltage_command and external_force; services ~/reset and
-~/clear_fault (std_srvs/Trigger).
+truth) and /diagnostics; subscribes voltage_command and external_force (raw: each message's
+shape is checked on its serialised bytes before it is read, deva_ros.cdr); services ~/reset
+and ~/clear_fault (std_srvs/Trigger).
 
-Real-time mode: each period (at absolute deadlines t0 + k T from the spin loop, or from an
-rclpy timer: parameter realtime_schedule) integrates the plant up to the current time in fixed
-physics sub-steps (never by the callback's jitter) and then publishes.
+Real-time mode: period k is due at t0 + k T (absolute deadlines from the spin loop, or an rclpy
+timer: parameter realtime_schedule); when it runs, every period due since the last one is
+integrated (fixed physics sub-steps, never the callback's jitter) and published, stamped with
+its deadline, so a late tick delays periods but loses none. Only a stall beyond MAX_CATCH_UP
+drops periods: counted as missed, the stamps jump over them. With start_gate the first period
+waits for the readers (start_subscribers). stop_after ends the node at that model time.
 Lockstep mode: the plant is the clock. Per period it (optionally waits for external_force
 stamped t_k,) publishes the measurements and /clock = t_k and waits for the next
-voltage_command before integrating to t_{k+1}.
+voltage_command before integrating to t_{k+1}; with acknowledging_readers it also waits
+until those readers (a recorder) have received period k + 1 - lockstep_window. In both modes
+period 0 waits for their ready message (reader_ack).
 """
 
 from __future__ import annotations
@@ -24,26 +30,35 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
+from deva_ros import cdr
 from deva_ros import contract as c
 from deva_ros.nodes.common import (
     ERROR,
     OK,
     WARN,
     Parameters,
+    StartGate,
     diagnostic,
     diagnostic_array,
+    request_stop,
     run_node,
     to_qos,
+    wait_acked,
 )
+from deva_ros.nodes.intake import RefusalLog, TopicIntake, subscribe_raw
 from deva_ros.params import PlantNodeParams
 from deva_ros.physics.environment import Environment
 from deva_ros.physics.plant import FORCE_LIMIT, Plant
 
 KIT = c.RclpyKit()
 MAX_CATCH_UP = 0.05  # s of physics one real-time tick may integrate; beyond it time is dropped
+COMMAND_DEPTH = 10  # the plant acts on the newest command; older ones overwritten are counted
+INPUTS = ("voltage_command", "external_force")
+OUTPUTS = ("joint_states", "load_cell", "plant_state")  # one message each per period
+ACK_WAIT = 1.0  # s the last /diagnostics may take to be acknowledged by its readers
 
 
 class PlantNode(Node):
@@ -59,11 +74,19 @@ class PlantNode(Node):
         )
         p: PlantNodeParams = self.cfg.current
         self.plant = Plant(p)
+        self.plant.step(1.0 / p.sensor_rate_hz)  # load the compiled
+        self.plant.reset()  # kernels now, not in period 0 (~0.2 s: it would be missed)
         self.lockstep = p.time_mode == "lockstep"
         self.period = 1.0 / p.sensor_rate_hz
         self.h = 1.0 / p.physics_rate_hz
         self.counts = {"commands": 0, "rejected": 0, "overruns": 0}
+        self.periods = {"published": 0, "missed": 0, "without_command": 0}
+        self.intake = {topic: TopicIntake(topic) for topic in INPUTS}
+        self.refusals = RefusalLog(self.get_logger().error)
         self.last_reject = ""
+        self._commanded = False  # a command since the last period was published
+        self._k = -1  # real time: the last period published (its deadline: t0 + k T)
+        self._periods_to_run = round(p.stop_after * p.sensor_rate_hz) if p.stop_after else 0
         self._msgs = (  # joint_states, load_cell, plant_state: refilled every period
             c.joint_states(KIT, 0.0, 0.0),
             c.load_cell(KIT, 0.0, 0.0),
@@ -79,27 +102,29 @@ class PlantNode(Node):
         )
         self.pub_state = self.create_publisher(JointState, "plant_state", to_qos(c.STATE_QOS))
         self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
-        self.create_subscription(
-            Float64MultiArray,
-            "voltage_command",
-            self._on_command,
-            to_qos(c.COMMAND_QOS, reliable=reliable),
-        )
-        self.create_subscription(
-            WrenchStamped,
-            "external_force",
-            self._on_force,
-            to_qos(c.COMMAND_QOS, reliable=reliable),
-        )
+        inputs = to_qos(c.COMMAND_QOS, reliable=reliable, depth=COMMAND_DEPTH)
+        subscribe_raw(self, Float64MultiArray, "voltage_command", inputs, self._on_command,
+                      self.intake["voltage_command"])  # fmt: skip
+        subscribe_raw(self, WrenchStamped, "external_force", inputs, self._on_force,
+                      self.intake["external_force"])  # fmt: skip
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_service(Trigger, "~/clear_fault", self._on_clear_fault)
         self.create_timer(1.0, self._publish_diagnostics)
+        self._acked: dict[str, int] = {}  # acknowledging reader -> last period [ns]
+        if p.acknowledging_readers:
+            self.create_subscription(Header, c.READER_ACK_TOPIC, self._on_ack, to_qos(c.ACK_QOS))
+        n = p.start_subscribers
+        self.gate = StartGate(
+            self,
+            [(self.pub_joint, n), (self.pub_load, n), (self.pub_state, n - 1)],
+            extra=self._inputs_published,
+        ) if (self.lockstep or p.start_gate) else None  # fmt: skip
         if self.lockstep:
             self.pub_clock = self.create_publisher(
                 Clock, "/clock", to_qos(c.COMMAND_QOS, reliable=True)
             )
             self._epoch = 0.0
-            self._phase = "start"  # start -> input -> command -> input ...
+            self._phase = "start"  # start -> input -> command [-> ack] -> input ...
             self._forces: dict[int, float] = {}
             self._since = time.monotonic()
             self.create_timer(0.01, self._lockstep_watch)
@@ -116,33 +141,47 @@ class PlantNode(Node):
 
     # --- inputs ----------------------------------------------------------------------------
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
-        values = c.voltages(msg)
-        if len(values) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in values):
-            self._reject(f"voltage_command {list(values)!r}: need [V1, V2], finite and >= 0")
+    def _on_command(self, data: bytes) -> None:
+        intake = self.intake["voltage_command"]
+        try:
+            values = cdr.float_array("voltage_command", data)
+        except cdr.ShapeError as err:
+            self._reject(intake, "shape", f"Float64MultiArray of {len(data)} bytes: {err}")
         else:
-            verdicts = self.plant.command(values[0], values[1])
-            self.counts["commands"] += 1
-            if any(v.rejected for v in verdicts):
-                self._reject(f"voltage_command refused: {verdicts[0].value}, {verdicts[1].value}")
+            if len(values) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in values):
+                self._reject(intake, "value", f"{cdr.describe_values(values)}: need [V1, V2], "
+                             "finite and >= 0")  # fmt: skip
+            else:
+                verdicts = self.plant.command(values[0], values[1])
+                self.counts["commands"] += 1
+                self._commanded = True
+                if any(v.rejected for v in verdicts):
+                    self._reject(intake, "supply",
+                                 f"refused: {verdicts[0].value}, {verdicts[1].value}")  # fmt: skip
         if self.lockstep and self._phase == "command":
             self._lockstep_advance()
 
-    def _reject(self, why: str) -> None:
+    def _reject(self, intake: TopicIntake, reason: str, why: str) -> None:
+        """Count and report a refused input; the last valid command or force is held."""
         self.counts["rejected"] += 1
-        self.last_reject = why
-        self.get_logger().error(
-            f"{why} (holding the last valid command)", throttle_duration_sec=1.0
-        )
+        self.last_reject = f"{intake.topic} {why}"[:200]
+        self.refusals.refuse(intake, reason, f"{why} (holding the last valid input)")
         self._publish_diagnostics_on_change()
 
-    def _on_force(self, msg: WrenchStamped) -> None:
-        force = c.axial_force(msg)
+    def _on_force(self, data: bytes) -> None:
+        intake = self.intake["external_force"]
+        try:
+            msg = cdr.wrench_stamped("external_force", data)
+        except cdr.ShapeError as err:
+            self._reject(intake, "shape", f"WrenchStamped of {len(data)} bytes: {err}")
+            return
+        force = msg.value
         if not abs(force) <= FORCE_LIMIT:
-            self._reject(f"external_force {force!r}: not finite or beyond +-{FORCE_LIMIT:g} N")
+            self._reject(intake, "value", f"{force!r} N: not finite or beyond "
+                         f"+-{FORCE_LIMIT:g} N")  # fmt: skip
             return
         if self.lockstep and self.cfg.current.lockstep_sync_inputs:
-            self._forces[round(c.stamp_seconds(msg) * 1e9)] = force
+            self._forces[round(msg.t * 1e9)] = force
             if self._phase == "input":
                 self._lockstep_measure()
             return
@@ -166,25 +205,47 @@ class PlantNode(Node):
         self._publish_diagnostics_on_change()
         return res
 
+    def _inputs_published(self) -> bool:
+        """A voltage_command publisher exists (and an external_force one when synchronised),
+        and every acknowledging reader said it is ready."""
+        p = self.cfg.current
+        sync = self.lockstep and p.lockstep_sync_inputs
+        return (
+            self.count_publishers("voltage_command") > 0
+            and (not sync or self.count_publishers("external_force") > 0)
+            and len(self._acked) >= p.acknowledging_readers
+        )
+
     # --- real time -------------------------------------------------------------------------
 
     def _restart_clock(self) -> None:
-        """Model time 0 is now: stamps are ROS time = epoch + model time."""
-        self._start, self._substeps = time.monotonic(), 0
+        """Period 0 is due now: stamps are ROS time = epoch + k T."""
+        self._start, self._k = time.monotonic(), -1
         self._epoch = self.get_clock().now().nanoseconds * 1e-9
 
     def _tick(self) -> None:
-        due = math.floor((time.monotonic() - self._start) / self.h)
-        n = due - self._substeps
-        if n * self.h > MAX_CATCH_UP:
-            self.counts["overruns"] += 1
-            self._start += n * self.h - MAX_CATCH_UP
-            n = round(MAX_CATCH_UP / self.h)
-        if n <= 0:
-            return  # not one physics step since the last tick: nothing new to publish
-        self.plant.step(n * self.h)
-        self._substeps += n
-        self._publish_measurement()
+        if self.gate is not None and self.gate.waited is None:
+            if not self.gate.open():
+                return
+            self._restart_clock()
+        due = math.floor((time.monotonic() - self._start) / self.period)
+        behind = due - self._k
+        limit = max(round(MAX_CATCH_UP / self.period), 1)
+        if behind > limit:  # a stall: the periods beyond the catch-up are dropped (not
+            self.counts["overruns"] += 1  # simulated; their stamps are skipped, so that
+            self.periods["missed"] += behind - limit  # epoch + k T stays the deadline)
+            self._k += behind - limit
+        while self._k < due:
+            self.plant.step(self.period)
+            self._k += 1
+            self._publish_measurement(self._epoch + self._k * self.period)
+            if self.periods["published"] == self._periods_to_run:
+                self._finish_run()
+                return
+
+    def _finish_run(self) -> None:
+        self.get_logger().info(f"stop_after: model time {self.plant.t:.6g} s reached, stopping")
+        request_stop()
 
     # --- lockstep --------------------------------------------------------------------------
 
@@ -192,25 +253,11 @@ class PlantNode(Node):
     def _k_ns(self) -> int:
         return round(self.plant.t * 1e9)
 
-    def _lockstep_ready(self) -> bool:
-        """The controller (and recorders: ``lockstep_subscribers``) read the measurements and
-        the state, and publishers of the commands (and, when synchronised, the inputs) exist."""
-        p = self.cfg.current
-        readers = min(
-            self.pub_joint.get_subscription_count(), self.pub_load.get_subscription_count()
-        )
-        return (
-            readers >= p.lockstep_subscribers
-            and self.pub_state.get_subscription_count() >= p.lockstep_subscribers - 1
-            and self.count_publishers("voltage_command") > 0
-            and (not p.lockstep_sync_inputs or self.count_publishers("external_force") > 0)
-        )
-
     def _lockstep_watch(self) -> None:
-        """Start once the controller (and the input player) listen; resend a tick that may
-        have been missed; complain when a period takes too long."""
+        """Start once the controller (and the input player, and the acknowledging readers)
+        listen; resend a tick that may have been missed; complain when a period takes long."""
         if self._phase == "start":
-            if self._lockstep_ready():
+            if self.gate is not None and self.gate.open():
                 self.get_logger().info("lockstep: controller found, starting the clock")
                 self._lockstep_period()
             return
@@ -252,19 +299,44 @@ class PlantNode(Node):
             for old in [k for k in self._forces if k < ns]:
                 del self._forces[old]
         self._phase = "command"
-        self._publish_measurement()
+        self._publish_measurement(self.plant.t)
 
     def _lockstep_advance(self) -> None:
+        if self.periods["published"] == self._periods_to_run:
+            self._phase = "done"
+            self._finish_run()
+            return
         self.plant.step(self.period)
+        if self._acks_behind():
+            self._phase = "ack"
+            self._since = time.monotonic()
+            return
         self._lockstep_period()
+
+    def _acks_behind(self) -> bool:
+        """Whether fewer than acknowledging_readers have acknowledged the period
+        lockstep_window before the next one (period t_k + T - W T)."""
+        p = self.cfg.current
+        if not p.acknowledging_readers:
+            return False
+        needed = round((self.plant.t - p.lockstep_window * self.period) * 1e9)
+        if needed < 0:  # the first lockstep_window periods run ahead of any acknowledgement
+            return False
+        return sum(ns >= needed for ns in self._acked.values()) < p.acknowledging_readers
+
+    def _on_ack(self, msg: Header) -> None:
+        ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+        self._acked[msg.frame_id] = max(ns, self._acked.get(msg.frame_id, -1))
+        if self.lockstep and self._phase == "ack" and not self._acks_behind():
+            self._lockstep_period()
 
     # --- outputs ---------------------------------------------------------------------------
 
-    def _publish_measurement(self) -> None:
-        """joint_states first (the controller steps on it), then load_cell and plant_state;
-        the messages are built once and refilled (building one costs ~10 us)."""
+    def _publish_measurement(self, t: float) -> None:
+        """joint_states first (the controller steps on it), then load_cell and plant_state,
+        stamped t (ROS time in real time, the model time in lockstep); the messages are
+        built once and refilled (building one costs ~10 us)."""
         m = self.plant.measure()
-        t = self._epoch + m.t  # ROS time in real time; the model (= sim) time in lockstep
         joint, load, state = self._msgs
         c.set_stamp(joint, t)
         joint.position[0] = m.delta
@@ -275,11 +347,16 @@ class PlantNode(Node):
         c.set_stamp(state, t)
         state.position = c.plant_state_values(self.plant.state)
         self.pub_state.publish(state)
+        self.periods["published"] += 1
+        if not self._commanded and self.counts["commands"]:
+            self.periods["without_command"] += 1
+        self._commanded = False
         self._publish_diagnostics_on_change()
 
     def _statuses(self) -> list[DiagnosticStatus]:
         s = self.plant.state
         hw = self.get_namespace()
+        name = self.get_fully_qualified_name()
         out = []
         for i, supply in enumerate(self.plant.supplies, start=1):
             if supply.fault:
@@ -288,30 +365,33 @@ class PlantNode(Node):
                 level, msg = WARN, "watchdog: no fresh command, output ramped to 0 V"
             else:
                 level, msg = OK, "ok"
-            out.append(
-                diagnostic(
-                    f"{self.get_fully_qualified_name()}: supply{i}",
-                    level,
-                    msg,
-                    {
-                        "voltage_V": f"{s.voltage[i - 1]:.1f}",
-                        "command_V": f"{s.command[i - 1]:.1f}",
-                        "field_V_per_m": f"{s.field[i - 1]:.4g}",
-                    },
-                    hw,
-                )
-            )
+            out.append(diagnostic(f"{name}: supply{i}", level, msg, {
+                "kind": "supply", "voltage_V": f"{s.voltage[i - 1]:.1f}",
+                "command_V": f"{s.command[i - 1]:.1f}", "field_V_per_m": f"{s.field[i - 1]:.4g}",
+            }, hw))  # fmt: skip
         level = WARN if self.counts["rejected"] else OK
-        out.append(
-            diagnostic(
-                f"{self.get_fully_qualified_name()}: commands",
-                level,
-                self.last_reject or "ok",
-                dict(self.counts),
-                hw,
-            )
-        )
+        out.append(diagnostic(f"{name}: commands", level, self.last_reject or "ok",
+                              {"kind": "refused", **self.counts}, hw))  # fmt: skip
+        out.append(self._traffic_status())
         return out
+
+    def _traffic_status(self) -> DiagnosticStatus:
+        """Periods published and missed, messages published, inputs received and lost."""
+        missed = self.periods["missed"]
+        lost = sum(x.gaps.lost for x in self.intake.values())
+        problems = [f"{missed} periods missed"] if missed else []
+        if lost:
+            problems.append(f"{lost} input messages lost")
+        values: dict[str, object] = {"kind": "traffic", **{f"periods_{k}": v for k, v in
+                                                           self.periods.items()}}  # fmt: skip
+        if self.gate is not None and self.gate.waited is not None:
+            values["start_gate_wait_s"] = f"{self.gate.waited:.3f}"
+        values |= {f"published {topic}": self.periods["published"] for topic in OUTPUTS}
+        for topic, intake in self.intake.items():
+            values |= {f"{topic} {k}": v for k, v in intake.values().items()}
+        return diagnostic(f"{self.get_fully_qualified_name()}: traffic",
+                          WARN if problems else OK, "; ".join(problems) or "ok", values,
+                          self.get_namespace())  # fmt: skip
 
     def _levels(self) -> tuple[int, ...]:
         supplies = tuple(
@@ -321,11 +401,25 @@ class PlantNode(Node):
 
     def _publish_diagnostics(self) -> None:
         self._last_levels = self._levels()
+        self.refusals.flush()
         self.pub_diag.publish(diagnostic_array(self, self._statuses()))
 
     def _publish_diagnostics_on_change(self) -> None:
         if self._levels() != self._last_levels:
             self._publish_diagnostics()
+
+    def finish(self) -> str:
+        """At exit: the last /diagnostics (every count, for recorders and bringup), then the
+        summary line."""
+        self._publish_diagnostics()
+        wait_acked(self.pub_diag, ACK_WAIT)
+        p = self.periods
+        lost = {t: x.gaps.lost for t, x in self.intake.items() if x.gaps.lost}
+        return (
+            f"{p['published']} periods published, {p['missed']} missed, "
+            f"{p['without_command']} without a fresh command; {self.counts['commands']} "
+            f"commands, {self.counts['rejected']} refused, lost {lost or 0}"
+        )
 
 
 def main(args: Sequence[str] | None = None) -> int:

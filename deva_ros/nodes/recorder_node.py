@@ -24,12 +24,13 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,7 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rosbags.interfaces import (
     Connection,
@@ -54,7 +56,9 @@ from rosbags.interfaces import (
     QosReliability,
     QosTime,
 )
+from std_msgs.msg import Header
 
+from deva_ros import cdr
 from deva_ros import contract as c
 from deva_ros.bag.writer import TYPESTORE, BagWriter, rosbags_qos
 from deva_ros.errors import BagError, ConfigError
@@ -67,10 +71,14 @@ from deva_ros.nodes.common import (
     diagnostic_array,
     run_node,
     spin_once,
+    steady_timer,
+    to_qos,
 )
+from deva_ros.nodes.intake import RefusalLog, SequenceGaps, TopicIntake
 from deva_ros.params import RecorderNodeParams
 
 _STOP = object()
+REPORT_KEY = "deva_ros.recorder"  # bag metadata custom_data: the final counts (JSON)
 IDLE_SLEEP = 0.002  # s: the writer's poll period when the queue is empty
 DRAIN_QUIET, DRAIN_LIMIT = 0.1, 1.0  # s: at exit, spin until this quiet, at most this long
 
@@ -158,11 +166,11 @@ def incompatible(spec: c.QosSpec, publishers: Sequence[TopicEndpointInfo]) -> in
     )
 
 
-def _deep_qos(reliable: bool, latched: bool) -> QoSProfile:
-    """A deep queue, so that a burst is never lost in the middleware."""
+def _deep_qos(reliable: bool, latched: bool, depth: int = 1000) -> QoSProfile:
+    """A deep queue (at least ``depth``), so that a burst is never lost in the middleware."""
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=1000,
+        depth=max(depth, 1000),
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
@@ -171,12 +179,56 @@ def _deep_qos(reliable: bool, latched: bool) -> QoSProfile:
 # --- the node ----------------------------------------------------------------------------------
 
 
+class Acknowledger:
+    """The recorder's side of the plant's flow control (reader_ack): ready (a negative stamp)
+    once the loop's topics of its namespace have publishers matched, repeated until the first
+    period is in; then the last period whose plant_state and controller_state were received."""
+
+    LOOP = ("joint_states", "load_cell", "plant_state", "voltage_command", "controller_state")
+
+    def __init__(self, node: RecorderNode) -> None:
+        ns = node.get_namespace()
+        self.node = node
+        self.pub = node.create_publisher(Header, c.READER_ACK_TOPIC, to_qos(c.ACK_QOS))
+        self.msg = Header(frame_id=node.get_fully_qualified_name())
+        self.last = {c.full_name(t, ns): -1.0 for t in ("plant_state", "controller_state")}
+        self.loop = [c.full_name(t, ns) for t in self.LOOP]
+        self.acked = -1.0
+
+    def announce(self) -> None:
+        """Ready, while no period is acknowledged yet (called with the graph search)."""
+        subs = self.node._subs
+        if self.acked < 0.0 and all(
+            t in subs and subs[t].get_publisher_count() > 0 for t in self.loop
+        ):
+            self._send(-1.0)
+
+    def received(self, topic: str, data: bytes) -> None:
+        self.last[topic] = cdr.stamp_of(data)
+        t = min(self.last.values())
+        if t > self.acked:
+            self.acked = t
+            self._send(t)
+
+    def _send(self, t: float) -> None:
+        self.msg.stamp.sec, self.msg.stamp.nanosec = divmod(round(t * 1e9), 1_000_000_000)
+        self.pub.publish(self.msg)
+
+
 @dataclass
 class TopicCounts:
-    """Per-topic figures of the recording."""
+    """Per-topic figures of the recording: received by the callback, dropped by the full
+    queue, refused (over max_message_bytes), and lost before the callback (publication
+    sequence gaps: in transit or in a queue) or published before the recorder matched."""
 
     received: int = 0
     dropped: int = 0
+    refused: int = 0
+    gaps: SequenceGaps = field(default_factory=SequenceGaps)
+
+    def report(self) -> dict[str, int]:
+        return {"received": self.received, "dropped": self.dropped, "refused": self.refused,
+                "lost": self.gaps.lost, "late": self.gaps.late}  # fmt: skip
 
 
 class RecorderNode(Node):
@@ -200,6 +252,13 @@ class RecorderNode(Node):
         # cheaper than queue.Queue (measured: 0.05 vs 1.4 us)
         self.queue: deque[Any] = deque()
         self.queue_size = p.queue_size
+        self.max_message_bytes = p.max_message_bytes
+        self.queue_bytes = p.queue_bytes
+        self._bytes_in = 0  # queued by the callbacks (executor thread only)
+        self._bytes_out = 0  # taken by the writer (writer thread only)
+        self.refusals = RefusalLog(self.get_logger().warning)
+        self._refused_intake: dict[str, TopicIntake] = {}
+        self.report = ""  # the final counts (JSON), stored in the bag's metadata custom_data
         self._sim_time = [self.get_clock().ros_time_is_active]  # read per message: cached
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.counts: dict[str, TopicCounts] = {}
@@ -214,7 +273,10 @@ class RecorderNode(Node):
         self.writer = threading.Thread(target=self._write_loop, name="bag-writer", daemon=True)
         self.writer.start()
         self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
-        self.create_timer(p.discovery_period, self._discover)
+        self._ack: Acknowledger | None = None
+        if p.acknowledge:
+            self._ack = Acknowledger(self)
+        steady_timer(self, p.discovery_period, self._discover)
         self.create_timer(1.0, self._publish_diagnostics)
         self._subscribe_contract_topics()
         self._discover()
@@ -229,11 +291,13 @@ class RecorderNode(Node):
         for topic, want in self.wanted.items():
             if want.msgtype and want.contract_qos:
                 spec = want.contract_qos
-                qos = _deep_qos(spec.reliable, spec.transient_local)
+                qos = _deep_qos(spec.reliable, spec.transient_local, spec.depth)
                 self._subscribe(topic, want.msgtype, [rosbags_qos(spec)], qos)
 
     def _discover(self) -> None:
         self._check_contract_publishers()
+        if self._ack is not None:
+            self._ack.announce()
         missing = [t for t in self.wanted if t not in self._subs]
         if not missing:
             return
@@ -269,19 +333,37 @@ class RecorderNode(Node):
         counts = self.counts.setdefault(topic, TopicCounts())
         clock, sim_time, wall_ns = self.get_clock(), self._sim_time, time.time_ns
         buffer, size, node = self.queue, self.queue_size, self
+        gaps, largest = counts.gaps, self.max_message_bytes
+        ack = self._ack if self._ack and topic in self._ack.last else None
 
-        def on_message(data: bytes) -> None:
+        def on_message(first: Any, info: dict[str, Any] | None = None) -> None:
+            data, info = first if info is None else (first, info)  # (see intake.subscribe_raw)
             counts.received += 1
-            if len(buffer) >= size or node.failure:  # (after a failure: nothing is written)
+            gaps.add(info.get("publication_sequence_number"))
+            n = len(data)
+            if n > largest:
+                node._refuse(topic, counts, n)
+                return
+            if (len(buffer) >= size or node._bytes_in - node._bytes_out + n > node.queue_bytes
+                    or node.failure):  # (after a failure: nothing is written)  # fmt: skip
                 counts.dropped += 1
                 return
             # ROS time is the system time unless sim time is active (time_ns: ~30x cheaper)
             buffer.append((topic, clock.now().nanoseconds if sim_time[0] else wall_ns(), data))
+            node._bytes_in += n
+            if ack is not None:
+                ack.received(topic, data)
 
-        self._subs[topic] = self.create_subscription(
-            c.message_class(msgtype), topic, on_message, qos, raw=True
-        )
+        sub = self.create_subscription(c.message_class(msgtype), topic, on_message, qos, raw=True)
+        sub._callback_type = Subscription.CallbackType.WithMessageInfo  # (intake.subscribe_raw)
+        self._subs[topic] = sub
         self.get_logger().info(f"subscribed {topic} [{msgtype}]")
+
+    def _refuse(self, topic: str, counts: TopicCounts, n: int) -> None:
+        counts.refused += 1
+        intake = self._refused_intake.setdefault(topic, TopicIntake(topic))
+        self.refusals.refuse(intake, "size", f"{n} bytes, more than max_message_bytes = "
+                             f"{self.max_message_bytes}: not recorded")  # fmt: skip
 
     def _on_parameters_set(self, params: list[Parameter]) -> None:
         if any(x.name == "use_sim_time" for x in params):
@@ -301,6 +383,8 @@ class RecorderNode(Node):
                     item = None
                     time.sleep(IDLE_SLEEP)
                 if item is _STOP:
+                    if self.report:
+                        self.bag.set_custom_data(REPORT_KEY, self.report)
                     break
                 if item is not None:
                     self._write(item, connections)
@@ -316,6 +400,7 @@ class RecorderNode(Node):
 
     def _write(self, item: tuple[Any, Any, Any], connections: dict[str, Connection]) -> None:
         topic, ns, data = item
+        self._bytes_out += len(data)
         conn = connections.get(topic)
         if conn is None:
             msgtype, offered = self._described[topic]
@@ -333,6 +418,7 @@ class RecorderNode(Node):
             self._drain()
         except BaseException as err:  # (a second Ctrl-C, a failing callback): close the bag
             self.get_logger().error(f"stopped taking the last messages: {err!r}")
+        self.report = json.dumps(self.final_report(), sort_keys=True)
         if self.writer.is_alive():
             self.queue.append(_STOP)
             self.writer.join(timeout)
@@ -351,39 +437,67 @@ class RecorderNode(Node):
             if (n := sum(x.received for x in self.counts.values())) != seen:
                 seen, seen_at = n, time.monotonic()
 
+    def final_report(self) -> dict[str, Any]:
+        """Every count of the recording (stored in the bag: metadata custom_data REPORT_KEY)."""
+        return {"topics": {t: x.report() for t, x in sorted(self.counts.items())},
+                "failure": self.failure, "unwritten": self.unwritten}  # fmt: skip
+
     def summary(self) -> str:
-        received = sum(x.received for x in self.counts.values())
-        dropped = sum(x.dropped for x in self.counts.values())
+        """One line: written, received, and every kind of loss (a WARNING when any)."""
+        total = {k: sum(x.report()[k] for x in self.counts.values())
+                 for k in ("received", "dropped", "refused", "lost", "late")}  # fmt: skip
         text = (
             f"{self.bag.path}: {self.written} messages written on {len(self.counts)} topics, "
-            f"{received} received, {dropped} dropped"
+            f"{total['received']} received, {total['dropped']} dropped"
         )
+        losses = {t: x.gaps.lost for t, x in sorted(self.counts.items()) if x.gaps.lost}
+        if losses:
+            text += f"; WARNING: lost before the recorder {total['lost']} ({_short(losses)})"
+        late = {t: x.gaps.late for t, x in sorted(self.counts.items())
+                if x.gaps.late and t in self.wanted and self._volatile(t)}  # fmt: skip
+        if late:
+            text += f"; published before the recorder matched: {_short(late)}"
+        if total["refused"]:
+            text += f"; {total['refused']} refused (over max_message_bytes)"
         if self.failure:
             text += f"; WRITER FAILED: {self.failure} ({self.unwritten} queued messages lost)"
         return text
 
+    def _volatile(self, topic: str) -> bool:
+        want = self.wanted.get(topic)
+        return not (want and want.contract_qos and want.contract_qos.transient_local)
+
     # diagnostics
 
     def _publish_diagnostics(self) -> None:
-        dropped = sum(x.dropped for x in self.counts.values())
+        self.refusals.flush()
+        report = {t: x.report() for t, x in sorted(self.counts.items())}
+        total = {k: sum(r[k] for r in report.values()) for k in ("dropped", "lost", "refused")}
         unmatched = {t: n for t, n in self.unmatched.items() if n}
-        problems = [f"{dropped} messages dropped"] if dropped else []
+        problems = [f"{n} messages {k}" for k, n in total.items() if n]
         if unmatched:
             problems.append(f"publishers with an incompatible QoS on {', '.join(unmatched)}")
         level = ERROR if self.failure else WARN if problems else OK
         message = self.failure or "; ".join(problems) or "recording"
         values: dict[str, object] = {
-            "bag": str(self.bag.path), "written": self.written, "dropped": dropped,
-            "queued": len(self.queue), "files": len(self.bag.files),
+            "kind": "recorder", "bag": str(self.bag.path), "written": self.written,
+            **total, "queued": len(self.queue), "files": len(self.bag.files),
             "topics_subscribed": f"{len(self._subs)} of {len(self.wanted)}",
         }  # fmt: skip
-        for topic, n in sorted(self.counts.items()):
-            values[topic] = f"{n.received} received, {n.dropped} dropped"
+        for topic, r in report.items():
+            values[topic] = ", ".join(f"{n} {k}" for k, n in r.items())
         for topic, n in sorted(unmatched.items()):
             values[f"{topic} incompatible publishers"] = n
         status = diagnostic(f"{self.get_fully_qualified_name()}: bag", level, message, values,
                             "deva_ros recorder")  # fmt: skip
         self.pub_diag.publish(diagnostic_array(self, [status]))
+
+
+def _short(counts: dict[str, int], most: int = 4) -> str:
+    """'topic n, ...' for the largest few."""
+    top = sorted(counts.items(), key=lambda kv: -kv[1])[:most]
+    more = f", ... ({len(counts)} topics)" if len(counts) > most else ""
+    return ", ".join(f"{t} {n}" for t, n in top) + more
 
 
 def _cli_overrides(argv: list[str]) -> tuple[list[str], list[Parameter]]:
@@ -404,11 +518,9 @@ def _cli_overrides(argv: list[str]) -> tuple[list[str], list[Parameter]]:
 def main(args: Sequence[str] | None = None) -> int:
     """Entry point of ``recorder``."""
     argv, overrides = _cli_overrides(list(sys.argv if args is None else args))
-    holder: dict[str, RecorderNode] = {}
 
     def make() -> RecorderNode:
-        holder["node"] = RecorderNode(parameter_overrides=overrides)
-        return holder["node"]
+        return RecorderNode(parameter_overrides=overrides)
 
     make.__doc__ = (
         "Record the actuator's topics into a rosbag2 bag.\n\n"
@@ -416,12 +528,7 @@ def main(args: Sequence[str] | None = None) -> int:
         "  --overwrite        replace an existing bag (parameter 'overwrite')\n"
         "Parameters: config/recorder.yaml. Ctrl-C closes the bag."
     )
-
-    def finish() -> None:
-        if "node" in holder:
-            print(f"recorder: {holder['node'].finish()}", file=sys.stderr)
-
-    return run_node(make, "recorder", argv, executor=EventsExecutor, on_exit=finish)
+    return run_node(make, "recorder", argv, executor=EventsExecutor)
 
 
 if __name__ == "__main__":

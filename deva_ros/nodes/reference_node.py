@@ -6,6 +6,7 @@ reference (stamped t_k) and the external force (stamped t_k) of period k, which 
 controller and plant wait for, are published ahead: on the /clock tick t_k, those of every
 period up to k + lockstep_lookahead not sent yet (the period is rate_hz's), so they wait in
 the readers' queues (reliable, depth 1000) instead of costing a round trip per period.
+With start_gate (real time) the scenario's time starts once every topic has its readers.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import sys
 import time
 from collections.abc import Sequence
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -22,7 +24,16 @@ from trajectory_msgs.msg import JointTrajectory
 
 from deva_ros import contract as c
 from deva_ros.errors import ConfigError
-from deva_ros.nodes.common import Parameters, run_node, to_qos
+from deva_ros.nodes.common import (
+    OK,
+    Parameters,
+    StartGate,
+    diagnostic,
+    diagnostic_array,
+    run_node,
+    to_qos,
+    wait_acked,
+)
 from deva_ros.params import ReferenceNodeParams
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.closed_loop import scenario_inputs
@@ -42,13 +53,14 @@ class ReferenceNode(Node):
         self.scenario = scenario
         self.params = p
         self.lockstep = p.time_mode == "lockstep"
-        self.published = 0
+        self.published = 0  # samples of the scenario (one message on each topic)
         setpoint = to_qos(c.SETPOINT_QOS, reliable=True if self.lockstep else None)
         self.pub_ref = self.create_publisher(JointTrajectory, "reference", setpoint)
         self.pub_imp = self.create_publisher(Float64MultiArray, "impedance", setpoint)
         self.pub_force = self.create_publisher(
             WrenchStamped, "external_force", to_qos(c.COMMAND_QOS, reliable=self.lockstep or None)
         )
+        self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
         self._last_tick = -1
         self._next_k = 0  # lockstep: the next period whose inputs are still to be sent
         whole_ns = abs(1e9 / p.rate_hz - round(1e9 / p.rate_hz)) < 1e-6
@@ -58,7 +70,11 @@ class ReferenceNode(Node):
                 Clock, "/clock", self._on_clock, to_qos(c.COMMAND_QOS, reliable=True)
             )
         else:
-            self._start = time.monotonic()
+            n = p.start_subscribers
+            pubs = [(pub, n) for pub in (self.pub_ref, self.pub_imp, self.pub_force)
+                    if pub is not self.pub_force or p.play_external_force]  # fmt: skip
+            self.gate = StartGate(self, pubs) if p.start_gate else None
+            self._start: float | None = None if p.start_gate else time.monotonic()
             self.create_timer(1.0 / p.rate_hz, self._tick)
         self.get_logger().info(f"playing {p.scenario} ({scenario.duration:g} s, {p.time_mode})")
 
@@ -80,6 +96,10 @@ class ReferenceNode(Node):
         self._next_k = max(self._next_k, k + self._lookahead + 1)
 
     def _tick(self) -> None:
+        if self._start is None:
+            if self.gate is None or not self.gate.open():
+                return
+            self._start = time.monotonic()
         now = self.get_clock().now().nanoseconds * 1e-9  # stamps in ROS time, as the plant's
         self._publish(time.monotonic() - self._start, now)
 
@@ -95,6 +115,16 @@ class ReferenceNode(Node):
         if self.params.play_external_force:
             self.pub_force.publish(c.load_cell(KIT, stamp, force))
         self.published += 1
+
+    def finish(self) -> str:
+        """At exit: a /diagnostics with the counts (for recorders and bringup); the summary."""
+        topics = ["reference", "impedance"] + ["external_force"] * self.params.play_external_force
+        values = {"kind": "traffic", **{f"published {t}": self.published for t in topics}}
+        status = diagnostic(f"{self.get_fully_qualified_name()}: traffic", OK, "ok", values,
+                            self.get_namespace())  # fmt: skip
+        self.pub_diag.publish(diagnostic_array(self, [status]))
+        wait_acked(self.pub_diag, 1.0)
+        return f"published {self.published} samples on {', '.join(topics)}"
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -1,0 +1,158 @@
+"""What a recorded run lost, end to end, per contract topic: the messages its publisher sent
+(the publishing node's last /diagnostics: every deva_ros node sends its counts at exit), the
+messages in the bag, and the recorder's own counts (stored in the bag's metadata: lost before
+its callback by publication sequence gaps, dropped by its full queue, refused as too large,
+published before it matched). Also the plant's periods: published, missed (a stall beyond
+its catch-up) and without a fresh command.
+
+``findings`` are the lines a user must see (bringup and analyze print them): any message lost
+and why (overload, late start), and more than 1 % of the periods missed.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+from rosbags.highlevel import AnyReader
+
+from deva_ros import contract as c
+
+RECORDER_REPORT = "deva_ros.recorder"  # bag metadata custom_data key (the recorder node's)
+PUBLISHER = {
+    "joint_states": "plant", "load_cell": "plant", "plant_state": "plant",
+    "voltage_command": "controller", "controller_state": "controller",
+    "reference": "reference", "impedance": "reference", "external_force": "reference",
+}  # fmt: skip
+MISSED_LIMIT = 0.01  # a run that missed more periods than this is called out
+
+
+@dataclass(frozen=True)
+class TopicLoss:
+    """One contract topic: published (None: no count from its node), recorded, and the
+    recorder's figures."""
+
+    topic: str
+    published: int | None
+    recorded: int
+    lost: int = 0  # sequence gaps before the recorder's callback
+    late: int = 0  # published before the recorder matched the publisher
+    dropped: int = 0  # the recorder's queue was full
+    refused: int = 0  # larger than the recorder's max_message_bytes
+
+    @property
+    def missing(self) -> int | None:
+        """Published but not in the bag (None: unknown)."""
+        return None if self.published is None else max(self.published - self.recorded, 0)
+
+    @property
+    def reliable(self) -> bool:
+        return c.TOPICS[self.topic].qos.reliable
+
+
+@dataclass
+class LossReport:
+    """A run's losses (see the module docstring)."""
+
+    topics: list[TopicLoss]
+    periods: dict[str, int] = field(default_factory=dict)  # published, missed, without_command
+    nodes_without_counts: list[str] = field(default_factory=list)
+    recorder_failure: str = ""
+
+    @property
+    def findings(self) -> list[str]:
+        out = []
+        for x in self.topics:
+            if x.missing:
+                kind = "reliable" if x.reliable else "best effort"
+                why = [f"{n} {k}" for k, n in (("lost before the recorder", x.lost),
+                       ("published before it matched (late start)", x.late),
+                       ("dropped by its full queue (overload)", x.dropped),
+                       ("refused as too large", x.refused)) if n]  # fmt: skip
+                seen = "; ".join(why) or "not seen by it"
+                out.append(f"{x.topic} ({kind}): {x.missing} of {x.published} published "
+                           f"messages not in the bag ({seen})")  # fmt: skip
+        published, missed = self.periods.get("published", 0), self.periods.get("missed", 0)
+        if published and missed > MISSED_LIMIT * (published + missed):
+            out.append(f"overload: the plant missed {missed} of {published + missed} periods "
+                       f"({100 * missed / (published + missed):.1f} %)")  # fmt: skip
+        if self.nodes_without_counts:
+            out.append(f"no final counts from {', '.join(self.nodes_without_counts)} in the bag "
+                       "(killed, or stopped before it could report): losses unknown")  # fmt: skip
+        if self.recorder_failure:
+            out.append(f"the recorder's writer failed: {self.recorder_failure}")
+        return out
+
+    def table(self) -> str:
+        """Per topic: published, recorded, missing, and the recorder's figures."""
+        head = f"{'topic':<18}{'published':>11}{'recorded':>10}{'missing':>9}{'lost':>7}" \
+            f"{'late':>7}{'dropped':>9}"  # fmt: skip
+        rows = [head]
+        for x in self.topics:
+            pub = "?" if x.published is None else str(x.published)
+            miss = "?" if x.missing is None else str(x.missing)
+            rows.append(f"{x.topic:<18}{pub:>11}{x.recorded:>10}{miss:>9}{x.lost:>7}"
+                        f"{x.late:>7}{x.dropped:>9}")  # fmt: skip
+        if self.periods:
+            p = self.periods
+            rows.append(f"plant periods: {p.get('published', 0)} published, "
+                        f"{p.get('missed', 0)} missed, {p.get('without_command', 0)} without "
+                        "a fresh command")  # fmt: skip
+        return "\n".join(rows)
+
+
+def _last_traffic(reader: AnyReader, namespace: str) -> dict[str, dict[str, str]]:
+    """Node -> the values of its last '<ns>/<node>: traffic' status in the bag."""
+    prefix = namespace.rstrip("/") + "/"
+    conns = [x for x in reader.connections if x.topic == c.DIAGNOSTICS_TOPIC]
+    last: dict[str, dict[str, str]] = {}
+    for conn, _, raw in reader.messages(connections=conns):
+        for status in reader.deserialize(raw, conn.msgtype).status:
+            name = status.name
+            if name.startswith(prefix) and name.endswith(": traffic"):
+                node = name[len(prefix) : -len(": traffic")]
+                last[node] = {kv.key: kv.value for kv in status.values}
+    return last
+
+
+def _recorder_report(path: Path) -> dict[str, object]:
+    """The recorder's final counts from the bag's metadata.yaml (custom_data), if any."""
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
+        return {}
+    info = yaml.safe_load(meta.read_text(encoding="utf-8")) or {}
+    custom = info.get("rosbag2_bagfile_information", {}).get("custom_data") or {}
+    return json.loads(custom[RECORDER_REPORT]) if RECORDER_REPORT in custom else {}
+
+
+def loss_report(path: Path, namespace: str = c.NAMESPACE) -> LossReport:
+    """The losses of the run recorded in ``path`` (a bag folder) for one namespace."""
+    from deva_ros.bag.writer import TYPESTORE
+
+    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+        counts: dict[str, int] = {}
+        for conn in reader.connections:
+            counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
+        traffic = _last_traffic(reader, namespace)
+    recorder = _recorder_report(path)
+    per_topic = recorder.get("topics", {})
+    assert isinstance(per_topic, dict)
+    topics = []
+    for topic, node in PUBLISHER.items():
+        full = c.full_name(topic, namespace)
+        if full not in counts and node not in traffic:
+            continue  # neither recorded nor published here
+        published = traffic.get(node, {}).get(f"published {topic}")
+        mine = per_topic.get(full, {})
+        topics.append(TopicLoss(
+            topic, None if published is None else int(published), counts.get(full, 0),
+            **{k: int(mine.get(k, 0)) for k in ("lost", "late", "dropped", "refused")},
+        ))  # fmt: skip
+    plant = traffic.get("plant", {})
+    periods = {k: int(plant[f"periods_{k}"]) for k in ("published", "missed", "without_command")
+               if f"periods_{k}" in plant}  # fmt: skip
+    silent = sorted({PUBLISHER[x.topic] for x in topics if x.published is None})
+    failure = str(recorder.get("failure", "") or "")
+    return LossReport(topics, periods, silent, failure)
