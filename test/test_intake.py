@@ -52,8 +52,7 @@ def test_interleaved_publishers_total_loss_is_exact(
     publishers: int, length: int, drop: float, seed: int
 ) -> None:
     """Several publishers on one topic, their messages interleaved in any order (each one's
-    in order), some dropped: the total counted equals the total dropped (those before a
-    publisher's first received message count as late)."""
+    in order), some dropped: the total counted (lost + late) equals the total dropped."""
     rng = random.Random(seed)
     queues = [list(range(1, length + 1)) for _ in range(publishers)]
     received, dropped, late = [], 0, 0
@@ -72,8 +71,7 @@ def test_interleaved_publishers_total_loss_is_exact(
     gaps = SequenceGaps()
     for seq in received:
         gaps.add(seq)
-    assert gaps.lost + gaps.late == dropped + late
-    assert gaps.late >= late
+    assert gaps.lost + gaps.late == dropped + late  # (the split may differ: see intake)
 
 
 def test_refusals_flood_costs_a_bounded_number_of_log_lines(

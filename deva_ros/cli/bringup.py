@@ -43,6 +43,8 @@ START_ORDER = ("recorder", "controller", "reference", "plant")  # the plant (the
 STOP_ORDER = ("plant", "reference", "controller", "recorder")  # the recorder takes the rest
 STOP_GRACE = 20.0  # s a node gets to exit after SIGINT (its own teardown is bounded) or killed
 READERS = 2  # each loop topic's readers: the node at the other end and the recorder
+PRIORITY = 10  # SCHED_FIFO of plant and controller (the recorder: RECORDER_BELOW lower)
+RECORDER_BELOW = 5
 START_ALLOWANCE = 60.0  # s for the processes to start and match (a loaded machine)
 PR_SET_PDEATHSIG = 1
 
@@ -62,6 +64,11 @@ def _parser() -> argparse.ArgumentParser:
         help="override a scenario value by dotted key, as for sim",
     )  # fmt: skip
     parser.add_argument(
+        "--priority", type=int, default=PRIORITY, choices=range(0, 100), metavar="0-99",
+        help="realtime: SCHED_FIFO priority of plant and controller, the recorder 5 below "
+        f"(default {PRIORITY}; 0: normal scheduling; without the privilege: normal, warned)",
+    )  # fmt: skip
+    parser.add_argument(
         "--strict", action="store_true",
         help="exit 1 if any message was lost or more than 1 %% of the periods were missed",
     )  # fmt: skip
@@ -69,7 +76,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def node_params(
-    scenario: ClosedLoopScenario, mode: str, bag: Path | None = None
+    scenario: ClosedLoopScenario, mode: str, bag: Path | None = None, priority: int = PRIORITY
 ) -> dict[str, str]:
     """ROS params-file texts for the nodes from the scenario. With ``bag`` (bringup): a
     recorder writing it is among the readers every start gate waits for, the plant waits for
@@ -85,18 +92,22 @@ def node_params(
         lockstep_sync_inputs=lockstep,
         stop_after=scenario.duration if bag is not None else 0.0,
         acknowledging_readers=1 if bag is not None else 0,
+        realtime_priority=priority,
         **gate,
     )
     controller = ControllerNodeParams(
-        **vars(scenario.controller), time_mode=mode, lockstep_sync_setpoints=lockstep, **gate
-    )
+        **vars(scenario.controller), time_mode=mode, lockstep_sync_setpoints=lockstep,
+        realtime_priority=priority, **gate,
+    )  # fmt: skip
     header = "Written by bringup from the scenario; see config/ for the documented defaults.\n"
     texts = {
         "plant": to_ros_yaml(plant, "plant", header),
         "controller": to_ros_yaml(controller, "controller", header),
     }
     if bag is not None:
-        recorder = RecorderNodeParams(output=str(bag), acknowledge=True)
+        recorder = RecorderNodeParams(output=str(bag), acknowledge=True,
+                                      realtime_priority=max(priority - RECORDER_BELOW, 1)
+                                      if priority else 0)  # fmt: skip
         texts["recorder"] = to_ros_yaml(recorder, "recorder", header)
     texts["reference"] = (
         f"/**/reference:\n  ros__parameters:\n    time_mode: {mode}\n"
@@ -175,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
     logs.mkdir(exist_ok=True)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     files = {}
-    for node, text in node_params(scenario, args.mode, bag_path.resolve()).items():
+    for node, text in node_params(scenario, args.mode, bag_path.resolve(), args.priority).items():
         files[node] = out / "params" / f"{node}.yaml"
         files[node].write_text(text, encoding="utf-8")
     played = out / "params" / "scenario.yaml"  # the scenario with the --set overrides applied

@@ -6,7 +6,9 @@ publisher's id, so messages are attributed to a publisher's stream by their numb
 publisher's are increasing): a number one above a stream's last continues it, a larger one
 skips messages that were lost, and one at or below every stream's last starts a new stream (a
 second publisher, or a restarted one: not a loss). A stream's first number n > 1 means n - 1
-messages were published before this subscriber matched (a late start), counted apart.
+messages were published before this subscriber matched (a late start), counted apart. The
+total (lost + late) is exact for any interleaving of publishers; when several start at once,
+a message may be taken for another's, which can move counts between lost and late.
 """
 
 from __future__ import annotations
