@@ -7,6 +7,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -258,16 +259,22 @@ def spin_once(spinner: Executor, timeout: float) -> None:
 
 
 def set_realtime_priority(priority: int) -> str:
-    """Put every thread of this process (DDS's included) under SCHED_FIFO ``priority``;
-    0 leaves the scheduling alone. What was done, or why not (no privilege: a warning)."""
+    """Put this thread (the executor's: the node's loop) under SCHED_FIFO ``priority`` and the
+    process's other threads (DDS's receive and event threads) one below, so that the loop
+    preempts its own middleware: a flood of huge messages being reassembled by a receive
+    thread cannot hold the loop off a core. 0 leaves the scheduling alone. What was done, or
+    why not (no privilege: a warning)."""
     if priority <= 0:
         return ""
+    me = threading.get_native_id()
     try:
         for task in Path("/proc/self/task").iterdir():
-            os.sched_setscheduler(int(task.name), os.SCHED_FIFO, os.sched_param(priority))
+            tid = int(task.name)
+            level = priority if tid == me else max(priority - 1, 1)
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(level))
     except (PermissionError, OSError, AttributeError) as err:
         return f"realtime_priority {priority}: not granted ({err}); normal scheduling"
-    return f"SCHED_FIFO priority {priority}"
+    return f"SCHED_FIFO priority {priority} (its middleware threads {max(priority - 1, 1)})"
 
 
 def _realtime(node: Node) -> bool:

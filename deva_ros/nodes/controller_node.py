@@ -131,9 +131,10 @@ class ControllerNode(Node):
         )
 
     def _subscribe_measurements(self) -> None:
+        # real time: the contract's depth (5): measurements that arrive bunched (the plant
+        # catching up after a stall, or this process held off a core) are each a period, in
+        # order (the observer sees every sample), and the last command, from the newest, holds
         sensor = to_qos(c.SENSOR_QOS, reliable=True if self.lockstep else None)
-        if not self.lockstep:
-            sensor.depth = 1  # real time: act on the newest measurement, never on a backlog
         subscribe_raw(self, JointState, "joint_states", sensor, self._on_joint,
                       self.intake["joint_states"])  # fmt: skip
         subscribe_raw(self, WrenchStamped, "load_cell", sensor, self._on_load,

@@ -1,0 +1,76 @@
+"""A hostile publisher for the flood tests: oversized or wrong-shaped messages on one topic of a
+namespace, as fast as it can, for a while.
+
+``python test/oversized_flood.py --topic voltage_command --kind huge --seconds 3``
+waits for a subscriber, publishes until the time is up (the message is built once: each
+publish still serialises it) and prints one JSON line {"sent": n, "seconds": s, "bytes": b}.
+Kinds: ``huge`` (voltage_command / impedance: 1 000 000 values, 8 MB; joint_states: 100 000
+names; reference: 100 000 joint names), ``wrong`` (contract-sized, wrong shape: 3 values, a
+trajectory without points), ``mega`` (10 MB: 1 310 720 values).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.node import Node
+from rclpy.serialization import serialize_message
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from deva_ros import contract as c
+from deva_ros.contract import message_class
+from deva_ros.nodes.common import to_qos
+
+
+def message(topic: str, kind: str) -> Any:
+    cls = message_class(c.TOPICS[topic].msgtype)
+    if topic in ("voltage_command", "impedance"):
+        n = {"huge": 1_000_000, "mega": 1_310_720, "wrong": 3}[kind]
+        return cls(data=[1.0] * n)
+    if topic == "joint_states":
+        n = {"huge": 100_000, "mega": 1_000_000, "wrong": 0}[kind]
+        return cls(name=[c.JOINT_NAME] * n, position=[0.0] * n)
+    if topic == "reference":
+        if kind == "wrong":
+            return cls(joint_names=[c.JOINT_NAME])  # no point
+        return cls(joint_names=["j"] * 100_000)
+    raise SystemExit(f"no flood message for {topic}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--topic", required=True, choices=sorted(c.TOPICS))
+    parser.add_argument("--kind", choices=("huge", "wrong", "mega"), default="huge")
+    parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--namespace", default=c.NAMESPACE)
+    args = parser.parse_args()
+    rclpy.init()
+    node = Node("oversized_flood", namespace=args.namespace)
+    spec = c.TOPICS[args.topic]
+    pub = node.create_publisher(message_class(spec.msgtype), args.topic, to_qos(spec.qos))
+    deadline = time.monotonic() + 60.0
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    msg = message(args.topic, args.kind)
+    size = len(serialize_message(msg))
+    print(json.dumps({"ready": True, "bytes": size}), flush=True)
+    sent, t0 = 0, time.monotonic()
+    while time.monotonic() - t0 < args.seconds:
+        pub.publish(msg)
+        sent += 1
+    seconds = time.monotonic() - t0
+    print(json.dumps({"sent": sent, "seconds": seconds, "bytes": size}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,160 @@
+"""Oversized and flooding messages (a hostile node on the domain) neither stall the loop nor
+fill the disk: refused on their bytes, counted, logged in O(1) lines per second, while the
+plant and the controller keep their periods and the recorder records the contract topics."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from ros_harness import (  # noqa: E402
+    KIT,
+    PLANT_IDX,
+    REPO,
+    Ros,
+    controller_state,
+    force_publisher,
+    plant_state,
+    settled,
+)
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+
+from deva_ros import contract as c  # noqa: E402
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+RATE = 1000.0  # Hz: the default loop
+FORCE, S_D = 0.05, 50.0  # N, N/m: a steady error of 1 mm shows the commands are applied
+ON_TIME = 0.95  # periods during the flood, at least
+LOG_LIMIT = 100_000  # bytes a node's log may grow by over a flood
+FLOOD = [sys.executable, str(REPO / "test" / "oversized_flood.py")]
+
+
+def loop(ros: Ros) -> tuple[Any, Any, list[Any]]:
+    """Plant and controller at 1 kHz with a constant external force; their series."""
+    ps, cs = plant_state(ros), controller_state(ros)
+    diags = ros.messages(DiagnosticArray, "/diagnostics", 100)
+    force_publisher(ros, [FORCE])
+    ros.start_node("plant", {"sensor_rate_hz": RATE})
+    ros.start_node("controller", {"control_rate_hz": RATE, "S_d": S_D})
+    ros.spin_until(lambda: settled(ps, FORCE, S_D, rtol=0.05)[0], 60.0, "the loop to settle",
+                   lambda: settled(ps, FORCE, S_D)[1])  # fmt: skip
+    return ps, cs, diags
+
+
+def flood(ros: Ros, name: str, topic: str, kind: str, seconds: float = 3.0) -> dict[str, Any]:
+    """Run oversized_flood.py; its result and the ROS-time window [s] it flooded in."""
+    proc = ros.start(name, [*FLOOD, "--topic", topic, "--kind", kind, "--seconds",
+                            str(seconds)], watch=False)  # fmt: skip
+    out = ros.logs / f"{name}.out"
+    ros.spin_until(lambda: '"ready"' in out.read_text(), 60.0, f"{name} to start")
+    start = ros.node.get_clock().now().nanoseconds * 1e-9
+    ros.spin_until(lambda: proc.poll() is not None, seconds + 60.0, f"{name} to finish",
+                   lambda: ros.log_tail(name))  # fmt: skip
+    end = ros.node.get_clock().now().nanoseconds * 1e-9
+    result = json.loads(out.read_text().strip().splitlines()[-1])
+    return result | {"window": (start, end)}
+
+
+def log_size(ros: Ros, name: str) -> int:
+    return sum(p.stat().st_size for p in ros.logs.glob(f"{name}.*") if p.is_file())
+
+
+def traffic(diags: list[Any], node: str) -> dict[str, str]:
+    """The values of a node's latest 'traffic' status."""
+    name = f"{c.NAMESPACE}/{node}: traffic"
+    found = [s for a in diags for s in a.status if s.name == name]
+    return {kv.key: kv.value for kv in found[-1].values} if found else {}
+
+
+def periods_in(series: Any, window: tuple[float, float]) -> float:
+    """The fraction of the 1 kHz periods in ``window`` that the series has a message of."""
+    t = np.asarray(series.t)
+    inside = np.sum((t >= window[0]) & (t < window[1]))
+    return float(inside / ((window[1] - window[0]) * RATE))
+
+
+@pytest.mark.parametrize(("topic", "node"), [("voltage_command", "plant"),
+                                             ("joint_states", "controller")])  # fmt: skip
+def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node: str) -> None:
+    ps, cs, diags = loop(ros)
+    before = log_size(ros, node)
+    sent = flood(ros, "flood", topic, "huge")
+    ros.spin_for(1.5)  # the 1 Hz traffic report after the flood
+    window = sent["window"]
+    ok, text = settled(ps, FORCE, S_D, rtol=0.1, window=window[1] - window[0])
+    assert ok, f"the loop lost its steady state during the flood: {text}"
+    counts = traffic(diags, node)
+    shares = {who: periods_in(series, window) for series, who in ((ps, "plant"),
+                                                                  (cs, "controller"))}  # fmt: skip
+    for who, share in shares.items():
+        assert share >= ON_TIME, f"{who}: {100 * share:.1f} % of its periods during the " \
+            f"flood ({shares}; {sent}; {traffic(diags, 'plant')}; {traffic(diags, 'controller')})"  # fmt: skip
+    refused, lost = int(counts[f"{topic} refused"]), int(counts[f"{topic} lost"])
+    assert refused >= 1 and refused + lost >= sent["sent"], (sent, counts)
+    grown = log_size(ros, node) - before
+    assert grown < LOG_LIMIT, f"{node}'s log grew by {grown} bytes over the flood"
+    v = np.array(ps.rows)[:, [PLANT_IDX["V1"], PLANT_IDX["V2"]]]
+    assert np.all(np.isfinite(v)) and v.min() >= 0.0 and v.max() <= 10000.0
+    print(f"{topic} flood of {sent['sent']} x {sent['bytes']} B: plant "
+          f"{100 * periods_in(ps, window):.1f} %, controller {100 * periods_in(cs, window):.1f} "
+          f"% of the periods; {refused} refused, {lost} lost; log +{grown} B")  # fmt: skip
+
+
+def test_wrong_setpoint_floods_leave_the_last_valid_setpoint(ros: Ros) -> None:
+    ps, cs, diags = loop(ros)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)  # fmt: skip
+    imp = ros.node.create_publisher(Float64MultiArray, "impedance", latched)
+    ref = ros.node.create_publisher(JointTrajectory, "reference", latched)
+    imp.publish(c.impedance(KIT, 40.0, 10.0))
+    ref.publish(c.reference(KIT, 0.0, 0.002, 0.0, 0.0))  # (a zero stamp: now)
+    new = {"delta_d": 0.002, "rtol": 0.05}
+    ros.spin_until(lambda: settled(ps, FORCE, 40.0, **new)[0], 30.0, "the new setpoint",
+                   lambda: settled(ps, FORCE, 40.0, **new)[1])  # fmt: skip
+    floods = [ros.start(f"flood_{t}_{k}", [*FLOOD, "--topic", t, "--kind", k, "--seconds", "2"],
+                        watch=False)
+              for t in ("impedance", "reference") for k in ("wrong", "huge")]  # fmt: skip
+    ros.spin_until(lambda: all(p.poll() is not None for p in floods), 90.0, "the floods")
+    ros.spin_for(1.5)
+    ok, text = settled(ps, FORCE, 40.0, delta_d=0.002, rtol=0.05, window=2.0)
+    assert ok, f"the valid setpoint did not stay in force: {text}"
+    s_d = np.array(cs.rows)[-2000:, list(cs.names).index("S_d")]
+    assert np.all(s_d == 40.0), f"S_d left 40 N/m: {np.unique(s_d)}"
+    counts = traffic(diags, "controller")
+    assert int(counts["impedance refused"]) >= 2 and int(counts["reference refused"]) >= 2
+
+
+def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_path: Path) -> None:
+    from test_recorder import FLOOD as CONTRACT_FLOOD
+    from test_recorder import sequences, start_recorder
+
+    bag = tmp_path / "flood_bag"
+    start_recorder(ros, bag)
+    contract = ros.start("contract", [*CONTRACT_FLOOD, "--rate", "1000", "--duration", "6"])
+    big = flood(ros, "big", "voltage_command", "mega", seconds=4.0)
+    ros.spin_until(lambda: contract.poll() is not None, 90.0, "the contract flood to finish")
+    ros.watched.discard("contract")
+    published = json.loads((ros.logs / "contract.out").read_text().splitlines()[-1])["published"]
+    proc = ros.procs["recorder"]
+    ros.watched.discard("recorder")
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 0, ros.log_tail("recorder")
+    summary = (ros.logs / "recorder.err").read_text()
+    seqs = sequences(bag)
+    for topic, n in published.items():  # (the 10 MB messages are refused: not in the bag)
+        got = seqs.get(topic, [])
+        assert got == [float(k) for k in range(n)], f"{topic}: {len(got)} of {n} in order"
+    assert "refused (over max_message_bytes)" in summary and " 0 dropped" in summary, summary
+    assert big["bytes"] > 10_000_000
+    print(f"recorder under {big['sent']} x {big['bytes']} B: {summary.strip().splitlines()[-1]}")
