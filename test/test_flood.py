@@ -98,8 +98,8 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
     shares = {who: periods_in(series, window) for series, who in ((ps, "plant"),
                                                                   (cs, "controller"))}  # fmt: skip
     for who, share in shares.items():
-        assert share >= ON_TIME, f"{who}: {100 * share:.1f} % of its periods during the " \
-            f"flood ({shares}; {sent}; {traffic(diags, 'plant')}; {traffic(diags, 'controller')})"  # fmt: skip
+        detail = f"{shares}; {sent}; {traffic(diags, 'plant')}; {traffic(diags, 'controller')}"
+        assert share >= ON_TIME, f"{who}: {100 * share:.1f} % of its periods ({detail})"
     refused, lost = int(counts[f"{topic} refused"]), int(counts[f"{topic} lost"])
     assert refused >= 1 and refused + lost >= sent["sent"], (sent, counts)
     grown = log_size(ros, node) - before
