@@ -40,7 +40,7 @@ from deva_ros.params import (
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
 
 START_ORDER = ("recorder", "controller", "reference", "plant")  # the plant (the clock) last
-STOP_ORDER = ("plant", "reference", "controller", "recorder")  # the recorder takes the rest
+STOP_ORDER = (("plant",), ("reference", "controller"), ("recorder",))  # the recorder last
 STOP_GRACE = 20.0  # s a node gets to exit after SIGINT (its own teardown is bounded) or killed
 READERS = 2  # each loop topic's readers: the node at the other end and the recorder
 PRIORITY = 10  # SCHED_FIFO of plant and controller (the recorder: RECORDER_BELOW lower)
@@ -105,9 +105,8 @@ def node_params(
         "controller": to_ros_yaml(controller, "controller", header),
     }
     if bag is not None:
-        recorder = RecorderNodeParams(output=str(bag), acknowledge=True,
-                                      realtime_priority=max(priority - RECORDER_BELOW, 1)
-                                      if priority else 0)  # fmt: skip
+        below = max(priority - RECORDER_BELOW, 1) if priority and not lockstep else 0
+        recorder = RecorderNodeParams(output=str(bag), acknowledge=True, realtime_priority=below)
         texts["recorder"] = to_ros_yaml(recorder, "recorder", header)
     texts["reference"] = (
         f"/**/reference:\n  ros__parameters:\n    time_mode: {mode}\n"
@@ -137,21 +136,24 @@ def _spawn(name: str, params: Path, ns: str, extra: Sequence[str], log: Path) ->
         )  # fmt: skip
 
 
-def _stop(procs: dict[str, subprocess.Popen], names: Sequence[str] = STOP_ORDER) -> None:
-    """SIGINT to each node in ``names`` order, waiting for each; SIGKILL after STOP_GRACE."""
-    for name in names:
-        proc = procs.get(name)
-        if proc is None:
-            continue
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=STOP_GRACE)
-        except subprocess.TimeoutExpired:
-            print(f"bringup: {name} did not exit within {STOP_GRACE:g} s: killed",
-                  file=sys.stderr)  # fmt: skip
-            proc.kill()
-            proc.wait()
+def _stop(
+    procs: dict[str, subprocess.Popen], groups: Sequence[Sequence[str]] = STOP_ORDER
+) -> None:
+    """SIGINT to each group of nodes in turn, waiting for the group; SIGKILL after STOP_GRACE."""
+    for group in groups:
+        running = {n: procs[n] for n in group if n in procs}
+        for proc in running.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + STOP_GRACE
+        for name, proc in running.items():
+            try:
+                proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                print(f"bringup: {name} did not exit within {STOP_GRACE:g} s: killed",
+                      file=sys.stderr)  # fmt: skip
+                proc.kill()
+                proc.wait()
 
 
 def _wait_for_plant(procs: dict[str, subprocess.Popen], limit: float, logs: Path) -> None:

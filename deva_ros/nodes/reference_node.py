@@ -6,7 +6,8 @@ reference (stamped t_k) and the external force (stamped t_k) of period k, which 
 controller and plant wait for, are published ahead: on the /clock tick t_k, those of every
 period up to k + lockstep_lookahead not sent yet (the period is rate_hz's), so they wait in
 the readers' queues (reliable, depth 1000) instead of costing a round trip per period.
-With start_gate (real time) the scenario's time starts once every topic has its readers.
+With start_gate nothing is published before every topic has its readers (real time: the
+scenario's time starts then; lockstep: the plant resends its /clock tick until then).
 """
 
 from __future__ import annotations
@@ -65,15 +66,15 @@ class ReferenceNode(Node):
         self._next_k = 0  # lockstep: the next period whose inputs are still to be sent
         whole_ns = abs(1e9 / p.rate_hz - round(1e9 / p.rate_hz)) < 1e-6
         self._lookahead = p.lockstep_lookahead if whole_ns else 0  # else stamps may not match
-        if self.lockstep:
+        n = p.start_subscribers
+        pubs = [(pub, n) for pub in (self.pub_ref, self.pub_imp, self.pub_force)
+                if pub is not self.pub_force or p.play_external_force]  # fmt: skip
+        self.gate = StartGate(self, pubs) if p.start_gate else None
+        if self.lockstep:  # (a tick that comes before the gate opens is resent by the plant)
             self.create_subscription(
                 Clock, "/clock", self._on_clock, to_qos(c.COMMAND_QOS, reliable=True)
             )
         else:
-            n = p.start_subscribers
-            pubs = [(pub, n) for pub in (self.pub_ref, self.pub_imp, self.pub_force)
-                    if pub is not self.pub_force or p.play_external_force]  # fmt: skip
-            self.gate = StartGate(self, pubs) if p.start_gate else None
             self._start: float | None = None if p.start_gate else time.monotonic()
             self.create_timer(1.0 / p.rate_hz, self._tick)
         self.get_logger().info(f"playing {p.scenario} ({scenario.duration:g} s, {p.time_mode})")
@@ -85,6 +86,8 @@ class ReferenceNode(Node):
     def _on_clock(self, msg: Clock) -> None:
         ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
         if ns == self._last_tick:  # a resent tick is not published twice
+            return
+        if self.gate is not None and not self.gate.open():
             return
         self._last_tick = ns
         k = round(ns * 1e-9 * self.params.rate_hz)
