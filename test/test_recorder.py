@@ -77,7 +77,12 @@ def stop(ros: Ros, sig: int) -> tuple[int, str]:
     return code, (ros.logs / "recorder.err").read_text()
 
 
-def test_all_topics_at_1khz_lose_nothing(ros: Ros, tmp_path: Path) -> None:
+def test_all_topics_at_1khz_lose_nothing_reliable_and_count_the_rest(
+    ros: Ros, tmp_path: Path
+) -> None:
+    """Every reliable topic complete and in order; a best-effort topic (sensor data) may lose
+    messages on a busy machine, but each one is counted: what is in the bag plus what the
+    recorder counted as lost is what was published (metadata custom_data)."""
     bag = tmp_path / "flood_bag"
     start_recorder(ros, bag)
     published = run_flood(ros, rate=1000.0, duration=10.0)
@@ -86,18 +91,23 @@ def test_all_topics_at_1khz_lose_nothing(ros: Ros, tmp_path: Path) -> None:
     assert "0 dropped" in err, err
     seqs = sequences(bag)
     assert set(seqs) == set(c.TOPICS)
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    report = json.loads(info["custom_data"]["deva_ros.recorder"])["topics"]
     for topic, n in published.items():
         assert n == 10000
-        assert seqs[topic] == [float(k) for k in range(n)], (
-            f"{topic}: {len(seqs[topic])} of {n} recorded"
-        )
+        got = seqs[topic]
+        if c.TOPICS[topic].qos.reliable:
+            assert got == [float(k) for k in range(n)], f"{topic}: {len(got)} of {n} recorded"
+        else:
+            assert got == sorted(set(got)), f"{topic}: out of order or repeated"
+            counted = report[c.full_name(topic)]
+            assert len(got) + counted["lost"] + counted["late"] == n, (topic, len(got), counted)
     # the same bag through the independent mcap reader, and the recorded QoS
     total = 0
     for path in bag.glob("*.mcap"):
         with path.open("rb") as stream:
             total += sum(1 for _ in make_reader(stream).iter_messages())
-    assert total == 8 * 10000
-    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert total == sum(len(x) for x in seqs.values())
     qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0]
            for t in info["topics_with_message_count"]}  # fmt: skip
     assert qos["/deva/joint_states"]["reliability"] == "best_effort"

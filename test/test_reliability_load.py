@@ -7,12 +7,14 @@ so the messages before the recorder's first are reported, and only bounded: 3 s.
 
 from __future__ import annotations
 
+import json
 import signal
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from rosbags.highlevel import AnyReader
 
 from deva_ros import contract as c
@@ -64,6 +66,15 @@ def test_loop_with_recorder_and_cpu_hog_loses_nothing(ros: Ros, tmp_path: Path) 
     assert len(before) <= MATCH_LIMIT, f"the recorder matched {len(before)} periods late"
     missing = sorted(seen - before - recorded)
     assert not missing, f"{len(missing)} of {len(seen)} plant_state messages not in the bag"
+    # end to end: what the plant published is in the bag or counted by the recorder as
+    # published before it matched (its 'late' in the bag's metadata)
+    plant_said = (ros.logs / "plant.err").read_text()
+    published = int(plant_said.split("plant: ", 1)[1].split(" periods published")[0])
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    counted = json.loads(info["custom_data"]["deva_ros.recorder"])["topics"][PLANT_STATE]
+    assert counted["lost"] == 0 and len(recorded) + counted["late"] == published, (
+        len(recorded), counted, published)  # fmt: skip
+    assert counted["late"] >= len(before)
     t = np.array(sorted(recorded)) * 1e-9
     intervals = np.diff(t)
     missed = float(np.sum(np.maximum(np.round(intervals / 1e-3) - 1, 0)))
