@@ -362,6 +362,7 @@ def test_controller_bad_runtime_parameters(ros: Ros) -> None:
 
 # --- the plant: bad commands, forces, bursts -----------------------------------------------
 
+TIGHT_BURST = 5000  # commands published back to back after the paced burst
 BAD_COMMANDS = [[math.nan, 100.0], [100.0, -math.inf], [-1e300, 0.0], [math.nan, math.nan],
                 [1.0], [1.0, 2.0, 3.0], []]  # fmt: skip
 
@@ -394,12 +395,24 @@ def test_plant_bad_commands_forces_and_burst(ros: Ros) -> None:
     ros.check_alive()
     counts = key_values(statuses(diags, COMMANDS)[-1])
     assert n_bad < int(counts["rejected"]) <= n_bad + sent["bad"], (counts, sent)
+    # every command sent reached the callback or is counted lost (overwritten in the plant's
+    # 10-deep queue: it acts on the newest), by publication sequence numbers
+    tight = c.float_array(KIT, [100.0, 100.0])
+    for _ in range(TIGHT_BURST):  # as fast as this process can: the queue overflows
+        cmd.publish(tight)
+    ros.spin_for(1.5)
+    traffic = key_values(statuses(diags, f"{NS}/plant: traffic")[-1])
+    total = len(BAD_COMMANDS) + sent["valid"] + sent["bad"] + TIGHT_BURST
+    received, lost = int(traffic["voltage_command received"]), int(traffic["voltage_command lost"])
+    assert abs(total - received - lost) <= 10 and traffic["voltage_command late"] == "0", (
+        total, traffic)  # fmt: skip
     t, rows = ps.since(-math.inf)
     assert np.all(np.isfinite(rows)), "non-finite plant_state"
     v = rows[:, [PLANT_IDX["V1"], PLANT_IDX["V2"]]]
     assert v.min() >= 0.0 and v.max() <= V_MAX, (v.min(), v.max())
     assert v.max() >= 0.5 * V_MAX, "the clamped 1e300 commands of the burst were not applied"
-    print(f"plant: {n_bad} rejections counted; burst {sent}: counts {counts}; V in "
+    print(f"plant: {n_bad} rejections counted; burst {sent}: {received} received, {lost} "
+          f"counted lost of {total} sent; counts {counts}; V in "
           f"[{v.min():g}, {v.max():g}] V over {len(t)} plant_state")  # fmt: skip
 
 
