@@ -74,11 +74,11 @@ class PlantNode(Node):
         )
         p: PlantNodeParams = self.cfg.current
         self.plant = Plant(p)
-        self.plant.step(1.0 / p.sensor_rate_hz)  # load the compiled
-        self.plant.reset()  # kernels now, not in period 0 (~0.2 s: it would be missed)
+        # load the compiled kernels now, not in period 0 (~0.2 s: that period would be missed)
+        self.plant.step(1.0 / p.sensor_rate_hz)
+        self.plant.reset()
         self.lockstep = p.time_mode == "lockstep"
         self.period = 1.0 / p.sensor_rate_hz
-        self.h = 1.0 / p.physics_rate_hz
         self.counts = {"commands": 0, "rejected": 0, "overruns": 0}
         self.periods = {"published": 0, "missed": 0, "without_command": 0}
         self.intake = {topic: TopicIntake(topic) for topic in INPUTS}
