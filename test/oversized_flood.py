@@ -3,7 +3,8 @@ namespace, as fast as it can, for a while.
 
 ``python test/oversized_flood.py --topic voltage_command --kind huge --seconds 3``
 waits for a subscriber, publishes until the time is up (the message is built once: each
-publish still serialises it) and prints one JSON line {"sent": n, "seconds": s, "bytes": b}.
+publish still serialises it) and prints one JSON line {"sent": n, "seconds": s, "bytes": b,
+"start": t0, "end": t1} (the flood's span in ROS time: system time [s]).
 Kinds: ``huge`` (voltage_command / impedance: 1 000 000 values, 8 MB; joint_states: 100 000
 names; reference: 100 000 joint names), ``wrong`` (contract-sized, wrong shape: 3 values, a
 trajectory without points), ``mega`` (10 MB: 1 310 720 values).
@@ -61,12 +62,13 @@ def main() -> int:
     msg = message(args.topic, args.kind)
     size = len(serialize_message(msg))
     print(json.dumps({"ready": True, "bytes": size}), flush=True)
-    sent, t0 = 0, time.monotonic()
+    sent, t0, start = 0, time.monotonic(), time.time()  # (ROS time is the system time)
     while time.monotonic() - t0 < args.seconds:
         pub.publish(msg)
         sent += 1
-    seconds = time.monotonic() - t0
-    print(json.dumps({"sent": sent, "seconds": seconds, "bytes": size}), flush=True)
+    seconds, end = time.monotonic() - t0, time.time()
+    print(json.dumps({"sent": sent, "seconds": seconds, "bytes": size, "start": start,
+                      "end": end}), flush=True)  # fmt: skip
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

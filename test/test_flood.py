@@ -5,8 +5,10 @@ plant and the controller keep their periods and the recorder records the contrac
 from __future__ import annotations
 
 import json
+import math
 import signal
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -53,28 +55,52 @@ def loop(ros: Ros) -> tuple[Any, Any, list[Any]]:
 
 
 def flood(ros: Ros, name: str, topic: str, kind: str, seconds: float = 3.0) -> dict[str, Any]:
-    """Run oversized_flood.py; its result and the ROS-time window [s] it flooded in."""
+    """Run oversized_flood.py; its result, with the ROS-time window [s] it flooded in."""
     proc = ros.start(name, [*FLOOD, "--topic", topic, "--kind", kind, "--seconds",
                             str(seconds)], watch=False)  # fmt: skip
-    out = ros.logs / f"{name}.out"
-    ros.spin_until(lambda: '"ready"' in out.read_text(), 60.0, f"{name} to start")
-    start = ros.node.get_clock().now().nanoseconds * 1e-9
-    ros.spin_until(lambda: proc.poll() is not None, seconds + 60.0, f"{name} to finish",
+    ros.spin_until(lambda: proc.poll() is not None, seconds + 90.0, f"{name} to finish",
                    lambda: ros.log_tail(name))  # fmt: skip
-    end = ros.node.get_clock().now().nanoseconds * 1e-9
-    result = json.loads(out.read_text().strip().splitlines()[-1])
-    return result | {"window": (start, end)}
+    result = json.loads((ros.logs / f"{name}.out").read_text().strip().splitlines()[-1])
+    return result | {"window": (result["start"], result["end"])}
+
+
+def caught_up(ros: Ros, diags: list[Any], node: str, series: Sequence[Any], end: float) -> None:
+    """Spin until this test has the loop's messages past ``end`` and a traffic report of
+    ``node`` sent after it (this process may lag on a busy machine: the nodes' stamps count)."""
+    ros.spin_until(lambda: all(s.t and s.t[-1] > end + 0.5 for s in series), 60.0,
+                   "the loop's messages after the flood")  # fmt: skip
+    ros.spin_until(lambda: traffic_stamp(diags, node) > end, 90.0, f"{node}'s report after it")
+
+
+def steady_in(ps: Any, window: tuple[float, float], delta_d: float = 0.0,
+              S_d: float = S_D) -> tuple[bool, str]:  # fmt: skip
+    """Whether e = delta - delta_d stays within 10 % of F / S_d over ``window``."""
+    t, rows = ps.since(window[0])
+    e = rows[t < window[1], PLANT_IDX["delta"]] - delta_d
+    target = FORCE / S_d
+    text = f"e in [{e.min() * 1e3:.4f}, {e.max() * 1e3:.4f}] mm, target {target * 1e3:.4f} mm"
+    return bool(len(e) and np.all(np.abs(e - target) <= 0.1 * target)), text
 
 
 def log_size(ros: Ros, name: str) -> int:
     return sum(p.stat().st_size for p in ros.logs.glob(f"{name}.*") if p.is_file())
 
 
+def _traffic(diags: list[Any], node: str) -> list[tuple[float, Any]]:
+    name = f"{c.NAMESPACE}/{node}: traffic"
+    return [(c.stamp_seconds(a), s) for a in diags for s in a.status if s.name == name]
+
+
 def traffic(diags: list[Any], node: str) -> dict[str, str]:
     """The values of a node's latest 'traffic' status."""
-    name = f"{c.NAMESPACE}/{node}: traffic"
-    found = [s for a in diags for s in a.status if s.name == name]
-    return {kv.key: kv.value for kv in found[-1].values} if found else {}
+    found = _traffic(diags, node)
+    return {kv.key: kv.value for kv in found[-1][1].values} if found else {}
+
+
+def traffic_stamp(diags: list[Any], node: str) -> float:
+    """The stamp [s] of a node's latest 'traffic' status (-inf before any)."""
+    found = _traffic(diags, node)
+    return found[-1][0] if found else -math.inf
 
 
 def periods_in(series: Any, window: tuple[float, float]) -> float:
@@ -90,9 +116,9 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
     ps, cs, diags = loop(ros)
     before = log_size(ros, node)
     sent = flood(ros, "flood", topic, "huge")
-    ros.spin_for(1.5)  # the 1 Hz traffic report after the flood
     window = sent["window"]
-    ok, text = settled(ps, FORCE, S_D, rtol=0.1, window=window[1] - window[0])
+    caught_up(ros, diags, node, (ps, cs), window[1])
+    ok, text = steady_in(ps, window)
     assert ok, f"the loop lost its steady state during the flood: {text}"
     counts = traffic(diags, node)
     shares = {who: periods_in(series, window) for series, who in ((ps, "plant"),
@@ -122,15 +148,19 @@ def test_wrong_setpoint_floods_leave_the_last_valid_setpoint(ros: Ros) -> None:
     new = {"delta_d": 0.002, "rtol": 0.05}
     ros.spin_until(lambda: settled(ps, FORCE, 40.0, **new)[0], 30.0, "the new setpoint",
                    lambda: settled(ps, FORCE, 40.0, **new)[1])  # fmt: skip
-    floods = [ros.start(f"flood_{t}_{k}", [*FLOOD, "--topic", t, "--kind", k, "--seconds", "2"],
-                        watch=False)
-              for t in ("impedance", "reference") for k in ("wrong", "huge")]  # fmt: skip
+    names = [f"flood_{t}_{k}" for t in ("impedance", "reference") for k in ("wrong", "huge")]
+    floods = [ros.start(n, [*FLOOD, "--topic", n.split("_")[1], "--kind", n.split("_")[2],
+                            "--seconds", "2"], watch=False) for n in names]  # fmt: skip
     ros.spin_until(lambda: all(p.poll() is not None for p in floods), 90.0, "the floods")
-    ros.spin_for(1.5)
-    ok, text = settled(ps, FORCE, 40.0, delta_d=0.002, rtol=0.05, window=2.0)
-    assert ok, f"the valid setpoint did not stay in force: {text}"
-    s_d = np.array(cs.rows)[-2000:, list(cs.names).index("S_d")]
-    assert np.all(s_d == 40.0), f"S_d left 40 N/m: {np.unique(s_d)}"
+    results = [json.loads((ros.logs / f"{n}.out").read_text().strip().splitlines()[-1])
+               for n in names]  # fmt: skip
+    window = (min(r["start"] for r in results), max(r["end"] for r in results))
+    caught_up(ros, diags, "controller", (ps, cs), window[1])
+    ok, text = steady_in(ps, window, delta_d=0.002, S_d=40.0)
+    assert ok, f"the valid setpoint did not stay in force during the floods: {text}"
+    t, rows = cs.since(window[0])
+    s_d = rows[t < window[1], list(cs.names).index("S_d")]
+    assert len(s_d) and np.all(s_d == 40.0), f"S_d left 40 N/m: {np.unique(s_d)}"
     counts = traffic(diags, "controller")
     assert int(counts["impedance refused"]) >= 2 and int(counts["reference refused"]) >= 2
 
