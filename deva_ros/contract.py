@@ -11,11 +11,13 @@ from __future__ import annotations
 import functools
 import importlib
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+import struct
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from deva_ros.control.controller import STATE_FIELDS, ControllerState
 from deva_ros.physics.plant import PlantState
@@ -277,3 +279,257 @@ def trajectory_points(msg: Any, now: float) -> list[tuple[float, float, float, f
     if not out:
         raise ValueError("reference: the trajectory has no point")
     return out
+
+
+# --- columns: a run's values as CDR payloads at once, and back (bag I/O) -------------------
+#
+# Once its strings and array lengths are fixed, a message's float64 values and header stamp sit
+# at fixed byte offsets of its CDR payload. A run's messages of one topic are then a template's
+# bytes repeated with each row's stamp and values written at those offsets (and read back from
+# them) with numpy, instead of one Python message object per period.
+
+COLUMNS: dict[str, tuple[str, ...]] = {  # the values each topic carries, as named columns
+    "joint_states": ("delta_measured",),
+    "load_cell": ("force_measured",),
+    "external_force": ("external_force",),
+    "voltage_command": ("V1_command", "V2_command"),
+    "impedance": ("S_d_command", "b_command"),
+    "reference": ("delta_d", "delta_d_dot", "delta_d_ddot"),
+    "controller_state": tuple(f"controller_{n}" for n in CONTROLLER_STATE_NAMES),
+    "plant_state": tuple(f"plant_{n}" for n in PLANT_STATE_NAMES),
+}
+
+
+def message(kit: Kit, topic: str, t: float, values: Sequence[float]) -> Any:
+    """The builders' message of ``topic`` stamped t [s] (unstamped types: no stamp) carrying
+    ``values`` in COLUMNS[topic] order."""
+    if topic == "joint_states":
+        return joint_states(kit, t, values[0])
+    if topic in ("load_cell", "external_force"):
+        return load_cell(kit, t, values[0])
+    if topic in ("voltage_command", "impedance"):
+        return float_array(kit, values[:2])
+    if topic == "reference":
+        return reference(kit, t, values[0], values[1], values[2])
+    if topic == "controller_state":
+        return named_vector(kit, t, CONTROLLER_STATE_NAMES, values)
+    if topic == "plant_state":
+        return named_vector(kit, t, PLANT_STATE_NAMES, values)
+    raise KeyError(topic)
+
+
+def message_time(msg: Any, log_ns: int) -> float:
+    """Header stamp [s] when the message has one, else the log time [s]."""
+    return stamp_seconds(msg) if getattr(msg, "header", None) is not None else log_ns * 1e-9
+
+
+def message_values(topic: str, msg: Any) -> tuple[float, ...]:
+    """The COLUMNS[topic] values of any message of the topic's type (NaN where absent: a
+    missing name or data entry; 0.0 for an empty velocity or acceleration of a reference)."""
+    if topic == "joint_states":
+        return (joint_position(msg),)
+    if topic in ("load_cell", "external_force"):
+        return (axial_force(msg),)
+    if topic in ("voltage_command", "impedance"):
+        return tuple([*map(float, msg.data), math.nan, math.nan][:2])
+    if topic == "reference":
+        if not msg.points:
+            return (math.nan, math.nan, math.nan)
+        p = msg.points[0]
+        return tuple(
+            float(v[0]) if len(v) else 0.0 for v in (p.positions, p.velocities, p.accelerations)
+        )
+    if topic == "controller_state":
+        return tuple(vector_values(msg, CONTROLLER_STATE_NAMES).values())
+    if topic == "plant_state":
+        return tuple(vector_values(msg, PLANT_STATE_NAMES).values())
+    raise KeyError(topic)
+
+
+_SENTINEL = 2.0**900  # probe values (1 + k/2^20) * 2^900: finite, never in real data
+_STAMP_PROBE = (0x2BADF00D, 0x1EE7C0DE)  # sec, nanosec
+
+
+def _sentinels(n: int, first: int) -> NDArray[np.float64]:
+    return (1.0 + np.arange(first, first + n) / 2.0**20) * _SENTINEL
+
+
+Slot = int | float  # the sentinel index of a column, or the constant it takes (NaN, 0.0)
+Probe = tuple[Any, list[Slot], list[int]]  # probe message, column slots, sentinels placed
+
+
+def _probe_vector(msg: Any, names: Sequence[str]) -> Probe:
+    """JointState as a named vector (the last entry of a name wins, as in vector_values)."""
+    n = len(msg.position)
+    where = {name: j for j, name in enumerate(msg.name) if j < n}
+    slots: list[Slot] = [where.get(name, math.nan) for name in names]
+    return replace(msg, position=_sentinels(n, 0)), slots, list(range(n))
+
+
+def _probe(topic: str, msg: Any) -> Probe:
+    """A copy of ``msg`` with sentinel floats, where each column of COLUMNS[topic] comes from,
+    and which sentinels were placed."""
+    if topic == "joint_states":
+        return _probe_vector(msg, (JOINT_NAME,))
+    if topic == "controller_state":
+        return _probe_vector(msg, CONTROLLER_STATE_NAMES)
+    if topic == "plant_state":
+        return _probe_vector(msg, PLANT_STATE_NAMES)
+    if topic in ("load_cell", "external_force"):  # force.z
+        force = replace(msg.wrench.force, z=float(_sentinels(1, 0)[0]))
+        return replace(msg, wrench=replace(msg.wrench, force=force)), [0], [0]
+    if topic in ("voltage_command", "impedance"):  # data[0], data[1]
+        n = len(msg.data)
+        slots: list[Slot] = [k if k < n else math.nan for k in (0, 1)]
+        return replace(msg, data=_sentinels(n, 0)), slots, list(range(n))
+    if topic == "reference":  # points[0]: positions[0], velocities[0], accelerations[0]
+        if not msg.points:
+            return msg, [math.nan] * 3, []
+        point, fields, slots, placed = msg.points[0], {}, [], []
+        for k, name in enumerate(("positions", "velocities", "accelerations")):
+            n = len(getattr(point, name))
+            fields[name] = _sentinels(n, 64 * k)
+            slots.append(64 * k if n else 0.0)
+            placed += range(64 * k, 64 * k + n)
+        points = [replace(point, **fields), *msg.points[1:]]
+        return replace(msg, points=points), slots, placed
+    raise KeyError(topic)
+
+
+def _stamp_probe(msg: Any) -> tuple[Any, bytes | None]:
+    """``msg`` with a sentinel header stamp, and that stamp's bytes (None: no header)."""
+    header = getattr(msg, "header", None)
+    if header is None:
+        return msg, None
+    sec, nanosec = _STAMP_PROBE
+    stamp = replace(header.stamp, sec=sec, nanosec=nanosec)
+    return replace(msg, header=replace(header, stamp=stamp)), struct.pack("<iI", sec, nanosec)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where the columns and the stamp sit in a topic's messages of one length [bytes]."""
+
+    length: int
+    spans: tuple[tuple[int, int], ...]  # byte ranges that must equal the template's
+    template: bytes
+    offsets: tuple[int | float, ...]  # byte offset of each float64 column, or its constant
+    stamp: int | None  # offset of header.stamp (int32 sec, uint32 nanosec); None: log time
+
+
+def _spans(length: int, variable: Sequence[int]) -> tuple[tuple[int, int], ...]:
+    """The byte ranges of [0, length) outside the 8-byte fields that start at ``variable``."""
+    mask = np.ones(length + 2, dtype=np.int8)
+    mask[0] = mask[-1] = 0
+    for start in variable:
+        mask[start + 1 : start + 9] = 0
+    edges = np.flatnonzero(np.diff(mask))
+    return tuple((int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True))
+
+
+def _unique_offset(data: bytes, pattern: bytes) -> int | None:
+    return data.index(pattern) if data.count(pattern) == 1 else None
+
+
+Serialize = Callable[[Any, str], Any]  # (message, type name) -> CDR bytes (a typestore's)
+
+
+def find_layout(topic: str, raw: bytes, msg: Any, serialize: Serialize) -> Layout | None:
+    """The layout of ``raw`` (``msg`` deserialised), or None when the probe cannot place it."""
+    probe, slots, placed = _probe(topic, msg)
+    probe, stamp_bytes = _stamp_probe(probe)
+    data = bytes(serialize(probe, TOPICS[topic].msgtype))
+    if len(data) != len(raw):
+        return None
+    at = {k: _unique_offset(data, struct.pack("<d", _sentinels(1, k)[0])) for k in placed}
+    stamp = None if stamp_bytes is None else _unique_offset(data, stamp_bytes)
+    if None in at.values() or (stamp_bytes is not None and stamp is None):
+        return None
+    variable = [*at.values(), *([] if stamp is None else [stamp])]
+    spans = _spans(len(raw), variable)  # type: ignore[arg-type]
+    if any(raw[a:b] != data[a:b] for a, b in spans):
+        return None  # the probe changed more than the floats: not understood
+    offsets = tuple(slot if isinstance(slot, float) else at[slot] for slot in slots)
+    return Layout(len(raw), spans, bytes(raw), offsets, stamp)  # type: ignore[arg-type]
+
+
+def layout_of(topic: str, kit: Kit, serialize: Serialize) -> Layout:
+    """The layout of the builders' messages of ``topic`` (:func:`message`)."""
+    msg = message(kit, topic, 0.0, [0.0] * len(COLUMNS[topic]))
+    layout = find_layout(topic, bytes(serialize(msg, TOPICS[topic].msgtype)), msg, serialize)
+    assert layout is not None, topic  # the builders' messages always have one
+    return layout
+
+
+def stamps_ns(t: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Times t [s] in ns, rounded as the builders round a stamp (half to even)."""
+    return np.rint(np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64)
+
+
+def encode(
+    layout: Layout, t: NDArray[np.float64] | None, columns: Sequence[NDArray[np.float64]]
+) -> NDArray[np.uint8]:
+    """n messages as an (n, layout.length) byte array: the template with row k's stamp t[k]
+    [s] (rounded to the ns, as :func:`set_stamp`) and column values written in; the same bytes
+    as serialising each message. ``t`` is ignored for an unstamped layout."""
+    n = len(columns[0]) if columns else (0 if t is None else len(t))
+    rows = np.empty((n, layout.length), dtype=np.uint8)
+    rows[:] = np.frombuffer(layout.template, dtype=np.uint8)
+    if layout.stamp is not None:
+        assert t is not None, "a stamped layout needs times"
+        sec, nanosec = np.divmod(stamps_ns(t), 1_000_000_000)
+        at = layout.stamp
+        rows[:, at : at + 4] = sec.astype("<i4").view(np.uint8).reshape(n, 4)
+        rows[:, at + 4 : at + 8] = nanosec.astype("<u4").view(np.uint8).reshape(n, 4)
+    if len(columns) != len(layout.offsets):
+        raise ValueError(f"{len(layout.offsets)} columns expected, got {len(columns)}")
+    for offset, values in zip(layout.offsets, columns, strict=True):
+        if isinstance(offset, float):
+            raise ValueError("a layout with constant columns cannot be encoded")
+        column = np.ascontiguousarray(values, dtype="<f8")
+        rows[:, offset : offset + 8] = column.view(np.uint8).reshape(n, 8)
+    return rows
+
+
+def decode(
+    layout: Layout, rows: NDArray[np.uint8]
+) -> tuple[NDArray[np.bool_], NDArray[np.float64] | None, NDArray[np.float64]]:
+    """Messages of ``layout.length`` bytes, rows (n, length): which match the layout, their
+    stamps [s] (None without a header) and their columns, shape (n, columns)."""
+    n = len(rows)
+    template = np.frombuffer(layout.template, dtype=np.uint8)
+    ok = np.ones(n, dtype=bool)
+    for a, b in layout.spans:
+        ok &= (rows[:, a:b] == template[a:b]).all(axis=1)
+    values = np.empty((n, len(layout.offsets)))
+    for j, offset in enumerate(layout.offsets):
+        if isinstance(offset, float):
+            values[:, j] = offset
+        else:
+            values[:, j] = _field(rows, offset, "<f8")
+    if layout.stamp is None:
+        return ok, None, values
+    sec = _field(rows, layout.stamp, "<i4")
+    nanosec = _field(rows, layout.stamp + 4, "<u4")
+    return ok, sec + nanosec * 1e-9, values
+
+
+def _field(rows: NDArray[np.uint8], offset: int, dtype: str) -> NDArray[Any]:
+    """The scalar field at byte ``offset`` of each row, as a 1-D array of ``dtype``."""
+    field = rows[:, offset : offset + np.dtype(dtype).itemsize]
+    if field.strides[-1] != 1:
+        field = np.ascontiguousarray(field)
+    return field.view(dtype)[:, 0]
+
+
+def decode_block(
+    layout: Layout, raws: Sequence[bytes]
+) -> tuple[NDArray[np.bool_], NDArray[np.float64] | None, NDArray[np.float64]]:
+    """:func:`decode` of separate messages of ``layout.length`` bytes each."""
+    buf = b"".join(raws)
+    return decode(layout, np.frombuffer(buf, dtype=np.uint8).reshape(len(raws), layout.length))
+
+
+def columns_of(values: Mapping[str, NDArray[np.float64]], topic: str) -> list[NDArray[Any]]:
+    """The COLUMNS[topic] arrays of a mapping of named columns (a run's, a bag's)."""
+    return [values[name] for name in COLUMNS[topic]]

@@ -277,7 +277,7 @@ def _slow_decode(path: Path) -> dict[str, list[tuple[float, ...]]]:
             name = conn.topic.rsplit("/", 1)[1]
             if conn.topic.startswith("/deva/") and name in reader.NAMES:
                 msg = bag.deserialize(raw, conn.msgtype)
-                row = (reader._time(msg, log_ns), *reader._values(name, msg))
+                row = (c.message_time(msg, log_ns), *c.message_values(name, msg))
                 rows.setdefault(name, []).append(row)
     return rows
 

@@ -21,9 +21,11 @@ from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
 
 from deva_ros import contract
+from deva_ros.bag.writer import KIT, ContractBagWriter
 from deva_ros.cli import sim
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
-from deva_ros.sim.closed_loop import run_closed_loop
+from deva_ros.sim.closed_loop import ClosedLoopResult, run_closed_loop
+from deva_ros.sim.output import write_bag
 
 Columns = dict[str, NDArray[np.float64]]
 PERIOD_NS = 1_000_000  # 1 kHz control rate
@@ -318,6 +320,43 @@ def test_metadata_records_counts_and_offered_qos(fig8_out: Output) -> None:
     assert qos_of["joint_states"]["reliability"] == "best_effort"
     assert qos_of["voltage_command"]["reliability"] == "reliable"
     assert qos_of["reference"]["durability"] == "transient_local"
+
+
+def _write_bag_per_message(result: ClosedLoopResult, path: Path) -> None:
+    """The reference: each period's messages built from its Period and serialised one by one."""
+    c, kit = contract, KIT
+    with ContractBagWriter(path) as bag:
+        for p in result.periods:
+            t, r = p.measurement.t, p.reference
+            bag.write("joint_states", t, c.joint_states(kit, t, p.measurement.delta))
+            bag.write("load_cell", t, c.load_cell(kit, t, p.measurement.force))
+            bag.write("reference", t, c.reference(kit, t, r.delta, r.velocity, r.acceleration))
+            bag.write("impedance", t, c.impedance(kit, p.impedance.S_d, p.impedance.b))
+            bag.write("voltage_command", t, c.voltage_command(kit, *p.command))
+            bag.write("controller_state", t, c.controller_state(kit, p.controller))
+            bag.write("plant_state", t, c.plant_state(kit, p.plant))
+            bag.write("external_force", t, c.load_cell(kit, t, p.external_force))
+
+
+@pytest.mark.parametrize("fused", [True, False], ids=["fused", "class_path"])
+def test_bulk_bag_equals_the_per_message_bag(tmp_path: Path, fused: bool) -> None:
+    """The bag sim writes from the run's columns in bulk is byte for byte the bag of building
+    every period's messages from its Period objects (the fused and the class path)."""
+    scenario = load_scenario(
+        "fig8",
+        {
+            "duration": 1.5,
+            "delta_d.step_times": [1.3],
+            "external_force.step_times": [0.4, 0.9, 1.2, 45.0],
+        },
+    )
+    assert isinstance(scenario, ClosedLoopScenario)
+    result = run_closed_loop(scenario, fused_loop=fused)
+    write_bag(result, tmp_path / "bulk" / "bag")
+    _write_bag_per_message(result, tmp_path / "single" / "bag")
+    for name in ("bag_0.mcap", "metadata.yaml"):
+        bulk = (tmp_path / "bulk" / "bag" / name).read_bytes()
+        assert bulk == (tmp_path / "single" / "bag" / name).read_bytes(), name
 
 
 # --- the command line: overrides, refusals ---------------------------------------------------

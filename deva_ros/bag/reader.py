@@ -11,11 +11,10 @@ topic's layout is deserialised one by one: the result is the same either way.
 from __future__ import annotations
 
 import gc
-import math
 import struct
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +29,15 @@ from rosbags.serde import SerdeError
 from deva_ros import contract as c
 from deva_ros.bag.repair import MAGIC as MCAP_MAGIC
 from deva_ros.bag.writer import EXTENSIONS, TYPESTORE
-from deva_ros.contract import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE
+from deva_ros.contract import (
+    DIAGNOSTICS_TOPIC,
+    DIAGNOSTICS_TYPE,
+    Layout,
+    decode_block,
+    find_layout,
+    message_time,
+    message_values,
+)
 from deva_ros.errors import BagError
 
 Series = dict[str, NDArray[np.float64]]
@@ -52,180 +59,7 @@ class BagContentError(BagError):
     """The bag reads, but lacks the topics (or the namespace) that were asked for."""
 
 
-NAMES = {
-    "joint_states": ("delta_measured",),
-    "load_cell": ("force_measured",),
-    "external_force": ("external_force",),
-    "voltage_command": ("V1_command", "V2_command"),
-    "impedance": ("S_d_command", "b_command"),
-    "reference": ("delta_d", "delta_d_dot", "delta_d_ddot"),
-    "controller_state": tuple(f"controller_{n}" for n in c.CONTROLLER_STATE_NAMES),
-    "plant_state": tuple(f"plant_{n}" for n in c.PLANT_STATE_NAMES),
-}
-
-
-# --- one message at a time (the reference decoding) ---------------------------------------
-
-
-def _time(msg: Any, log_ns: int) -> float:
-    """Header stamp when the message has one, else the log time [s]."""
-    header = getattr(msg, "header", None)
-    return c.stamp_seconds(msg) if header is not None else log_ns * 1e-9
-
-
-def _values(topic: str, msg: Any) -> Sequence[float]:
-    """The columns NAMES[topic] of one deserialised message."""
-    if topic in ("joint_states",):
-        return (c.joint_position(msg),)
-    if topic in ("load_cell", "external_force"):
-        return (c.axial_force(msg),)
-    if topic in ("voltage_command", "impedance"):
-        data = [*msg.data, np.nan, np.nan]
-        return data[:2]
-    if topic == "reference":
-        p = msg.points[0] if msg.points else None
-        if p is None:
-            return (np.nan, np.nan, np.nan)
-        return tuple(
-            float(v[0]) if len(v) else 0.0 for v in (p.positions, p.velocities, p.accelerations)
-        )
-    if topic == "controller_state":
-        return tuple(c.vector_values(msg, c.CONTROLLER_STATE_NAMES).values())
-    if topic == "plant_state":
-        return tuple(c.vector_values(msg, c.PLANT_STATE_NAMES).values())
-    raise KeyError(topic)
-
-
-# --- byte layouts: where the float64 columns sit in a topic's CDR messages -------------------
-
-_SENTINEL = 2.0**900  # probe values (1 + k/2^20) * 2^900: finite, never in real data
-
-
-def _sentinels(n: int, first: int) -> NDArray[np.float64]:
-    return (1.0 + np.arange(first, first + n) / 2.0**20) * _SENTINEL
-
-
-Slot = int | float  # the sentinel index of a column, or the constant it takes (NaN, 0.0)
-Probe = tuple[Any, list[Slot], list[int]]  # probe message, column slots, sentinels placed
-
-
-def _probe_vector(msg: Any, names: Sequence[str]) -> Probe:
-    """JointState as a named vector (the last entry of a name wins, as in vector_values)."""
-    n = len(msg.position)
-    where = {name: j for j, name in enumerate(msg.name) if j < n}
-    slots: list[Slot] = [where.get(name, math.nan) for name in names]
-    return replace(msg, position=_sentinels(n, 0)), slots, list(range(n))
-
-
-def _probe(topic: str, msg: Any) -> Probe:
-    """A copy of ``msg`` with sentinel floats, where each column of NAMES[topic] comes from,
-    and which sentinels were placed."""
-    if topic == "joint_states":
-        return _probe_vector(msg, (c.JOINT_NAME,))
-    if topic == "controller_state":
-        return _probe_vector(msg, c.CONTROLLER_STATE_NAMES)
-    if topic == "plant_state":
-        return _probe_vector(msg, c.PLANT_STATE_NAMES)
-    if topic in ("load_cell", "external_force"):  # force.z
-        force = replace(msg.wrench.force, z=float(_sentinels(1, 0)[0]))
-        return replace(msg, wrench=replace(msg.wrench, force=force)), [0], [0]
-    if topic in ("voltage_command", "impedance"):  # data[0], data[1]
-        n = len(msg.data)
-        slots: list[Slot] = [k if k < n else math.nan for k in (0, 1)]
-        return replace(msg, data=_sentinels(n, 0)), slots, list(range(n))
-    if topic == "reference":  # points[0]: positions[0], velocities[0], accelerations[0]
-        if not msg.points:
-            return msg, [math.nan] * 3, []
-        point, fields, slots, placed = msg.points[0], {}, [], []
-        for k, name in enumerate(("positions", "velocities", "accelerations")):
-            n = len(getattr(point, name))
-            fields[name] = _sentinels(n, 64 * k)
-            slots.append(64 * k if n else 0.0)
-            placed += range(64 * k, 64 * k + n)
-        points = [replace(point, **fields), *msg.points[1:]]
-        return replace(msg, points=points), slots, placed
-    raise KeyError(topic)
-
-
-def _stamp_probe(msg: Any) -> tuple[Any, bytes | None]:
-    """``msg`` with a sentinel header stamp, and that stamp's bytes (None: no header)."""
-    header = getattr(msg, "header", None)
-    if header is None:
-        return msg, None
-    sec, nanosec = 0x2BADF00D, 0x1EE7C0DE
-    stamp = replace(header.stamp, sec=sec, nanosec=nanosec)
-    return replace(msg, header=replace(header, stamp=stamp)), struct.pack("<iI", sec, nanosec)
-
-
-@dataclass(frozen=True)
-class Layout:
-    """Where the columns and the stamp sit in a topic's messages of one length [bytes]."""
-
-    length: int
-    spans: tuple[tuple[int, int], ...]  # byte ranges that must equal the template's
-    template: bytes
-    offsets: tuple[int | float, ...]  # byte offset of each float64 column, or its constant
-    stamp: int | None  # offset of header.stamp (int32 sec, uint32 nanosec); None: log time
-
-
-def _spans(length: int, variable: Sequence[int]) -> tuple[tuple[int, int], ...]:
-    """The byte ranges of [0, length) outside the 8-byte fields that start at ``variable``."""
-    mask = np.ones(length + 2, dtype=np.int8)
-    mask[0] = mask[-1] = 0
-    for start in variable:
-        mask[start + 1 : start + 9] = 0
-    edges = np.flatnonzero(np.diff(mask))
-    return tuple((int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True))
-
-
-def _unique_offset(data: bytes, pattern: bytes) -> int | None:
-    return data.index(pattern) if data.count(pattern) == 1 else None
-
-
-def find_layout(
-    topic: str, raw: bytes, msg: Any, serialize: Callable[[Any, str], Any]
-) -> Layout | None:
-    """The layout of ``raw`` (``msg`` deserialised), or None when the probe cannot place it."""
-    probe, slots, placed = _probe(topic, msg)
-    probe, stamp_bytes = _stamp_probe(probe)
-    data = bytes(serialize(probe, c.TOPICS[topic].msgtype))
-    if len(data) != len(raw):
-        return None
-    at = {k: _unique_offset(data, struct.pack("<d", _sentinels(1, k)[0])) for k in placed}
-    stamp = None if stamp_bytes is None else _unique_offset(data, stamp_bytes)
-    if None in at.values() or (stamp_bytes is not None and stamp is None):
-        return None
-    variable = [*at.values(), *([] if stamp is None else [stamp])]
-    spans = _spans(len(raw), variable)  # type: ignore[arg-type]
-    if any(raw[a:b] != data[a:b] for a, b in spans):
-        return None  # the probe changed more than the floats: not understood
-    offsets = tuple(slot if isinstance(slot, float) else at[slot] for slot in slots)
-    return Layout(len(raw), spans, bytes(raw), offsets, stamp)  # type: ignore[arg-type]
-
-
-def decode_block(
-    layout: Layout, raws: Sequence[bytes]
-) -> tuple[NDArray[np.bool_], NDArray[np.float64] | None, NDArray[np.float64]]:
-    """Messages of ``layout.length`` bytes: which match the layout, their stamps [s] (None
-    without a header) and their columns, shape (n, columns)."""
-    n, length = len(raws), layout.length
-    buf = b"".join(raws)
-    rows = np.frombuffer(buf, dtype=np.uint8).reshape(n, length)
-    template = np.frombuffer(layout.template, dtype=np.uint8)
-    ok = np.ones(n, dtype=bool)
-    for a, b in layout.spans:
-        ok &= (rows[:, a:b] == template[a:b]).all(axis=1)
-    values = np.empty((n, len(layout.offsets)))
-    for j, offset in enumerate(layout.offsets):
-        if isinstance(offset, float):
-            values[:, j] = offset
-        else:
-            values[:, j] = np.ndarray((n,), "<f8", buf, offset, (length,))
-    if layout.stamp is None:
-        return ok, None, values
-    sec = np.ndarray((n,), "<i4", buf, layout.stamp, (length,))
-    nanosec = np.ndarray((n,), "<u4", buf, layout.stamp + 4, (length,))
-    return ok, sec + nanosec * 1e-9, values
+NAMES = c.COLUMNS  # contract topic -> its value columns
 
 
 # --- per-topic accumulation ------------------------------------------------------------------
@@ -320,7 +154,7 @@ class TopicDecoder:
             self._decode_length(int(length), lengths, raws, todo, t, values)
         for i in np.flatnonzero(todo):
             msg = self._deserialize(raws[i])
-            t[i], values[i] = _time(msg, int(logs[i])), _values(self.topic, msg)
+            t[i], values[i] = message_time(msg, int(logs[i])), message_values(self.topic, msg)
         self._store.append(t, values, logs)
         self.raws.clear()
         self.logs.clear()
@@ -383,7 +217,7 @@ class DiagnosticsDecoder:
     def flush(self) -> None:
         for raw, log_ns in zip(self.raws, self.logs, strict=True):
             msg = deserialize(self.reader, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
-            t = _time(msg, log_ns)
+            t = message_time(msg, log_ns)
             for s in msg.status:
                 level = s.level if isinstance(s.level, int) else ord(s.level)
                 self.rows.append(DiagnosticRow(t, level, s.name, s.message, s.hardware_id))

@@ -17,13 +17,17 @@ Files are named ``NAME_K.EXT`` in the bag folder ``NAME``, as rosbag2 names them
 
 from __future__ import annotations
 
+import functools
 import shutil
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import numpy as np
 import yaml
+from numpy.typing import NDArray
 from rosbags.interfaces import (
     Connection,
     Qos,
@@ -39,6 +43,8 @@ from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.rosbag2.writer import WriterError
 from rosbags.typesys import Stores, get_typestore
 
+from deva_ros import contract as c
+from deva_ros.bag import records
 from deva_ros.contract import TOPICS, QosSpec, RosbagsKit, full_name
 from deva_ros.errors import BagError
 
@@ -190,6 +196,31 @@ class BagWriter(Writer):
         super().write(connection, timestamp, data)
         current.add(timestamp)
 
+    def write_rows(self, entries: Sequence[records.Entry]) -> None:
+        """Rows of messages: row k writes message k of each (connection, log times [ns] (n,),
+        payloads (n, L) bytes) entry, in entry order: the bag ``write`` would make message by
+        message, built in bulk (MCAP without splitting; else message by message)."""
+        if not entries or not len(entries[0][1]):
+            return
+        for conn, _, _ in entries:
+            if conn not in self.connections:
+                raise BagError(f"{self.path}: {conn.topic}: not a connection of this bag")
+        if self.storage_name != "mcap" or self.split_bytes or self.split_ns:
+            for k in range(len(entries[0][1])):
+                for conn, logs, data in entries:
+                    self.write(conn, int(logs[k]), data[k].data)
+            return
+        rows = records.Records(entries)
+        records.write_rows(self.storage, rows)  # type: ignore[arg-type]
+        for conn, _, _ in entries:
+            self.counts[conn.id] += len(rows.logs) // len(entries)
+        first, last = int(rows.logs.min()), int(rows.logs.max())
+        self.min_timestamp = min(first, self.min_timestamp)
+        self.max_timestamp = max(last, self.max_timestamp)
+        current = self.files[-1]
+        current.count += len(rows.logs)
+        current.start, current.end = min(current.start, first), max(current.end, last)
+
     def _split_due(self, current: FileStats, timestamp: int) -> bool:
         if self.split_ns and timestamp - current.start >= self.split_ns:
             return True
@@ -298,6 +329,15 @@ def write_atomic(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
+PERIOD_BLOCK = 20_000  # periods encoded at once (a long run is never all in memory)
+
+
+@functools.cache
+def contract_layout(topic: str) -> c.Layout:
+    """The byte layout of the builders' messages of a contract topic (rosbags' CDR)."""
+    return c.layout_of(topic, KIT, TYPESTORE.serialize_cdr)
+
+
 class ContractBagWriter:
     """A bag for the contract's topics of one namespace; use as a context manager."""
 
@@ -330,6 +370,27 @@ class ContractBagWriter:
         """Serialise and write a message of contract topic ``topic`` with log time t [s]."""
         conn = self._connections[topic]
         self._writer.write(conn, round(t * 1e9), TYPESTORE.serialize_cdr(msg, conn.msgtype))
+
+    def write_periods(
+        self,
+        t: NDArray[np.float64],
+        columns: Mapping[str, NDArray[np.float64]],
+        topics: Sequence[str],
+        *,
+        block: int = PERIOD_BLOCK,
+    ) -> None:
+        """One message per period k on each of ``topics`` (in this order within a period),
+        stamped and logged at t[k] [s], carrying the ``columns`` named in contract.COLUMNS:
+        the bag :meth:`write` makes from the builders' messages, encoded in bulk."""
+        for a in range(0, len(t), block):
+            tk = np.asarray(t[a : a + block], dtype=np.float64)
+            logs = c.stamps_ns(tk)
+            entries = []
+            for name in topics:
+                values = [np.asarray(v[a : a + block]) for v in c.columns_of(columns, name)]
+                data = c.encode(contract_layout(name), tk, values)
+                entries.append((self._connections[name], logs, data))
+            self._writer.write_rows(entries)
 
     def write_raw(self, topic: str, log_ns: int, data: bytes) -> None:
         """Write an already serialised (CDR) message of contract topic ``topic``."""

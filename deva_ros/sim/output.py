@@ -9,24 +9,29 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from deva_ros import contract as c
-from deva_ros.bag.writer import KIT, ContractBagWriter
+from deva_ros.bag.writer import ContractBagWriter
 from deva_ros.sim.closed_loop import ClosedLoopResult, ideal_response
+
+BAG_ORDER = ("joint_states", "load_cell", "reference", "impedance", "voltage_command",
+             "controller_state", "plant_state", "external_force")  # fmt: skip
+
+
+def external_force(result: ClosedLoopResult) -> NDArray[np.float64]:
+    """The external force [N] applied in each period (part of F_int), as the loop sampled the
+    scenario's profile at t_k = k T."""
+    if "external_force" in result.columns:
+        return result.columns["external_force"]
+    t = np.arange(len(result.columns["t"])) * result.scenario.controller.period
+    return result.scenario.external_force.sample_array(t)[0]
 
 
 def write_bag(result: ClosedLoopResult, path: Path, *, storage: str = "mcap") -> None:
-    """One message per control period on each contract topic, stamped and logged at t_k."""
+    """One message per control period on each contract topic (BAG_ORDER within a period),
+    stamped and logged at t_k; the bytes of building and serialising each message, encoded in
+    bulk from the run's columns."""
+    columns = {**result.columns, "external_force": external_force(result)}
     with ContractBagWriter(path, storage=storage) as bag:
-        for p in result.periods:
-            t, r = p.measurement.t, p.reference
-            bag.write("joint_states", t, c.joint_states(KIT, t, p.measurement.delta))
-            bag.write("load_cell", t, c.load_cell(KIT, t, p.measurement.force))
-            bag.write("reference", t, c.reference(KIT, t, r.delta, r.velocity, r.acceleration))
-            bag.write("impedance", t, c.impedance(KIT, p.impedance.S_d, p.impedance.b))
-            bag.write("voltage_command", t, c.voltage_command(KIT, *p.command))
-            bag.write("controller_state", t, c.controller_state(KIT, p.controller))
-            bag.write("plant_state", t, c.plant_state(KIT, p.plant))
-            bag.write("external_force", t, c.load_cell(KIT, t, p.external_force))
+        bag.write_periods(result.columns["t"], columns, BAG_ORDER)
 
 
 CSV_BLOCK = 20000  # rows formatted at once (a long run never becomes Python floats at once)
