@@ -26,6 +26,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- rosbags has no rosdep key in most distros: it is installed from PyPI (requirements.txt). -->
   <exec_depend>python3-rosbags</exec_depend>
+  <exec_depend>python3-orjson</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <!-- Installed from PyPI: mcap + mcap-ros2-support (requirements-dev.txt). -->

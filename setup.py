@@ -49,7 +49,7 @@ setup(
         (f"share/{PACKAGE_NAME}/msg_docs", sorted(glob("msg_docs/*.md"))),
         (f"share/{PACKAGE_NAME}/launch", sorted(glob("launch/*.launch.py"))),
     ],
-    install_requires=["numpy", "scipy", "pyyaml", "rosbags", "matplotlib"],
+    install_requires=["numpy", "scipy", "pyyaml", "rosbags", "matplotlib", "orjson"],
     zip_safe=True,
     maintainer="deva_ros developers",
     maintainer_email="dev@deva-ros.invalid",

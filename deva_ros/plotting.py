@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -55,52 +57,120 @@ def plot_fp_curves(curves: list[FPCurve], path: Path) -> None:
     plt.close(fig)
 
 
+GAP_FACTOR = 1.5  # a time step beyond this many nominal periods is a hole in the data
+PLOT_BUCKETS = 1500  # min/max pairs per line: finer than the panels' pixel columns
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """The time axis of a figure: times from the first sample [s], the holes in them (time
+    steps beyond GAP_FACTOR nominal periods), and the buckets a long line is reduced to (its
+    min and max per bucket: what the pixel columns show anyway)."""
+
+    t: NDArray[np.float64]  # s, from the first sample
+    period: float  # s, the nominal (median) time step
+    hole_before: NDArray[np.bool_]  # per sample: a hole precedes it
+    missing: int  # samples the holes are worth (each: its length in periods, less one)
+    starts: NDArray[np.int64] | None  # first sample of each bucket; None: every sample drawn
+
+    @classmethod
+    def of(cls, t: NDArray[np.float64], buckets: int = PLOT_BUCKETS) -> Timeline:
+        t = np.asarray(t, dtype=np.float64)
+        t = t - t[0] if len(t) else t
+        dt = np.diff(t)
+        period = float(np.median(dt)) if len(dt) else 0.0
+        hole_before = np.zeros(len(t), dtype=bool)
+        if period > 0.0:
+            hole_before[1:] = dt > GAP_FACTOR * period
+        missing = int(np.sum(np.rint(dt[hole_before[1:]] / period) - 1)) if period else 0
+        starts = None
+        if len(t) > 2 * buckets:
+            bucket = np.minimum((t * (buckets / t[-1])).astype(np.int64), buckets - 1)
+            new = hole_before.copy()  # a bucket also ends at a hole
+            new[0] = True
+            new[1:] |= bucket[1:] != bucket[:-1]
+            starts = np.flatnonzero(new)
+        return cls(t, period, hole_before, missing, starts)
+
+    @property
+    def note(self) -> str:
+        """How much the figure lacks ('' when nothing)."""
+        if not self.missing:
+            return ""
+        total = len(self.t) + self.missing
+        return f"{self.missing} of {total} periods missing (lines broken at the holes)"
+
+    def line(self, y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(x, y) to draw for the samples ``y``: every sample, or each bucket's min and max
+        in the order they come (NaN ignored); a NaN point where a hole is."""
+        y = np.asarray(y, dtype=np.float64)
+        if self.starts is None:
+            at = np.flatnonzero(self.hole_before)
+            return np.insert(self.t, at, np.nan), np.insert(y, at, np.nan)
+        starts, ends = self.starts, np.append(self.starts[1:], len(y))
+        low, high = np.fmin.reduceat(y, starts), np.fmax.reduceat(y, starts)
+        rising = y[starts] <= y[ends - 1]
+        pairs = np.where(rising[:, None], np.column_stack((low, high)),
+                         np.column_stack((high, low)))  # fmt: skip
+        x = np.repeat(self.t[starts], 2)
+        at = 2 * np.flatnonzero(self.hole_before[starts])
+        return np.insert(x, at, np.nan), np.insert(pairs.reshape(-1), at, np.nan)
+
+
 def plot_closed_loop(
     columns: Mapping[str, NDArray[np.float64]],
     path: Path,
     title: str,
     ideal: NDArray[np.float64] | None = None,
+    *,
+    note: str = "",
 ) -> None:
-    """Paper Figs 6-10: position and reference, stiffness, voltages, F_ve, error, F_dist."""
-    t = columns["t"]
+    """Paper Figs 6-10: position and reference, stiffness, voltages, F_ve, error, F_dist.
+    Time runs from the first sample; lines break where samples are missing (a NaN value, or
+    a time step over GAP_FACTOR nominal periods), and the title says how many are (with
+    ``note``, the caller's account of other losses, below)."""
+    time = Timeline.of(columns["t"])
     fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
+
+    def draw(ax: Any, y: NDArray[np.float64], *style: str, **kwargs: Any) -> None:
+        ax.plot(*time.line(y), *style, **kwargs)
+
     ax = axes[0, 0]
-    ax.plot(t, columns["delta_d"] * 1e3, "k--", label="delta_d")
-    ax.plot(t, columns["plant_delta"] * 1e3, "C0", label="delta")
+    draw(ax, columns["delta_d"] * 1e3, "k--", label="delta_d")
+    draw(ax, columns["plant_delta"] * 1e3, "C0", label="delta")
     if ideal is not None:
-        ax.plot(t, ideal * 1e3, "C2:", label="delta ideal (Eq 28)")
+        draw(ax, ideal * 1e3, "C2:", label="delta ideal (Eq 28)")
     ax.set_ylabel("position [mm]")
     ax = axes[0, 1]
-    ax.plot(t, columns["S_d_command"], "k--", label="S_d desired")
-    ax.plot(t, columns["controller_S_c"], "C1", label="S_c = alpha (u1 + u2)")
-    if not np.allclose(columns["controller_S"], columns["S_d_command"]):
-        ax.plot(t, columns["controller_S"], "C4", label="S in the law (raised)")
+    draw(ax, columns["S_d_command"], "k--", label="S_d desired")
+    draw(ax, columns["controller_S_c"], "C1", label="S_c = alpha (u1 + u2)")
+    if not np.allclose(columns["controller_S"], columns["S_d_command"], equal_nan=True):
+        draw(ax, columns["controller_S"], "C4", label="S in the law (raised)")
     ax.set_ylabel("stiffness [N/m]")
     ax = axes[1, 0]
-    ax.plot(t, columns["V1_command"] / 1e3, "C0", label="V1")
-    ax.plot(t, columns["V2_command"] / 1e3, "C3", label="V2")
+    draw(ax, columns["V1_command"] / 1e3, "C0", label="V1")
+    draw(ax, columns["V2_command"] / 1e3, "C3", label="V2")
     ax.set_ylabel("voltage command [kV]")
     ax = axes[1, 1]
-    ax.plot(t, columns["plant_F_ve"], "C0", label="F_ve (plant)")
-    ax.plot(t, columns["controller_F_ve_hat"], "C1--", label="F_ve_hat (observer)")
+    draw(ax, columns["plant_F_ve"], "C0", label="F_ve (plant)")
+    draw(ax, columns["controller_F_ve_hat"], "C1--", label="F_ve_hat (observer)")
     ax.set_ylabel("viscoelastic force [N]")
     ax = axes[2, 0]
-    ax.plot(
-        t, (columns["plant_delta"] - columns["delta_d"]) * 1e3, "C0", label="e = delta - delta_d"
-    )
-    ax.plot(t, columns["plant_F_int"] / columns["S_d_command"] * 1e3, "k:", label="F_int / S_d")
+    error = (columns["plant_delta"] - columns["delta_d"]) * 1e3
+    draw(ax, error, "C0", label="e = delta - delta_d")
+    draw(ax, columns["plant_F_int"] / columns["S_d_command"] * 1e3, "k:", label="F_int / S_d")
     ax.set_ylabel("error [mm]")
     ax = axes[2, 1]
-    ax.plot(t, columns["controller_F_dist_hat"], "C1", label="F_dist_hat (DOB)")
+    draw(ax, columns["controller_F_dist_hat"], "C1", label="F_dist_hat (DOB)")
     if "F_dist" in columns:  # known offline only
-        ax.plot(t, columns["F_dist"], "k:", label="F_dist (unexplained by the model)")
+        draw(ax, columns["F_dist"], "k:", label="F_dist (unexplained by the model)")
     ax.set_ylabel("disturbance [N]")
     for a in axes.ravel():
         a.grid(True, alpha=0.3)
         a.legend(loc="best", fontsize=8)
     for a in axes[2]:
-        a.set_xlabel("time [s]")
-    fig.suptitle(title)
+        a.set_xlabel("time from the start [s]")
+    fig.suptitle("\n".join(line for line in (title, time.note, note) if line))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -25,7 +25,7 @@ from deva_ros.bag.writer import KIT, ContractBagWriter
 from deva_ros.cli import sim
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.closed_loop import ClosedLoopResult, run_closed_loop
-from deva_ros.sim.output import write_bag
+from deva_ros.sim.output import write_bag, write_columns_csv
 
 Columns = dict[str, NDArray[np.float64]]
 PERIOD_NS = 1_000_000  # 1 kHz control rate
@@ -412,3 +412,20 @@ def test_existing_bag_is_not_overwritten(
     assert [p.name for p in bag.iterdir()] == ["keep.txt"]
     assert (bag / "keep.txt").read_text(encoding="utf-8") == "mine"
     assert not (tmp_path / "fig8.csv").exists()
+
+
+def test_csv_values_read_back_bit_for_bit(tmp_path: Path) -> None:
+    """The CSV holds the shortest decimal of every value: read back, the floats are the very
+    bits written, NaN and infinities included (as nan, inf, -inf)."""
+    rng = np.random.default_rng(5)
+    values = rng.standard_normal((3000, 4)) * 10.0 ** rng.integers(-300, 300, (3000, 4))
+    values[:9, 0] = [np.nan, np.inf, -np.inf, -0.0, 5e-324, 1e-5, 1e16, 0.1, 123456789.0]
+    columns = {name: values[:, j] for j, name in enumerate(("a", "b", "c", "d"))}
+    write_columns_csv(columns, tmp_path / "x.csv")
+    back = _read_csv(tmp_path / "x.csv")
+    assert list(back) == list(columns)
+    for name, written in columns.items():
+        np.testing.assert_array_equal(back[name].view(np.uint64), written.view(np.uint64))
+    text = (tmp_path / "x.csv").read_text(encoding="utf-8").splitlines()
+    assert text[1].split(",")[0] == "nan" and text[2].split(",")[0] == "inf"
+    assert text[3].split(",")[0] == "-inf"

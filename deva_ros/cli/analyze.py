@@ -107,11 +107,11 @@ def run(args: argparse.Namespace) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``analyze``; a user mistake or bad bag is one line on stderr."""
-    from deva_ros.bag.reader import BagDamagedError
-
     args = _parser().parse_args(argv)
     if args.csv_every < 1:
         _parser().error("--csv-every: must be >= 1")
+    from deva_ros.bag.reader import BagDamagedError  # (after parsing: --help stays quick)
+
     try:
         print(run(args))
     except BagDamagedError as err:

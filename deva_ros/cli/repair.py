@@ -9,7 +9,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from deva_ros.bag.repair import repair
 from deva_ros.errors import BagError
 
 
@@ -22,6 +21,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("bag", type=Path, help="bag folder")
     args = parser.parse_args(argv)
+    from deva_ros.bag.repair import repair  # (after parsing: --help stays quick)
+
     try:
         reports = repair(args.bag)
     except BagError as err:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 
 from deva_ros.control import kernels
 from deva_ros.params import ControllerParams
@@ -82,10 +81,12 @@ def kalman_gain(
 def placed_gain(a: np.ndarray, period: float, poles: np.ndarray) -> np.ndarray:
     """A posteriori observer gain L placing the eigenvalues of (I - L H) Phi at exp(poles T),
     with Phi = exp(A T) and y = z[0] (Luenberger design by pole placement)."""
+    from scipy.signal import place_poles  # (on demand: scipy.signal takes ~1 s to import)
+
     phi = scipy.linalg.expm(a * period)
     h = np.zeros((1, a.shape[0]))
     h[0, 0] = 1.0
-    placed = scipy.signal.place_poles(phi.T, (h @ phi).T, np.exp(poles * period))
+    placed = place_poles(phi.T, (h @ phi).T, np.exp(poles * period))
     return placed.gain_matrix.ravel()
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
 
 from deva_ros.errors import ConfigError
 from deva_ros.physics.films import FilmModel
@@ -34,6 +33,8 @@ def imposed_motion_force(
     h = float(steps[0])
     if h <= 0.0 or not np.allclose(steps, h, rtol=1e-9, atol=0.0):
         raise ConfigError("t must be a uniform, increasing time grid")
+    from scipy.signal import lfilter  # (on demand: importing scipy.signal takes ~1 s)
+
     fin = films.f_in(delta)
     fin0 = float(fin[0])
     f_ve = films.D * fin

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import csv
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
+import orjson
 from numpy.typing import NDArray
 
 from deva_ros.bag.writer import ContractBagWriter
@@ -34,20 +35,50 @@ def write_bag(result: ClosedLoopResult, path: Path, *, storage: str = "mcap") ->
         bag.write_periods(result.columns["t"], columns, BAG_ORDER)
 
 
-CSV_BLOCK = 20000  # rows formatted at once (a long run never becomes Python floats at once)
+CSV_BLOCK = 20000  # rows formatted at once (a long run is never all text at once)
+_NUMPY = orjson.OPT_SERIALIZE_NUMPY
+
+
+def csv_rows(table: NDArray[np.float64]) -> bytes:
+    """Rows (n, columns) as CSV lines (CRLF), each value the shortest decimal that reads back
+    to the same float; NaN and infinities as ``nan``, ``inf``, ``-inf``."""
+    if not len(table):
+        return b""
+    table = np.ascontiguousarray(table, dtype=np.float64)
+    text = orjson.dumps(table, option=_NUMPY)[2:-2].replace(b"],[", b"\r\n") + b"\r\n"
+    odd = np.flatnonzero(~np.isfinite(table).all(axis=1))
+    if not len(odd):
+        return text
+    lines = text.split(b"\r\n")  # rows with NaN or inf (orjson writes null for them)
+    for k in odd.tolist():
+        row = table[k]
+        cells = lines[k].split(b",")
+        for j in np.flatnonzero(~np.isfinite(row)).tolist():
+            cells[j] = repr(float(row[j])).encode()
+        lines[k] = b",".join(cells)
+    return b"\r\n".join(lines)
 
 
 def write_columns_csv(columns: Mapping[str, NDArray[np.float64]], path: Path) -> None:
     """Named columns (of equal length) as CSV, one row per sample (SI units), as the shortest
     round-trip decimal."""
+    with path.open("wb") as stream:
+        write_csv_header(stream, list(columns))
+        write_csv_block(stream, columns)
+
+
+def write_csv_header(stream: BinaryIO, names: Sequence[str]) -> None:
+    """The CSV's first line: the column names."""
+    stream.write((",".join(names) + "\r\n").encode())
+
+
+def write_csv_block(stream: BinaryIO, columns: Mapping[str, NDArray[np.float64]]) -> None:
+    """Rows of named columns (in the header's order), CSV_BLOCK at a time."""
     names = list(columns)
     n = len(columns[names[0]]) if names else 0
-    with path.open("w", newline="", encoding="utf-8") as stream:
-        writer = csv.writer(stream)
-        writer.writerow(names)
-        for start in range(0, n, CSV_BLOCK):
-            block = (columns[name][start : start + CSV_BLOCK].tolist() for name in names)
-            writer.writerows(zip(*block, strict=True))
+    for start in range(0, n, CSV_BLOCK):
+        block = [np.asarray(columns[name][start : start + CSV_BLOCK]) for name in names]
+        stream.write(csv_rows(np.column_stack(block)))
 
 
 def write_csv(result: ClosedLoopResult, path: Path) -> None:
