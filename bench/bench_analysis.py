@@ -20,7 +20,6 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +28,7 @@ from common import machine, table, write_section
 from numpy.typing import NDArray
 
 from deva_ros import contract as c
-from deva_ros.bag.reader import find_layout
-from deva_ros.bag.writer import KIT, TYPESTORE, ContractBagWriter
+from deva_ros.bag.writer import ContractBagWriter, contract_layout
 
 RATE = 1000  # Hz, sensor and control rate
 SLOW = 10  # reference, impedance and external_force: every 10th period (100 Hz)
@@ -92,94 +90,37 @@ def topic_values(s: dict[str, Array]) -> dict[str, list[Array]]:
     }
 
 
-def templates() -> dict[str, tuple[bytes, object]]:
-    """A serialised message of each topic and its byte layout."""
-    msgs = {
-        "joint_states": c.joint_states(KIT, 0.0, 0.0),
-        "load_cell": c.load_cell(KIT, 0.0, 0.0),
-        "voltage_command": c.voltage_command(KIT, 0.0, 0.0),
-        "reference": c.reference(KIT, 0.0, 0.0, 0.0, 0.0),
-        "impedance": c.impedance(KIT, 50.0, 10.0),
-        "controller_state": c.named_vector(KIT, 0.0, c.CONTROLLER_STATE_NAMES, [0.0] * 15),
-        "plant_state": c.named_vector(KIT, 0.0, c.PLANT_STATE_NAMES, [0.0] * 12),
-        "external_force": c.load_cell(KIT, 0.0, 0.0),
-    }
-    out = {}
-    for topic, msg in msgs.items():
-        raw = bytes(TYPESTORE.serialize_cdr(msg, c.TOPICS[topic].msgtype))
-        layout = find_layout(topic, raw, msg, TYPESTORE.serialize_cdr)
-        assert layout is not None, topic
-        out[topic] = (raw, layout)
-    return out
+FAST = ("joint_states", "load_cell", "plant_state", "controller_state", "voltage_command")
+SLOW_TOPICS = ("reference", "impedance", "external_force")  # every SLOW-th period
 
 
-def messages(template: bytes, layout: object, t: Array, columns: list[Array]) -> memoryview:
-    """n messages (n = len(t)) in one buffer: the template with stamps and floats patched."""
-    n, length = len(t), len(template)
-    rows = np.tile(np.frombuffer(template, dtype=np.uint8), (n, 1))
-    ns = np.round(t * 1e9).astype(np.int64)
-    if layout.stamp is not None:  # type: ignore[attr-defined]
-        at = layout.stamp  # type: ignore[attr-defined]
-        rows[:, at : at + 4] = (ns // 1_000_000_000).astype("<i4").view(np.uint8).reshape(n, 4)
-        rows[:, at + 4 : at + 8] = (ns % 1_000_000_000).astype("<u4").view(np.uint8).reshape(n, 4)
-    for offset, values in zip(layout.offsets, columns, strict=True):  # type: ignore[attr-defined]
-        rows[:, offset : offset + 8] = values.astype("<f8").view(np.uint8).reshape(n, 8)
-    assert rows.shape[1] == length
-    return memoryview(rows.tobytes())
+def _entries(writer: ContractBagWriter, first: int, rows: int) -> list:
+    """Rows of SLOW periods each, from period ``first``: per row the slow topics logged 20 us
+    after the row's first period, then each period's fast topics logged 100 us after it (as
+    a recorder in real time logs them), payloads encoded in bulk by the contract."""
+    k = np.arange(first, first + rows * SLOW)
+    values = topic_values(signals(k))
+    entries = []
+    for topic in SLOW_TOPICS:
+        pick = slice(0, None, SLOW)
+        data = c.encode(contract_layout(topic), k[pick] / RATE, [v[pick] for v in values[topic]])
+        entries.append((writer.connection(topic), k[pick] * 1_000_000 + 20_000, data))
+    for j in range(SLOW):
+        pick = slice(j, None, SLOW)
+        for topic in FAST:
+            columns = [v[pick] for v in values[topic]]
+            data = c.encode(contract_layout(topic), k[pick] / RATE, columns)
+            entries.append((writer.connection(topic), k[pick] * 1_000_000 + 100_000, data))
+    return entries
 
 
-def blocks(periods: int) -> Iterator[tuple[int, dict[str, memoryview]]]:
-    """(first period, serialised messages per topic) block by block."""
-    shapes = templates()
-    for first in range(0, periods, BLOCK):
-        k = np.arange(first, min(first + BLOCK, periods))
-        values = topic_values(signals(k))
-        slow = k % SLOW == 0
-        out = {}
-        for topic, (raw, layout) in shapes.items():
-            pick = slow if topic in ("reference", "impedance", "external_force") else slice(None)
-            t = k[pick] / RATE
-            out[topic] = messages(raw, layout, t, [v[pick] for v in values[topic]])
-        yield first, out
-
-
-def generate(path: Path, minutes: float) -> int:
-    """Write the bag; returns the number of messages."""
-    periods = round(minutes * 60 * RATE)
-    lengths = {topic: len(raw) for topic, (raw, _) in templates().items()}
-    count = 0
-    with ContractBagWriter(path) as bag:
-        for first, block in blocks(periods):
-            count += _write_block(bag.write_raw, first, block, lengths)
-    return count
-
-
-def _split(buf: memoryview, size: int) -> list[memoryview]:
-    return [buf[i : i + size] for i in range(0, len(buf), size)]
-
-
-def _write_block(
-    write: Callable[[str, int, memoryview], None],
-    first: int,
-    block: dict[str, memoryview],
-    lengths: dict[str, int],
-) -> int:
-    """Write one block in time order, each message logged a little after its stamp."""
-    fast = ("joint_states", "load_cell", "plant_state", "controller_state", "voltage_command")
-    slow = ("reference", "impedance", "external_force")
-    rows = zip(*(_split(block[topic], lengths[topic]) for topic in fast), strict=True)
-    slow_rows = zip(*(_split(block[topic], lengths[topic]) for topic in slow), strict=True)
-    count = 0
-    for k, row in enumerate(rows, start=first):
-        ns = k * 1_000_000
-        if k % SLOW == 0:
-            for topic, msg in zip(slow, next(slow_rows), strict=True):
-                write(topic, ns + 20_000, msg)
-            count += len(slow)
-        for topic, msg in zip(fast, row, strict=True):
-            write(topic, ns + 100_000, msg)
-        count += len(fast)
-    return count
+def generate(path: Path, minutes: float, *, compression: str = "none") -> int:
+    """Write the bag (BLOCK periods at a time, in bulk); returns the number of messages."""
+    periods = round(minutes * 60 * RATE) // SLOW * SLOW
+    with ContractBagWriter(path, compression=compression) as bag:
+        for first in range(0, periods, BLOCK):
+            bag.write_rows(_entries(bag, first, min(BLOCK, periods - first) // SLOW))
+    return periods * len(FAST) + periods // SLOW * len(SLOW_TOPICS)
 
 
 def timed_child(args: list[str]) -> tuple[float, int]:

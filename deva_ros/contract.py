@@ -497,10 +497,12 @@ def decode(
     """Messages of ``layout.length`` bytes, rows (n, length): which match the layout, their
     stamps [s] (None without a header) and their columns, shape (n, columns)."""
     n = len(rows)
-    template = np.frombuffer(layout.template, dtype=np.uint8)
-    ok = np.ones(n, dtype=bool)
+    fixed = np.zeros(layout.length, dtype=np.uint8)  # 0xff where a byte must be the template's
     for a, b in layout.spans:
-        ok &= (rows[:, a:b] == template[a:b]).all(axis=1)
+        fixed[a:b] = 0xFF
+    differ = np.bitwise_xor(rows, np.frombuffer(layout.template, dtype=np.uint8))
+    differ &= fixed
+    ok = ~differ.any(axis=1)
     values = np.empty((n, len(layout.offsets)))
     for j, offset in enumerate(layout.offsets):
         if isinstance(offset, float):

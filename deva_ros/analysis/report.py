@@ -1,102 +1,246 @@
-"""Everything ``analyze`` reports about one bag: the metrics (a JSON-ready dict) and a table."""
+"""Everything ``analyze`` reports about one bag, in one pass over it: the metrics (a JSON-ready
+dict), a table of them, the retained samples the figures need, and the aligned CSV (streamed).
+
+Peak memory does not grow with the bag: the reader hands over batches, ``analysis.stream``
+aligns them window by window, the sections of ``analysis.metrics`` and ``analysis.rates``
+accumulate, and only a bounded subsample of the run is kept (every sample up to KEPT_ROWS,
+every 2nd, 4th, ... beyond) for what needs the series at once: the figures, the percentiles
+of S_c and the FP hysteresis loops.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from deva_ros import contract as c
 from deva_ros.analysis import cycles, events, metrics
-from deva_ros.analysis.metrics import Model
-from deva_ros.bag.reader import Aligned, BagContentError, BagData, Series
+from deva_ros.analysis.metrics import Model, Sources
+from deva_ros.analysis.rates import TopicRates
+from deva_ros.analysis.stream import Aligner, Window
+from deva_ros.bag.reader import BagContentError, DiagnosticRow, open_bag
 from deva_ros.sim.force_position import FPCurve
 
 Array = NDArray[np.float64]
 BASES = ("plant_state", "joint_states")  # the timeline others are aligned to, in preference
+KEPT_ROWS = 2**18  # samples of the run retained for figures, percentiles and FP loops
+
+
+class Kept:
+    """A subsample of a few aligned columns in fixed memory: every ``stride``-th sample of the
+    run, the stride doubling (every other sample dropped) whenever more than ``limit`` would
+    be kept."""
+
+    def __init__(self, names: Sequence[str], limit: int = KEPT_ROWS) -> None:
+        self.limit, self.stride, self.rows = limit, 1, 0
+        self.arrays = {name: np.empty(limit) for name in names}
+
+    def add(self, first: int, columns: dict[str, Array]) -> None:
+        """Core rows whose index in the run (``first`` + k) is a multiple of the stride."""
+        n = len(columns["t"])
+        while True:
+            pick = slice((-first) % self.stride, n, self.stride)
+            count = len(range(*pick.indices(n)))
+            if self.rows + count <= self.limit:
+                break
+            for values in self.arrays.values():  # kept row j is sample j * stride
+                values[: (self.rows + 1) // 2] = values[: self.rows : 2].copy()
+            self.rows, self.stride = (self.rows + 1) // 2, 2 * self.stride
+        for name, values in self.arrays.items():
+            values[self.rows : self.rows + count] = columns[name][pick]
+        self.rows += count
+
+    def columns(self) -> dict[str, Array]:
+        """The retained samples by column."""
+        return {name: values[: self.rows] for name, values in self.arrays.items()}
 
 
 @dataclass
 class Analysis:
-    """A bag's aligned columns, the columns derived from them, and the metrics."""
+    """What analyze found in a bag: the metrics, the retained samples, the FP curves."""
 
-    data: BagData
-    columns: Aligned
-    derived: dict[str, Array] = field(default_factory=dict)  # e.g. F_dist, same rows
-    metrics: dict[str, Any] = field(default_factory=dict)
+    path: Path
+    namespace: str
+    metrics: dict[str, Any]
+    kept: dict[str, Array]
+    stride: int  # the retained samples are every stride-th of the run
     fp_curves: list[FPCurve] = field(default_factory=list)
 
 
-def held_before(series: Series, name: str, t: Array) -> Array:
-    """Value of ``name`` in effect just before each time t (NaN before the first message):
-    the command that drove the plant up to t."""
-    idx = np.searchsorted(series["t"], t, side="left") - 1
-    values = series[name][np.clip(idx, 0, None)]
-    values[idx < 0] = np.nan
-    return values
+class CsvSink:
+    """Streams the aligned columns (and F_dist) as CSV, every ``every``-th row, into PATH.part,
+    renamed PATH once complete (removed if the bag fails to read)."""
+
+    def __init__(self, path: Path, names: Sequence[str], every: int = 1) -> None:
+        from deva_ros.sim.output import write_csv_header  # (the simulator's writer)
+
+        self.path, self.names, self.every = path, list(names), every
+        self.part = path.with_name(path.name + ".part")
+        self.stream = self.part.open("wb")
+        write_csv_header(self.stream, self.names)
+
+    def add(self, first: int, columns: dict[str, Array]) -> None:
+        from deva_ros.sim.output import write_csv_block
+
+        n = len(columns["t"])
+        pick = slice((-first) % self.every, n, self.every)
+        write_csv_block(self.stream, {name: columns[name][pick] for name in self.names})
+
+    def close(self, *, complete: bool) -> None:
+        self.stream.close()
+        if complete:
+            self.part.replace(self.path)
+        else:
+            self.part.unlink(missing_ok=True)
 
 
-def _base(data: BagData) -> str:
+def _base(present: frozenset[str], path: Path, namespace: str) -> str:
     for base in BASES:
-        if base in data.topics:
+        if base in present:
             return base
-    found = ", ".join(sorted(data.topics)) or "none"
+    found = ", ".join(sorted(present)) or "none"
     raise BagContentError(
-        f"{data.path}: no {data.namespace.rstrip('/')}/joint_states or plant_state messages: "
+        f"{path}: no {namespace.rstrip('/')}/joint_states or plant_state messages: "
         f"nothing to align to (contract topics with messages: {found})"
     )
 
 
-def _dob(analysis: Analysis, model: Model) -> dict[str, Any] | None:
-    cols, topics = analysis.columns, analysis.data.topics
-    needed = ("plant_delta", "plant_delta_dot", "plant_F_em", "controller_F_ve_hat")
-    if "voltage_command" not in topics or not all(metrics.has(cols, n) for n in needed):
-        return None
-    v1, v2 = (held_before(topics["voltage_command"], f"V{i}_command", cols.t) for i in (1, 2))
-    f_dist = metrics.disturbance(cols, model, (v1, v2))
-    analysis.derived["F_dist"] = f_dist
-    return metrics.dob(cols, f_dist)
+@dataclass
+class _Sections:
+    """The accumulating sections, fed window after window."""
+
+    src: Sources
+    model: Model
+    dob_available: bool
+    kept: Kept
+    csv: CsvSink | None
+    tracking: metrics.Tracking = field(init=False)
+    steady_state: metrics.SteadyState = field(init=False)
+    stiffness: metrics.Stiffness = field(init=False)
+    voltages: metrics.Voltages = field(init=False)
+    observer: metrics.Observer = field(init=False)
+    dob: metrics.Dob = field(init=False)
+    faults: metrics.Faults = field(init=False)
+    samples: int = 0
+    t_first: float | None = None
+    t_last: float | None = None
+
+    def __post_init__(self) -> None:
+        src, model = self.src, self.model
+        self.tracking, self.stiffness = metrics.Tracking(src), metrics.Stiffness(src)
+        self.steady_state = metrics.SteadyState(src, model)
+        self.voltages, self.observer = metrics.Voltages(src, model), metrics.Observer(src)
+        self.dob, self.faults = metrics.Dob(src), metrics.Faults(src)
+
+    def add(self, w: Window) -> None:
+        if not w.size:
+            return
+        f_dist = metrics.disturbance(w, self.model, self.src) if self.dob_available else None
+        for section in (self.tracking, self.steady_state, self.stiffness, self.voltages,
+                        self.observer, self.faults):  # fmt: skip
+            section.add(w)
+        self.dob.add(w, f_dist)
+        core = {name: w.core(name) for name in w.columns}
+        if f_dist is not None:
+            core["F_dist"] = f_dist
+        self.kept.add(w.first, core)
+        if self.csv is not None:
+            self.csv.add(w.first, core)
+        t = core["t"]
+        self.t_first = float(t[0]) if self.t_first is None else self.t_first
+        self.t_last = float(t[-1])
+        self.samples += w.size
 
 
-def _hysteresis(analysis: Analysis) -> list[dict[str, Any]]:
-    cols = analysis.columns
-    delta, _ = metrics.position(cols)
-    force, _ = metrics.interaction_force(cols)
-    loops = cycles.fp_loops(cols, delta, force)
-    analysis.fp_curves = [loop.pop("curve") for loop in loops]
-    return loops
+def csv_names(dob_available: bool) -> list[str]:
+    """The aligned CSV's columns: t, every contract column, then F_dist when rebuilt."""
+    names = ["t", *(name for names in c.COLUMNS.values() for name in names)]
+    return names + (["F_dist"] if dob_available else [])
 
 
-def analyse(data: BagData, model: Model) -> Analysis:
-    """All metrics of a bag (see the module docs of deva_ros.analysis)."""
-    base = _base(data)
-    cols = Aligned(data.topics, base)
-    t = cols.t
-    analysis = Analysis(data, cols)
-    fault = cols["plant_fault"]
+def analyse_bag(
+    path: Path, namespace: str | None, model: Model, *, csv: Path | None = None,
+    csv_every: int = 1,
+) -> Analysis:  # fmt: skip
+    """All metrics of a bag (see the module docs of deva_ros.analysis), in one pass; with
+    ``csv``, the aligned columns written there on the way."""
+    with open_bag(path, namespace) as stream:
+        present = frozenset(name for name, count in stream.counts.items() if count > 0)
+        if not present:
+            raise BagContentError(f"{path}: no messages on the {stream.namespace} topics")
+        base = _base(present, path, stream.namespace)
+        src = Sources(present)
+        dob_available = metrics.disturbance_available(src)
+        kept = Kept(metrics.kept_columns(src, dob_available))
+        sink = CsvSink(csv, csv_names(dob_available), csv_every) if csv is not None else None
+        sections = _Sections(src, model, dob_available, kept, sink)
+        rates, aligner = TopicRates(), Aligner(base)
+        diagnostics: list[DiagnosticRow] = []
+        complete = False
+        try:
+            for batch in stream.batches():
+                for name, rows in batch.rows.items():
+                    rates.add(name, rows.log_ns, rows.t)
+                diagnostics += batch.diagnostics
+                for window in aligner.feed(batch):
+                    sections.add(window)
+            for window in aligner.finish():
+                sections.add(window)
+            complete = True
+        finally:
+            if sink is not None:
+                sink.close(complete=complete)
+        info = {"bag": str(path), "namespace": stream.namespace,
+                "namespaces": stream.namespaces, "base_topic": base}  # fmt: skip
+        notes = list(stream.notes)
+        other_topics = dict(stream.other_topics)
+    if not sections.samples:
+        raise BagContentError(f"{path}: no {base} messages to analyse")
+    notes += [f"{topic}: {n} messages stamped more than 1 s before they were logged (aligned "
+              "from then on)" for topic, n in aligner.late.items()]  # fmt: skip
+    return _finish(path, info, sections, rates, diagnostics, other_topics, notes)
+
+
+def _finish(path: Path, info: dict[str, Any], s: _Sections, rates: TopicRates,
+            diagnostics: list[DiagnosticRow], other_topics: dict[str, int],
+            notes: list[str]) -> Analysis:  # fmt: skip
+    kept, t0 = s.kept.columns(), s.t_first or 0.0
+    analysis = Analysis(path, info["namespace"], {}, kept, s.kept.stride)
+    if s.kept.stride > 1:
+        notes.append(f"S_c percentiles, FP loops and figures from every {s.kept.stride}th "
+                     f"sample (the run is longer than {KEPT_ROWS} samples)")  # fmt: skip
+
+    def hysteresis() -> list[dict[str, Any]]:
+        delta, force = kept[s.src.position], kept[s.src.force]
+        loops = cycles.fp_loops(kept, delta, force)
+        analysis.fp_curves = [loop.pop("curve") for loop in loops]
+        return loops
+
     sections: dict[str, Callable[[], Any]] = {
-        "tracking": lambda: metrics.tracking(cols),
-        "steady_state": lambda: metrics.steady_state(cols, model),
-        "stiffness": lambda: metrics.stiffness(cols),
-        "voltages": lambda: metrics.voltages(cols, model),
-        "observer": lambda: metrics.observer(cols),
-        "dob": lambda: _dob(analysis, model),
-        "hysteresis": lambda: _hysteresis(analysis),
-        "faults": lambda: events.plant_faults(t, fault),
-        "diagnostics": lambda: events.diagnostic_events(data.diagnostics, float(t[0])),
-        "topics": lambda: events.topic_rates(data.log_ns),
+        "tracking": s.tracking.result,
+        "steady_state": s.steady_state.result,
+        "stiffness": lambda: s.stiffness.result(kept["controller_S_c"]),
+        "voltages": s.voltages.result,
+        "observer": s.observer.result,
+        "dob": s.dob.result,
+        "hysteresis": hysteresis,
+        "faults": s.faults.result,
+        "diagnostics": lambda: events.diagnostic_events(diagnostics, t0),
+        "topics": rates.rates,
+        "losses": rates.losses,
     }
-    analysis.metrics = {
-        "bag": str(data.path), "namespace": data.namespace, "namespaces": data.namespaces,
-        "base_topic": base, "samples": len(t), "start_time": float(t[0]),
-        "duration": float(t[-1] - t[0]),
-        "model": {"mass": model.mass, "alpha": model.alpha, "d": model.d},
+    analysis.metrics = info | {
+        "samples": s.samples, "start_time": t0, "duration": (s.t_last or t0) - t0,
+        "model": {"mass": s.model.mass, "alpha": s.model.alpha, "d": s.model.d},
     }  # fmt: skip
     analysis.metrics |= {name: compute() for name, compute in sections.items()}
-    analysis.metrics["other_topics"] = data.other_topics
-    analysis.metrics["notes"] = data.notes
+    analysis.metrics["other_topics"] = other_topics
+    analysis.metrics["notes"] = notes
     return analysis
 
 
@@ -171,6 +315,26 @@ def _loops_lines(loops: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def losses_line(losses: dict[str, dict[str, Any]]) -> str:
+    """One line: per topic, the messages missing by stamp gaps against its nominal rate."""
+    parts = []
+    for topic, loss in losses.items():
+        if "missing" not in loss:
+            parts.append(f"{topic} n/a ({loss['received']} received)")
+            continue
+        share = 100 * loss["missing"] / max(loss["expected"], 1)
+        parts.append(f"{topic} {loss['missing']} of {loss['expected']} ({share:.1f} %)")
+    lost = any(loss.get("missing") for loss in losses.values())
+    return ("LOSSES" if lost else "losses") + " (missing by stamp gaps): " + ", ".join(parts)
+
+
+def losses_note(losses: dict[str, dict[str, Any]]) -> str:
+    """The topics that lost messages, for a figure's title ('' when none did)."""
+    lost = [f"{topic}: {loss['missing']} of {loss['expected']} missing"
+            for topic, loss in losses.items() if loss.get("missing")]  # fmt: skip
+    return "; ".join(lost)
+
+
 def _topic_lines(rates: dict[str, dict[str, Any]], namespace: str) -> list[str]:
     lines = [f"topics ({namespace}): {'messages':>9} {'rate [Hz]':>10} {'max gap [ms]':>13} "
              f"{'gaps':>6} {'missing':>8}"]  # fmt: skip
@@ -199,7 +363,8 @@ def format_table(m: dict[str, Any]) -> str:
     """The metrics as a plain-text table (positions in mm, the JSON stays SI)."""
     lines = [
         f"bag: {m['bag']} (namespace {m['namespace']}): {m['samples']} samples over "
-        f"{m['duration']:.3f} s, aligned to {m['base_topic']}"
+        f"{m['duration']:.3f} s, aligned to {m['base_topic']}",
+        losses_line(m["losses"]),
     ]
     tr = m["tracking"]
     lines.append(

@@ -1,11 +1,15 @@
-"""Read contract bags (from ``sim``, ``bringup`` or the recorder) into columns, fast.
+"""Read contract bags (from ``sim``, ``bringup`` or the recorder) into columns, fast and in
+bounded memory.
 
 Opening is checked first, so a missing path, a bag a crash left without ``metadata.yaml`` or
-MCAP summary, and garbage give one clear :class:`BagError` each. Messages come from rosbags'
-``AnyReader``; their CDR bytes are decoded in blocks with numpy (the float64 fields sit at
-fixed byte offsets once a topic's layout is known, found by serialising a probe message), so a
-1-hour 1 kHz bag costs little more than iterating it. A message whose bytes do not match its
-topic's layout is deserialised one by one: the result is the same either way.
+MCAP summary, and garbage give one clear :class:`BagError` each. A bag is read batch by batch
+(:func:`open_bag`): from MCAP files a chunk at a time, each channel's payloads taken as arrays
+from the chunk's message index (``bag/records.py``); from anything else (sqlite3, compressed
+messages) through rosbags' ``AnyReader``, in blocks. Either way the payloads of a contract
+topic are decoded with numpy once its layout is known (``contract.decode``: the float64 fields
+and the stamp sit at fixed byte offsets, found by serialising a probe message); a message
+whose bytes do not match a layout is deserialised by rosbags one by one, with the same result.
+:func:`read_bag` gathers the batches into whole columns; ``analysis`` streams them.
 """
 
 from __future__ import annotations
@@ -27,12 +31,14 @@ from rosbags.rosbag2.errors import ReaderError as Rosbag2ReaderError
 from rosbags.serde import SerdeError
 
 from deva_ros import contract as c
+from deva_ros.bag import records
 from deva_ros.bag.repair import MAGIC as MCAP_MAGIC
 from deva_ros.bag.writer import EXTENSIONS, TYPESTORE
 from deva_ros.contract import (
     DIAGNOSTICS_TOPIC,
     DIAGNOSTICS_TYPE,
     Layout,
+    decode,
     decode_block,
     find_layout,
     message_time,
@@ -40,9 +46,12 @@ from deva_ros.contract import (
 )
 from deva_ros.errors import BagError
 
+__all__ = ["Layout", "decode_block", "find_layout"]  # (for the tools that probe layouts)
+
 Series = dict[str, NDArray[np.float64]]
 
-BLOCK = 32768  # messages per topic decoded at once
+BLOCK = 32768  # messages per batch when reading through AnyReader
+MAX_LAYOUTS = 4  # layouts learnt per message length (beyond: one by one)
 
 # What rosbags raises on a damaged file (beyond its own error classes).
 READ_ERRORS = (
@@ -62,45 +71,35 @@ class BagContentError(BagError):
 NAMES = c.COLUMNS  # contract topic -> its value columns
 
 
-# --- per-topic accumulation ------------------------------------------------------------------
-
-MAX_LAYOUTS = 4  # layouts learnt per message length (beyond: one by one)
+# --- decoding one topic's payloads ----------------------------------------------------------
 
 
-class ColumnStore:
-    """A topic's decoded rows (t, log time, columns), appended block by block into arrays
-    sized for the count the bag announces (grown if more arrive): no second copy."""
+@dataclass
+class Rows:
+    """Decoded messages of one topic: stamps t [s] (header stamp, else log time), log times
+    [ns] and the topic's columns, values shape (n, columns)."""
 
-    def __init__(self, width: int, expected: int) -> None:
-        self.n = 0
-        self.t = np.empty(max(expected, 1))
-        self.logs = np.empty(len(self.t), dtype=np.int64)
-        self.columns = [np.empty(len(self.t)) for _ in range(width)]
+    t: NDArray[np.float64]
+    log_ns: NDArray[np.int64]
+    values: NDArray[np.float64]
 
-    def _grow(self, size: int) -> None:
-        def grown(a: NDArray[Any]) -> NDArray[Any]:
-            out = np.empty(size, dtype=a.dtype)
-            out[: self.n] = a[: self.n]
-            return out
+    @classmethod
+    def join(cls, parts: Sequence[Rows]) -> Rows:
+        """The rows of ``parts`` one after the other."""
+        if len(parts) == 1:
+            return parts[0]
+        return cls(
+            np.concatenate([p.t for p in parts]),
+            np.concatenate([p.log_ns for p in parts]),
+            np.concatenate([p.values for p in parts]),
+        )
 
-        self.t, self.logs = grown(self.t), grown(self.logs)
-        self.columns = [grown(column) for column in self.columns]
+    def take(self, order: NDArray[np.int64]) -> Rows:
+        """The rows in ``order``."""
+        return Rows(self.t[order], self.log_ns[order], self.values[order])
 
-    def append(self, t: NDArray[np.float64], values: NDArray[np.float64],
-               logs: NDArray[np.int64]) -> None:  # fmt: skip
-        """Rows t (n,), values (n, width), log times (n,)."""
-        end = self.n + len(t)
-        if end > len(self.t):
-            self._grow(max(end, 2 * len(self.t)))
-        self.t[self.n : end], self.logs[self.n : end] = t, logs
-        for j, column in enumerate(self.columns):
-            column[self.n : end] = values[:, j]
-        self.n = end
-
-    def arrays(self) -> tuple[NDArray[np.float64], NDArray[np.int64], list[NDArray[np.float64]]]:
-        """t, log times and columns of the rows stored (views)."""
-        n = self.n
-        return self.t[:n], self.logs[:n], [column[:n] for column in self.columns]
+    def __len__(self) -> int:
+        return len(self.t)
 
 
 def deserialize(reader: AnyReader, raw: bytes, msgtype: str, topic: str) -> Any:
@@ -112,17 +111,15 @@ def deserialize(reader: AnyReader, raw: bytes, msgtype: str, topic: str) -> Any:
 
 
 class TopicDecoder:
-    """Collects one contract topic's raw messages and decodes them block by block."""
+    """Decodes one contract topic's payloads in bulk, learning their layouts as they come."""
 
-    def __init__(self, topic: str, reader: AnyReader, expected: int = 0) -> None:
+    def __init__(self, topic: str, reader: AnyReader) -> None:
         self.topic = topic
         self.msgtype = c.TOPICS[topic].msgtype
+        self.width = len(NAMES[topic])
         self.reader = reader
-        self.raws: list[bytes] = []
-        self.logs: list[int] = []
         self._layouts: dict[int, list[Layout]] = {}
         self._failed: set[bytes] = set()
-        self._store = ColumnStore(len(NAMES[topic]), expected)
 
     def _deserialize(self, raw: bytes) -> Any:
         return deserialize(self.reader, raw, self.msgtype, self.topic)
@@ -141,57 +138,50 @@ class TopicDecoder:
         known.append(layout)
         return layout
 
-    def flush(self) -> None:
-        """Decode the collected messages into a block of columns."""
-        raws, n = self.raws, len(self.raws)
-        if not n:
-            return
-        logs = np.array(self.logs, dtype=np.int64)
-        t, values = logs * 1e-9, np.empty((n, len(NAMES[self.topic])))
+    def decode(self, payloads: NDArray[np.uint8], log_ns: NDArray[np.int64]) -> Rows:
+        """Messages of one length, payloads (n, length): by layout where one fits (known
+        ones first, then one learnt from the first message left), else one by one."""
+        n, length = payloads.shape
+        t, values = log_ns * 1e-9, np.empty((n, self.width))
         todo = np.ones(n, dtype=bool)
-        lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
-        for length in np.unique(lengths):
-            self._decode_length(int(length), lengths, raws, todo, t, values)
-        for i in np.flatnonzero(todo):
-            msg = self._deserialize(raws[i])
-            t[i], values[i] = message_time(msg, int(logs[i])), message_values(self.topic, msg)
-        self._store.append(t, values, logs)
-        self.raws.clear()
-        self.logs.clear()
-
-    def _decode_length(
-        self, length: int, lengths: NDArray[np.int64], raws: list[bytes],
-        todo: NDArray[np.bool_], t: NDArray[np.float64], values: NDArray[np.float64],
-    ) -> None:  # fmt: skip
-        """Vectorised decoding of the messages of one length, layout after layout."""
         layouts = iter(self._layouts.get(length, []))
-        while True:
-            idx = np.flatnonzero((lengths == length) & todo)
-            if not len(idx):
-                return
-            layout = next(layouts, None) or self._learn(raws[idx[0]])
+        left = np.arange(n)
+        while len(left):
+            layout = next(layouts, None) or self._learn(payloads[left[0]].tobytes())
             if layout is None:
-                return
-            ok, stamps, vals = decode_block(layout, [raws[i] for i in idx])
-            good = idx[ok]
+                break
+            ok, stamps, vals = decode(layout, payloads if len(left) == n else payloads[left])
+            good = left[ok]
             values[good] = vals[ok]
             if stamps is not None:
                 t[good] = stamps[ok]
             todo[good] = False
+            left = left[~ok]
+        for i in left.tolist():
+            msg = self._deserialize(payloads[i].tobytes())
+            t[i], values[i] = message_time(msg, int(log_ns[i])), message_values(self.topic, msg)
+        return Rows(t, log_ns, values)
 
-    @property
-    def has_data(self) -> bool:
-        """Whether any message was collected."""
-        return bool(self.raws or self._store.n)
+    def decode_raws(self, raws: Sequence[bytes], log_ns: Sequence[int]) -> Rows:
+        """Separate messages (any lengths), in their order."""
+        logs = np.array(log_ns, dtype=np.int64)
+        lengths = np.fromiter(map(len, raws), dtype=np.int64, count=len(raws))
+        parts, where = [], []
+        for length in np.unique(lengths).tolist():
+            idx = np.flatnonzero(lengths == length)
+            buf = b"".join([raws[i] for i in idx.tolist()])
+            payloads = np.frombuffer(buf, dtype=np.uint8).reshape(len(idx), length)
+            parts.append(self.decode(payloads, logs[idx]))
+            where.append(idx)
+        return in_order(parts, where)
 
-    def result(self) -> tuple[Series, NDArray[np.int64]]:
-        """The topic's series ('t' [s] and its columns, sorted by t) and its log times [ns]."""
-        self.flush()
-        t, logs, columns = self._store.arrays()
-        if np.any(np.diff(t) < 0):
-            order = np.argsort(t, kind="stable")
-            t, columns = t[order], [column[order] for column in columns]
-        return {"t": t} | dict(zip(NAMES[self.topic], columns, strict=True)), logs
+
+def in_order(parts: Sequence[Rows], where: Sequence[NDArray[np.int64]]) -> Rows:
+    """Rows decoded in groups put back in the order of their positions ``where``."""
+    rows = Rows.join(parts)
+    if len(parts) == 1:
+        return rows
+    return rows.take(np.argsort(np.concatenate(where), kind="stable"))
 
 
 @dataclass(frozen=True)
@@ -205,24 +195,18 @@ class DiagnosticRow:
     hardware_id: str
 
 
-class DiagnosticsDecoder:
-    """Collects /diagnostics messages (few: 1 Hz and on change) and deserialises them."""
-
-    def __init__(self, reader: AnyReader) -> None:
-        self.reader = reader
-        self.raws: list[bytes] = []
-        self.logs: list[int] = []
-        self.rows: list[DiagnosticRow] = []
-
-    def flush(self) -> None:
-        for raw, log_ns in zip(self.raws, self.logs, strict=True):
-            msg = deserialize(self.reader, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
-            t = message_time(msg, log_ns)
-            for s in msg.status:
-                level = s.level if isinstance(s.level, int) else ord(s.level)
-                self.rows.append(DiagnosticRow(t, level, s.name, s.message, s.hardware_id))
-        self.raws.clear()
-        self.logs.clear()
+def diagnostic_rows(reader: AnyReader, raws: Iterable[bytes], log_ns: Iterable[int]) -> list[
+    DiagnosticRow
+]:  # fmt: skip
+    """The statuses of /diagnostics messages (few: 1 Hz and on change), deserialised."""
+    out = []
+    for raw, ns in zip(raws, log_ns, strict=True):
+        msg = deserialize(reader, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
+        t = message_time(msg, ns)
+        for s in msg.status:
+            level = s.level if isinstance(s.level, int) else ord(s.level)
+            out.append(DiagnosticRow(t, level, s.name, s.message, s.hardware_id))
+    return out
 
 
 # --- opening ---------------------------------------------------------------------------------
@@ -309,7 +293,307 @@ def choose_namespace(found: Sequence[str], wanted: str | None, path: Path) -> st
     raise BagContentError(f"{path}: several namespaces ({listed}): choose one with --namespace")
 
 
-# --- reading ---------------------------------------------------------------------------------
+# --- reading, batch by batch ----------------------------------------------------------------
+
+
+@dataclass
+class Batch:
+    """The messages read together (a chunk, or a block of AnyReader's stream): per contract
+    topic its rows, the /diagnostics statuses, and the watermark: every message logged before
+    it [ns] has been read (the stream is complete up to there)."""
+
+    rows: dict[str, Rows]
+    diagnostics: list[DiagnosticRow]
+    watermark: int
+    file: int = 0  # index of the bag file the messages come from
+
+
+def _mine(row: DiagnosticRow, namespace: str) -> bool:
+    """A status of this namespace's nodes (hardware_id is the node's namespace)."""
+    return row.hardware_id == namespace or row.name.startswith(namespace.rstrip("/") + "/")
+
+
+@contextmanager
+def _no_gc() -> Iterator[None]:
+    """The cyclic garbage collector paused: reading allocates many short-lived objects, and
+    collections triggered by them cost as much as the decoding."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+@dataclass
+class BagStream:
+    """An open bag: what it holds, and its contract topics of one namespace batch by batch."""
+
+    path: Path
+    reader: AnyReader
+    namespace: str
+    namespaces: list[str]  # every namespace with contract topics
+    counts: dict[str, int]  # contract topic -> messages the bag's index announces
+    other_topics: dict[str, int] = field(default_factory=dict)  # topic -> message count
+    notes: list[str] = field(default_factory=list)  # what was skipped, and why
+    bulk: bool = False  # read from MCAP chunks (else through AnyReader)
+    _decoders: dict[str, TopicDecoder] = field(default_factory=dict)
+
+    def _decoder(self, name: str) -> TopicDecoder:
+        if name not in self._decoders:
+            self._decoders[name] = TopicDecoder(name, self.reader)
+        return self._decoders[name]
+
+    def _kind(self, topic: str, msgtype: str) -> str | None:
+        """The contract topic name a connection feeds, 'diagnostics', or None."""
+        namespace, _, name = topic.rpartition("/")
+        if (namespace or "/") == self.namespace and name in c.TOPICS:
+            return name if msgtype == c.TOPICS[name].msgtype else None
+        if topic == DIAGNOSTICS_TOPIC and msgtype == DIAGNOSTICS_TYPE:
+            return "diagnostics"
+        return None
+
+    def batches(self) -> Iterator[Batch]:
+        """The batches in reading order; per topic, each batch in log-time order. A file
+        that cannot be read gives a BagDamagedError."""
+        files = _mcap_files(self.path)
+        source = self._chunks(files) if files is not None else self._blocks()
+        single = len(self.namespaces) == 1
+        with _no_gc():
+            while True:
+                try:
+                    batch = next(source, None)
+                except BagError as err:
+                    raise type(err)(f"{self.path}: {err}") from err
+                except READ_ERRORS as err:
+                    raise BagDamagedError(
+                        f"{self.path}: cannot read the bag ({_first_line(err)})"
+                    ) from err
+                if batch is None:
+                    return
+                if not single:
+                    batch.diagnostics = [r for r in batch.diagnostics if _mine(r, self.namespace)]
+                yield batch
+
+    def _blocks(self) -> Iterator[Batch]:
+        """Through AnyReader (any storage), BLOCK messages at a time."""
+        kinds = {conn.id: self._kind(conn.topic, conn.msgtype) for conn in self.reader.connections}
+        chosen = [conn for conn in self.reader.connections if kinds[conn.id]]
+        pending: dict[str, tuple[list[bytes], list[int]]] = {}
+        count, last = 0, 0
+        for conn, log_ns, raw in self.reader.messages(connections=chosen):
+            raws, logs = pending.setdefault(kinds[conn.id], ([], []))  # type: ignore[arg-type]
+            raws.append(raw)
+            logs.append(log_ns)
+            count, last = count + 1, log_ns
+            if count >= BLOCK:
+                yield self._batch(pending, last)
+                pending, count = {}, 0
+        yield self._batch(pending, 2**63 - 1)
+
+    def _batch(self, pending: dict[str, tuple[list[bytes], list[int]]], watermark: int) -> Batch:
+        rows, diagnostics = {}, []
+        for kind, (raws, logs) in pending.items():
+            if kind == "diagnostics":
+                diagnostics = diagnostic_rows(self.reader, raws, logs)
+            else:
+                rows[kind] = self._decoder(kind).decode_raws(raws, logs)
+        return Batch(rows, diagnostics, watermark)
+
+    def _chunks(self, files: list[Path]) -> Iterator[Batch]:
+        """From the MCAP files, in file order, CHUNKS_PER_BATCH chunks at a time."""
+        plan = []
+        for k, file in enumerate(files):
+            with file.open("rb") as stream:
+                summary = records.read_summary(stream)
+            kinds = {cid: self._kind(*spec) for cid, spec in summary.channels.items()}
+            for chunk in summary.chunks:
+                if not chunk.indexes or any(kinds.get(cid) for cid in chunk.indexes):
+                    plan.append((k, file, chunk, kinds))
+        starts = [chunk.start for _, _, chunk, _ in plan] + [2**63 - 1]
+        watermarks = np.minimum.accumulate(starts[::-1])[::-1][1:].tolist()
+        gathered = _Gathered()
+        for i, (k, file, index, kinds) in enumerate(plan):
+            with file.open("rb") as stream:  # (a file open per chunk: ~10 us, the chunk ~1 ms)
+                gathered.add(records.read_chunk(stream, index), kinds)
+            last = i + 1 == len(plan) or plan[i + 1][0] != k
+            if last or len(gathered.chunks) >= CHUNKS_PER_BATCH:
+                yield gathered.batch(self, kinds, watermarks[i], k)
+                gathered = _Gathered()
+        if not plan:
+            yield Batch({}, [], 2**63 - 1)
+
+
+CHUNKS_PER_BATCH = 16  # MCAP chunks (1 MiB each from rosbags) decoded together
+
+
+class _Gathered:
+    """A few chunks read, to be decoded together: per (topic, length) one decoding each."""
+
+    def __init__(self) -> None:
+        self.chunks: list[records.Chunk] = []
+
+    def add(self, chunk: records.Chunk, kinds: dict[int, str | None]) -> None:
+        wanted = {cid: v for cid, v in chunk.messages.items() if kinds.get(cid) is not None}
+        self.chunks.append(records.Chunk(chunk.data, wanted))
+
+    def batch(self, stream: BagStream, kinds: dict[int, str | None], watermark: int,
+              file: int) -> Batch:  # fmt: skip
+        """The gathered messages decoded: per topic in reading order (chunk by chunk, each by
+        log time, ties in file order: as rosbags reads a chunk)."""
+        joined, numbers = records.join(self.chunks)
+        groups: dict[tuple[str, int], list[tuple[Any, ...]]] = {}
+        for cid, (logs, offsets) in joined.messages.items():
+            kind = kinds[cid]
+            for where, payloads in records.payloads(joined, cid):
+                group = groups.setdefault((kind, payloads.shape[1]), [])  # type: ignore[arg-type]
+                group.append((numbers[cid][where], logs[where], offsets[where], payloads))
+        parts: dict[str, list[tuple[Rows, Any]]] = {}
+        statuses: list[tuple[Any, list[bytes]]] = []
+        for (kind, _), group in groups.items():
+            rank = [np.concatenate([g[j] for g in group]) for j in range(3)]
+            payloads = group[0][3] if len(group) == 1 else np.concatenate([g[3] for g in group])
+            order = _reading_order(*rank)
+            if order is not None:
+                rank, payloads = [r[order] for r in rank], payloads[order]
+            if kind == "diagnostics":
+                statuses.append((rank, [row.tobytes() for row in payloads]))
+                continue
+            parts.setdefault(kind, []).append((stream._decoder(kind).decode(payloads, rank[1]),
+                                               rank))  # fmt: skip
+        out = {}
+        for kind, found in parts.items():
+            rows = Rows.join([rows for rows, _ in found])
+            if len(found) > 1:  # several channels or lengths: merged in reading order
+                rank = [np.concatenate([r[j] for _, r in found]) for j in range(3)]
+                rows = rows.take(np.lexsort((rank[2], rank[1], rank[0])))
+            out[kind] = rows
+        diagnostics = []
+        if statuses:
+            rank = [np.concatenate([r[j] for r, _ in statuses]) for j in range(3)]
+            raws = [raw for _, group in statuses for raw in group]
+            order = np.lexsort((rank[2], rank[1], rank[0])).tolist()
+            diagnostics = diagnostic_rows(
+                stream.reader, [raws[i] for i in order], rank[1][order].tolist()
+            )
+        return Batch(out, diagnostics, watermark, file)
+
+
+def _reading_order(numbers: NDArray[np.int64], logs: NDArray[np.int64],
+                   offsets: NDArray[np.int64]) -> NDArray[np.int64] | None:  # fmt: skip
+    """The order by (chunk, log time, offset), or None when the messages are in it."""
+    dn, dl, do = np.diff(numbers), np.diff(logs), np.diff(offsets)
+    if np.all((dn > 0) | ((dn == 0) & ((dl > 0) | ((dl == 0) & (do > 0))))):
+        return None
+    return np.lexsort((offsets, logs, numbers))
+
+
+def _mcap_files(path: Path) -> list[Path] | None:
+    """The bag's MCAP files in order when all of it can be read chunk by chunk (MCAP storage,
+    no per-message compression), else None."""
+    if path.is_file():
+        return [path] if path.suffix == ".mcap" else None
+    try:
+        meta = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
+        info = meta["rosbag2_bagfile_information"]
+        files = [path / str(name) for name in info["relative_file_paths"]]
+        per_message = info.get("compression_mode") == "message"
+    except (OSError, UnicodeError, yaml.YAMLError, KeyError, TypeError):
+        return None
+    if per_message or not files or any(f.suffix != ".mcap" for f in files):
+        return None
+    return files
+
+
+@contextmanager
+def open_bag(path: Path, namespace: str | None = None) -> Iterator[BagStream]:
+    """Open a bag (a rosbag2 folder, or an .mcap file) for the contract topics of one
+    namespace (see :func:`choose_namespace`); errors of reading it become BagErrors."""
+    check_bag_path(path)
+    try:
+        with AnyReader([path], default_typestore=TYPESTORE) as reader:
+            found = contract_namespaces(conn.topic for conn in reader.connections)
+            chosen = choose_namespace(found, namespace, path)
+            stream = BagStream(path, reader, chosen, found, {})
+            for conn in reader.connections:
+                kind = stream._kind(conn.topic, conn.msgtype)
+                if kind is not None and kind != "diagnostics":
+                    stream.counts[kind] = stream.counts.get(kind, 0) + conn.msgcount
+                elif kind is None:
+                    namespace, _, name = conn.topic.rpartition("/")
+                    if (namespace or "/") == chosen and name in c.TOPICS:
+                        stream.notes.append(
+                            f"{conn.topic}: type {conn.msgtype} skipped (not the contract's)"
+                        )
+                    others = stream.other_topics
+                    others[conn.topic] = others.get(conn.topic, 0) + conn.msgcount
+            stream.bulk = _mcap_files(path) is not None
+            yield stream
+    except BagError as err:
+        if str(err).startswith(str(path)):
+            raise
+        raise type(err)(f"{path}: {err}") from err
+    except READ_ERRORS as err:
+        raise BagDamagedError(f"{path}: cannot read the bag ({_first_line(err)})") from err
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
+
+
+# --- whole columns ---------------------------------------------------------------------------
+
+
+class ColumnStore:
+    """A topic's decoded rows (t, log time, columns), appended block by block into arrays
+    sized for the count the bag announces (grown if more arrive): no second copy."""
+
+    def __init__(self, width: int, expected: int) -> None:
+        self.n = 0
+        self.t = np.empty(max(expected, 1))
+        self.logs = np.empty(len(self.t), dtype=np.int64)
+        self.columns = [np.empty(len(self.t)) for _ in range(width)]
+        self.files: list[tuple[int, int]] = []  # (file, first row) where a file's rows start
+
+    def _grow(self, size: int) -> None:
+        def grown(a: NDArray[Any]) -> NDArray[Any]:
+            out = np.empty(size, dtype=a.dtype)
+            out[: self.n] = a[: self.n]
+            return out
+
+        self.t, self.logs = grown(self.t), grown(self.logs)
+        self.columns = [grown(column) for column in self.columns]
+
+    def append(self, t: NDArray[np.float64], values: NDArray[np.float64],
+               logs: NDArray[np.int64], file: int = 0) -> None:  # fmt: skip
+        """Rows t (n,), values (n, width), log times (n,) from bag file ``file``."""
+        end = self.n + len(t)
+        if end > len(self.t):
+            self._grow(max(end, 2 * len(self.t)))
+        if not self.files or self.files[-1][0] != file:
+            self.files.append((file, self.n))
+        self.t[self.n : end], self.logs[self.n : end] = t, logs
+        for j, column in enumerate(self.columns):
+            column[self.n : end] = values[:, j]
+        self.n = end
+
+    def arrays(self) -> tuple[NDArray[np.float64], NDArray[np.int64], list[NDArray[np.float64]]]:
+        """t, log times and columns of the rows stored (views)."""
+        n = self.n
+        return self.t[:n], self.logs[:n], [column[:n] for column in self.columns]
+
+    def log_order(self) -> NDArray[np.int64] | None:
+        """The order that sorts each file's rows by log time (stable: as AnyReader reads
+        them), or None when they are in that order already."""
+        _, logs, _ = self.arrays()
+        if not np.any(np.diff(logs) < 0):
+            return None
+        files = np.zeros(self.n, dtype=np.int64)
+        for file, first in self.files:
+            files[first:] = file
+        return np.lexsort((logs, files))
 
 
 @dataclass
@@ -326,11 +610,6 @@ class BagData:
     notes: list[str] = field(default_factory=list)  # what was skipped, and why
 
 
-def _mine(row: DiagnosticRow, namespace: str) -> bool:
-    """A status of this namespace's nodes (hardware_id is the node's namespace)."""
-    return row.hardware_id == namespace or row.name.startswith(namespace.rstrip("/") + "/")
-
-
 def _share_times(topics: dict[str, Series]) -> None:
     """Let the newest topic use an equal earlier topic's 't' array (one copy in memory)."""
     *earlier, newest = topics.values()
@@ -340,83 +619,39 @@ def _share_times(topics: dict[str, Series]) -> None:
             return
 
 
-@contextmanager
-def _no_gc() -> Iterator[None]:
-    """The cyclic garbage collector paused: the loop allocates millions of short-lived tuples,
-    and collections triggered by them cost as much as the rest of the decoding."""
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
-
-
-def _collect(reader: AnyReader, namespace: str, data: BagData) -> None:
-    """Iterate the bag once, handing every message's bytes to its topic's decoder."""
-    wanted = {c.full_name(name, namespace): name for name in c.TOPICS}
-    decoders: dict[int, TopicDecoder | DiagnosticsDecoder] = {}
-    by_topic: dict[str, TopicDecoder] = {}
-    diagnostics = DiagnosticsDecoder(reader)
-    expected: dict[str, int] = {}  # messages per topic, as the bag's index announces
-    for conn in reader.connections:
-        expected[conn.topic] = expected.get(conn.topic, 0) + conn.msgcount
-    for conn in reader.connections:
-        name = wanted.get(conn.topic)
-        if name is not None and conn.msgtype == c.TOPICS[name].msgtype:
-            if name not in by_topic:
-                by_topic[name] = TopicDecoder(name, reader, expected[conn.topic])
-            decoders[conn.id] = by_topic[name]
-        elif conn.topic == DIAGNOSTICS_TOPIC and conn.msgtype == DIAGNOSTICS_TYPE:
-            decoders[conn.id] = diagnostics
-        else:
-            if name is not None:
-                data.notes.append(
-                    f"{conn.topic}: type {conn.msgtype} skipped (not the contract's)"
-                )
-            data.other_topics[conn.topic] = data.other_topics.get(conn.topic, 0) + conn.msgcount
-    chosen = [conn for conn in reader.connections if conn.id in decoders]
-    with _no_gc():
-        for conn, log_ns, raw in reader.messages(connections=chosen):
-            decoder = decoders[conn.id]
-            decoder.raws.append(raw)
-            decoder.logs.append(log_ns)
-            if len(decoder.raws) >= BLOCK:
-                decoder.flush()
-    for name, decoder in by_topic.items():
-        if decoder.has_data:
-            data.topics[name], data.log_ns[name] = decoder.result()
-            _share_times(data.topics)
-    diagnostics.flush()
-    single = len(data.namespaces) == 1
-    data.diagnostics = [r for r in diagnostics.rows if single or _mine(r, namespace)]
+def _series(name: str, store: ColumnStore, bulk: bool) -> tuple[Series, NDArray[np.int64]]:
+    """A topic's series ('t' and its columns, sorted by t) and log times (read order)."""
+    t, logs, columns = store.arrays()
+    order = store.log_order() if bulk else None
+    if order is not None:
+        t, logs, columns = t[order], logs[order], [column[order] for column in columns]
+    if np.any(np.diff(t) < 0):
+        by_t = np.argsort(t, kind="stable")
+        t, columns = t[by_t], [column[by_t] for column in columns]
+    return {"t": t} | dict(zip(NAMES[name], columns, strict=True)), logs
 
 
 def read_bag(path: Path, namespace: str | None = None) -> BagData:
     """Read the contract topics of one namespace (see :func:`choose_namespace`) and the
-    /diagnostics of a bag (a rosbag2 folder, or an .mcap file)."""
-    check_bag_path(path)
-    try:
-        with AnyReader([path], default_typestore=TYPESTORE) as reader:
-            found = contract_namespaces(conn.topic for conn in reader.connections)
-            chosen = choose_namespace(found, namespace, path)
-            data = BagData(path, chosen, found, {}, {})
-            _collect(reader, chosen, data)
-    except BagError as err:
-        if str(err).startswith(str(path)):
-            raise
-        raise type(err)(f"{path}: {err}") from err
-    except READ_ERRORS as err:
-        raise BagDamagedError(f"{path}: cannot read the bag ({_first_line(err)})") from err
+    /diagnostics of a bag (a rosbag2 folder, or an .mcap file) into whole columns."""
+    with open_bag(path, namespace) as stream:
+        stores: dict[str, ColumnStore] = {}
+        diagnostics: list[DiagnosticRow] = []
+        for batch in stream.batches():
+            for name, rows in batch.rows.items():
+                if name not in stores:
+                    stores[name] = ColumnStore(len(NAMES[name]), stream.counts.get(name, 0))
+                stores[name].append(rows.t, rows.values, rows.log_ns, batch.file)
+            diagnostics += batch.diagnostics
+        data = BagData(path, stream.namespace, stream.namespaces, {}, {}, diagnostics,
+                       stream.other_topics, stream.notes)  # fmt: skip
+        for name in NAMES:
+            if name in stores and stores[name].n:
+                data.topics[name], data.log_ns[name] = _series(name, stores[name], stream.bulk)
+                _share_times(data.topics)
     if not data.topics:
-        raise BagContentError(f"{path}: no messages on the {chosen} topics")
+        raise BagContentError(f"{path}: no messages on the {data.namespace} topics")
     return data
-
-
-def _first_line(err: BaseException) -> str:
-    text = str(err).strip()
-    return text.splitlines()[0] if text else type(err).__name__
 
 
 def read_topics(path: Path, namespace: str = c.NAMESPACE) -> dict[str, Series]:

@@ -1,4 +1,5 @@
-"""MCAP message records in bulk, byte for byte as rosbags' ``McapWriter`` writes them one by one.
+"""MCAP message records in bulk: written byte for byte as rosbags' ``McapWriter`` writes them
+one by one, and read back a chunk at a time as arrays.
 
 rosbags writes each message as a record (opcode 0x05: channel id, sequence 0, log time twice,
 the CDR payload) into a pending chunk and closes the chunk once it holds more than 1 MiB: the
@@ -8,14 +9,19 @@ messages at once with numpy: the records are built as one array, cut into chunks
 would cut them, and the chunks closed here; what is left stays in rosbags' pending chunk, so
 its own ``flush``/``close`` finish the file. The library path is the reference: a test writes
 both ways and compares the files byte by byte.
+
+Reading takes a complete file's summary (channels, chunk indexes), then per chunk its records
+(decompressed and checked by rosbags' ``decompress``) and its message indexes, and hands out a
+channel's payloads as (n, length) byte arrays, without a Python object per message.
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from io import BytesIO
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,6 +29,7 @@ from rosbags.interfaces import Connection
 from rosbags.rosbag2.storage_mcap import (
     McapWriter,
     PendingChunk,
+    decompress,
     write_record,
     write_string,
     write_uint16,
@@ -157,3 +164,216 @@ def _close(storage: McapWriter, records: Records, a: int, b: int) -> None:
     storage.chunks.append(rec)
     _count(storage, records, a, b)
     storage.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+
+
+# --- reading: chunks and their message indexes, payloads as arrays ---------------------------
+
+OP_FOOTER, OP_CHANNEL, OP_CHUNK_INDEX, OP_SUMMARY_OFFSET = 0x02, 0x04, 0x08, 0x0E
+MAGIC = b"\x89MCAP0\r\n"
+FOOTER = 37  # footer record (29 bytes) and the closing magic
+
+
+@dataclass(frozen=True)
+class ChunkIndex:
+    """Where one chunk and its message indexes are in the file (its chunk index record)."""
+
+    start: int  # ns, first log time in it
+    end: int  # ns, last log time in it
+    offset: int  # of the chunk record in the file [bytes]
+    length: int  # of the chunk record [bytes]
+    indexes: dict[int, int]  # channel id -> offset of its message index record
+    index_length: int  # bytes of the message index records after the chunk
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What the summary of a complete MCAP file says: channels (topic, schema name) and the
+    chunks in file order."""
+
+    channels: dict[int, tuple[str, str]]
+    chunks: list[ChunkIndex]
+
+
+class _Body:
+    """A record's body read field by field (little endian)."""
+
+    def __init__(self, data: bytes | memoryview, pos: int = 0) -> None:
+        self.data, self.pos = memoryview(data), pos
+
+    def uint(self, size: int) -> int:
+        value = int.from_bytes(self.data[self.pos : self.pos + size], "little")
+        self.pos += size
+        if self.pos > len(self.data):
+            raise ValueError("record ends early")
+        return value
+
+    def blob(self, size_bytes: int = 4) -> memoryview:
+        size = self.uint(size_bytes)
+        value = self.data[self.pos : self.pos + size]
+        self.pos += size
+        if self.pos > len(self.data):
+            raise ValueError("record ends early")
+        return value
+
+    def text(self) -> str:
+        return bytes(self.blob()).decode()
+
+
+def _records(data: bytes | memoryview) -> Iterator[tuple[int, memoryview]]:
+    """(opcode, body) of the records laid end to end in ``data``."""
+    view, pos = memoryview(data), 0
+    while pos < len(view):
+        if pos + 9 > len(view):
+            raise ValueError("a record is cut short")
+        op, size = view[pos], int.from_bytes(view[pos + 1 : pos + 9], "little")
+        if pos + 9 + size > len(view):
+            raise ValueError(f"record 0x{op:02x} at {pos} runs past its section")
+        yield op, view[pos + 9 : pos + 9 + size]
+        pos += 9 + size
+
+
+def read_summary(stream: BinaryIO) -> Summary:
+    """The channels and chunk indexes of a complete MCAP file (its footer and summary)."""
+    size = stream.seek(0, 2)
+    stream.seek(size - FOOTER)
+    tail = stream.read(FOOTER)
+    if len(tail) != FOOTER or tail[-8:] != MAGIC or tail[0] != OP_FOOTER:
+        raise ValueError("no MCAP footer")
+    start = int.from_bytes(tail[9:17], "little")
+    if not 8 <= start <= size - FOOTER:
+        raise ValueError("no MCAP summary")
+    stream.seek(start)
+    channels: dict[int, tuple[str, str]] = {}
+    schemas: dict[int, str] = {}
+    chunks = []
+    for op, body in _records(stream.read(size - FOOTER - start)):
+        if op == OP_SUMMARY_OFFSET:
+            break
+        fields = _Body(body)
+        if op == 0x03:  # schema
+            sid = fields.uint(2)
+            schemas[sid] = fields.text()
+        elif op == OP_CHANNEL:
+            cid, schema = fields.uint(2), fields.uint(2)
+            channels[cid] = (fields.text(), schemas.get(schema, ""))
+        elif op == OP_CHUNK_INDEX:
+            head = [fields.uint(8) for _ in range(4)]
+            pairs = fields.blob()
+            indexes = {
+                int.from_bytes(pairs[i : i + 2], "little"): int.from_bytes(
+                    pairs[i + 2 : i + 10], "little"
+                )
+                for i in range(0, len(pairs), 10)
+            }
+            chunks.append(ChunkIndex(*head, indexes, fields.uint(8)))  # type: ignore[arg-type]
+    return Summary(channels, sorted(chunks, key=lambda chunk: chunk.offset))
+
+
+@dataclass
+class Chunk:
+    """One chunk's records (uncompressed) and, per channel, its messages' log times [ns] and
+    record offsets [bytes] in file order."""
+
+    data: NDArray[np.uint8]
+    messages: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]]
+
+
+def read_chunk(stream: BinaryIO, index: ChunkIndex) -> Chunk:
+    """Read, decompress and check one chunk; its messages from the message indexes (or, if
+    the file has none, from a scan of the records)."""
+    stream.seek(index.offset)
+    record = stream.read(index.length + index.index_length)
+    if len(record) != index.length + index.index_length or record[0] != OP_CHUNK:
+        raise ValueError(f"no chunk at offset {index.offset}")
+    fields = _Body(record, 9)
+    _start, _end, size, crc = fields.uint(8), fields.uint(8), fields.uint(8), fields.uint(4)
+    compression = fields.text()
+    compressed = fields.blob(8)
+    data = np.frombuffer(decompress(bytes(compressed), compression, size, crc), np.uint8)
+    if index.indexes and index.index_length:
+        messages = _indexed(memoryview(record)[index.length :], index, len(data))
+    else:
+        messages = _scanned(data)
+    return Chunk(data, messages)
+
+
+def _indexed(section: memoryview, index: ChunkIndex, size: int) -> dict[int, Any]:
+    """Per channel: log times and record offsets from the chunk's message index records."""
+    out = {}
+    for op, body in _records(section):
+        if op != OP_MESSAGE_INDEX:
+            continue
+        fields = _Body(body)
+        cid, pairs = fields.uint(2), fields.blob()
+        table = np.frombuffer(pairs, dtype="<i8").reshape(-1, 2)
+        logs, offsets = table[:, 0], table[:, 1]
+        if np.any(np.diff(offsets) <= 0):  # (rosbags writes them in file order)
+            order = np.argsort(offsets, kind="stable")
+            logs, offsets = logs[order], offsets[order]
+        if len(offsets) and (offsets[0] < 0 or offsets[-1] + HEADER > size):
+            raise ValueError(f"a message index of channel {cid} points outside its chunk")
+        out[cid] = (logs, offsets)
+    return out
+
+
+def _scanned(data: NDArray[np.uint8]) -> dict[int, Any]:
+    """Per channel: log times and record offsets found by walking the chunk's records."""
+    found: dict[int, list[tuple[int, int]]] = {}
+    raw, pos = data.tobytes(), 0
+    for op, body in _records(raw):
+        if op == OP_MESSAGE:
+            cid = int.from_bytes(body[0:2], "little")
+            found.setdefault(cid, []).append((int.from_bytes(body[6:14], "little"), pos))
+        pos += 9 + len(body)
+    return {
+        cid: (np.array([ts for ts, _ in rows], np.int64), np.array([o for _, o in rows], np.int64))
+        for cid, rows in found.items()
+    }
+
+
+def join(chunks: Sequence[Chunk]) -> tuple[Chunk, dict[int, NDArray[np.int64]]]:
+    """The chunks' records end to end as one chunk (offsets moved with them), and per channel
+    the position in ``chunks`` of the chunk each of its messages comes from."""
+    messages: dict[int, list[tuple[Any, ...]]] = {}
+    base = 0
+    for number, chunk in enumerate(chunks):
+        for cid, (logs, offsets) in chunk.messages.items():
+            numbers = np.full(len(logs), number, dtype=np.int64)
+            messages.setdefault(cid, []).append((logs, offsets + base, numbers))
+        base += len(chunk.data)
+    data = np.concatenate([chunk.data for chunk in chunks]) if chunks else np.zeros(0, np.uint8)
+    joined = {cid: tuple(np.concatenate(part) for part in zip(*parts, strict=True))
+              for cid, parts in messages.items()}  # fmt: skip
+    return (Chunk(data, {cid: (v[0], v[1]) for cid, v in joined.items()}),
+            {cid: v[2] for cid, v in joined.items()})  # fmt: skip
+
+
+def _window(data: NDArray[np.uint8], width: int) -> NDArray[np.uint8]:
+    """Every ``width`` bytes of ``data`` starting at each position (a view, no copy)."""
+    return np.ndarray((len(data) - width + 1, width), np.uint8, data, 0, (1, 1))
+
+
+def payloads(chunk: Chunk, cid: int) -> Iterator[tuple[NDArray[np.int64], NDArray[np.uint8]]]:
+    """The messages of channel ``cid`` in the chunk, by payload length: (their positions among
+    the channel's messages, payloads (n, length) bytes)."""
+    offsets = chunk.messages[cid][1]
+    data = chunk.data
+    if not len(offsets):
+        return
+    head = _window(data, HEADER)[offsets]
+    sizes = head[:, 1:9].copy().view("<u8")[:, 0].astype(np.int64)
+    channel = head[:, 9:11].copy().view("<u2")[:, 0]
+    if (head[:, 0] != OP_MESSAGE).any() or (channel != cid).any():
+        raise ValueError(f"a message index of channel {cid} does not point at its messages")
+    lengths = sizes - (HEADER - 9)
+    if lengths.min() < 0 or (offsets + 9 + sizes).max() > len(data):
+        raise ValueError(f"a message of channel {cid} runs past its chunk")
+    if lengths[0] == lengths[-1] and (lengths == lengths[0]).all():
+        groups = [(int(lengths[0]), np.arange(len(lengths)))]
+    else:
+        groups = [(k, np.flatnonzero(lengths == k)) for k in np.unique(lengths).tolist()]
+    for length, where in groups:
+        if length:
+            yield where, _window(data, length)[offsets[where] + HEADER]
+        else:
+            yield where, np.zeros((len(where), 0), dtype=np.uint8)

@@ -341,10 +341,13 @@ def contract_layout(topic: str) -> c.Layout:
 class ContractBagWriter:
     """A bag for the contract's topics of one namespace; use as a context manager."""
 
-    def __init__(self, path: Path, *, storage: str = "mcap", namespace: str = "/deva") -> None:
+    def __init__(
+        self, path: Path, *, storage: str = "mcap", namespace: str = "/deva",
+        compression: str = "none",
+    ) -> None:  # fmt: skip
         self.path = path
         self.namespace = namespace
-        self._writer = BagWriter(path, storage=storage)
+        self._writer = BagWriter(path, storage=storage, compression=compression)
         self._connections: dict[str, Connection] = {}
 
     def __enter__(self) -> ContractBagWriter:
@@ -370,6 +373,14 @@ class ContractBagWriter:
         """Serialise and write a message of contract topic ``topic`` with log time t [s]."""
         conn = self._connections[topic]
         self._writer.write(conn, round(t * 1e9), TYPESTORE.serialize_cdr(msg, conn.msgtype))
+
+    def connection(self, topic: str) -> Connection:
+        """The bag connection of contract topic ``topic``."""
+        return self._connections[topic]
+
+    def write_rows(self, entries: Sequence[records.Entry]) -> None:
+        """:meth:`BagWriter.write_rows` (payloads already encoded, e.g. by contract.encode)."""
+        self._writer.write_rows(entries)
 
     def write_periods(
         self,

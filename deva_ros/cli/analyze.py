@@ -22,11 +22,14 @@ metrics: tracking error; steady-state error against F_int/S_d per segment of con
 reference, impedance and force (after 10 time constants of Eq 28); stiffness raises and S_c;
 voltage range and time at u_min / V_max / 0 V; observer and DOB errors against the plant's
 ground truth (plant_state); FP hysteresis loop areas of periodic motion; faults and
-/diagnostics events; message rates and gaps per topic.
+/diagnostics events; message rates and gaps per topic; losses: per topic the messages missing
+by gaps in the header stamps against its nominal (median) rate.
 
 files (with --out DIR, NAME = the bag's name): NAME.csv (the topics aligned to plant_state, or
 joint_states, with the latest value of every other topic; SI units), NAME.png (layout of the
 paper's Figs 6-10), NAME_fp.png (Fig 5 layout, periodic motion only), NAME_metrics.json.
+The bag is read once, in bounded memory: figures, FP loops and S_c percentiles of runs over
+262 144 samples use every 2nd, 4th, ... sample (noted); all other metrics use every sample.
 
 exit status: 0 done; 1 the bag is damaged (corrupt, or truncated by a crash: `repair BAG` may
 help); 2 usage error, no such path, not a bag, no such namespace, or no topic to analyse.
@@ -74,15 +77,24 @@ def _model(scenario: str | None) -> Model:
     return Model.of(loaded.controller)
 
 
+def _name(args: argparse.Namespace) -> str:
+    return args.bag.name.removesuffix(".mcap") or "bag"
+
+
+def _csv_path(args: argparse.Namespace) -> Path | None:
+    """Where the aligned CSV goes (None: not asked for)."""
+    if args.out is None or args.no_csv:
+        return None
+    args.out.mkdir(parents=True, exist_ok=True)
+    return args.out / f"{_name(args)}.csv"
+
+
 def _write_files(analysis: Analysis, args: argparse.Namespace) -> list[Path]:
-    from deva_ros.analysis.output import metrics_json, write_csv, write_plots
+    from deva_ros.analysis.output import metrics_json, write_plots
 
     args.out.mkdir(parents=True, exist_ok=True)
-    name = args.bag.name.removesuffix(".mcap") or "bag"
-    written = []
-    if not args.no_csv:
-        write_csv(analysis, args.out / f"{name}.csv", args.csv_every)
-        written.append(args.out / f"{name}.csv")
+    name = _name(args)
+    written = [] if args.no_csv else [args.out / f"{name}.csv"]
     if not args.no_plots:
         written += write_plots(analysis, args.out, name)
     metrics = args.out / f"{name}_metrics.json"
@@ -93,11 +105,11 @@ def _write_files(analysis: Analysis, args: argparse.Namespace) -> list[Path]:
 def run(args: argparse.Namespace) -> str:
     """Analyse the bag; the text to print."""
     from deva_ros.analysis.output import metrics_json
-    from deva_ros.analysis.report import analyse, format_table
-    from deva_ros.bag.reader import read_bag
+    from deva_ros.analysis.report import analyse_bag, format_table
 
     model = _model(args.scenario)
-    analysis = analyse(read_bag(args.bag, args.namespace), model)
+    csv = _csv_path(args)
+    analysis = analyse_bag(args.bag, args.namespace, model, csv=csv, csv_every=args.csv_every)
     written = _write_files(analysis, args) if args.out is not None else []
     if args.json:
         return metrics_json(analysis)
