@@ -379,6 +379,9 @@ def test_faults_watchdog_events_and_gaps(tmp_path: Path) -> None:
     assert (js["messages"], js["gaps"], js["missing_estimate"]) == (1995, 1, 5)
     assert js["max_interval"] == pytest.approx(0.006)
     assert js["max_interval_at"] == pytest.approx(0.699)
+    loss = m["losses"]["joint_states"]
+    assert (loss["missing"], loss["expected"]) == (5, 2000)
+    assert m["losses"]["plant_state"]["missing"] == 0
     assert m["tracking"] is None and m["steady_state"] is None
 
 

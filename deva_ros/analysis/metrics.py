@@ -330,7 +330,7 @@ def disturbance(w: Window, model: Model, src: Sources) -> Array:
 
     cols = w.columns
     t = cols["t"]
-    accel = np.gradient(cols["plant_delta_dot"], t) if len(t) > 1 else np.zeros(len(t))
+    accel = derivative(cols["plant_delta_dot"], t)
     f_int, f_ve, f_em = cols["plant_F_int"], cols["plant_F_ve"], cols["plant_F_em"]
     measured = cols[src.force]
     v1, v2 = w.held["V1_command"], w.held["V2_command"]
@@ -339,6 +339,24 @@ def disturbance(w: Window, model: Model, src: Sources) -> Array:
     f_dist = (cols["controller_F_ve_hat"] - f_ve) + (model_f_em - f_em) + (f_int - measured)
     f_dist = f_dist + unexplained
     return f_dist[w.left : len(t) - w.right]
+
+
+def derivative(f: Array, t: Array) -> Array:
+    """df/dt by second-order central differences on the uneven grid t (first order at the
+    ends), as np.gradient computes it, always by the same formula (np.gradient switches to
+    another one when a stretch happens to be evenly spaced, which a window may be and the
+    whole run not)."""
+    out = np.zeros(len(f))
+    if len(f) < 2:
+        return out
+    dx = np.diff(t)
+    dx1, dx2 = dx[:-1], dx[1:]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out[1:-1] = (-dx2 / (dx1 * (dx1 + dx2)) * f[:-2] + (dx2 - dx1) / (dx1 * dx2) * f[1:-1]
+                     + dx1 / (dx2 * (dx1 + dx2)) * f[2:])  # fmt: skip
+        out[0] = (f[1] - f[0]) / dx[0]
+        out[-1] = (f[-1] - f[-2]) / dx[-1]
+    return out
 
 
 @dataclass

@@ -86,9 +86,11 @@ class TopicRates:
     stamps: dict[str, Intervals] = field(default_factory=dict)
 
     def add(self, topic: str, log_ns: NDArray[np.int64], t: NDArray[np.float64]) -> None:
-        """A batch of one topic's messages: log times [ns], stamps [s]."""
+        """A batch of one topic's messages: log times [ns] (in reading order), stamps [s] (in
+        any order: sorted here, as messages of one topic may be logged out of stamp order)."""
         self.logs.setdefault(topic, Intervals()).add(log_ns)
-        self.stamps.setdefault(topic, Intervals()).add(np.rint(t * 1e9).astype(np.int64))
+        stamps = np.sort(np.rint(t * 1e9).astype(np.int64))
+        self.stamps.setdefault(topic, Intervals()).add(stamps)
 
     def rates(self) -> dict[str, dict[str, Any]]:
         """Per topic, from the log times: messages, mean rate [Hz], median period [s], the

@@ -22,7 +22,7 @@ from deva_ros import contract as c
 from deva_ros.analysis import cycles, events, metrics
 from deva_ros.analysis.metrics import Model, Sources
 from deva_ros.analysis.rates import TopicRates
-from deva_ros.analysis.stream import Aligner, Window
+from deva_ros.analysis.stream import WINDOW, Aligner, Window
 from deva_ros.bag.reader import BagContentError, DiagnosticRow, open_bag
 from deva_ros.sim.force_position import FPCurve
 
@@ -165,10 +165,11 @@ def csv_names(dob_available: bool) -> list[str]:
 
 def analyse_bag(
     path: Path, namespace: str | None, model: Model, *, csv: Path | None = None,
-    csv_every: int = 1,
+    csv_every: int = 1, window: int = WINDOW, kept_rows: int = KEPT_ROWS,
 ) -> Analysis:  # fmt: skip
     """All metrics of a bag (see the module docs of deva_ros.analysis), in one pass; with
-    ``csv``, the aligned columns written there on the way."""
+    ``csv``, the aligned columns written there on the way. ``window``: base rows aligned at
+    once; ``kept_rows``: samples retained (see :class:`Kept`)."""
     with open_bag(path, namespace) as stream:
         present = frozenset(name for name, count in stream.counts.items() if count > 0)
         if not present:
@@ -176,10 +177,10 @@ def analyse_bag(
         base = _base(present, path, stream.namespace)
         src = Sources(present)
         dob_available = metrics.disturbance_available(src)
-        kept = Kept(metrics.kept_columns(src, dob_available))
+        kept = Kept(metrics.kept_columns(src, dob_available), kept_rows)
         sink = CsvSink(csv, csv_names(dob_available), csv_every) if csv is not None else None
         sections = _Sections(src, model, dob_available, kept, sink)
-        rates, aligner = TopicRates(), Aligner(base)
+        rates, aligner = TopicRates(), Aligner(base, window)
         diagnostics: list[DiagnosticRow] = []
         complete = False
         try:
@@ -213,7 +214,7 @@ def _finish(path: Path, info: dict[str, Any], s: _Sections, rates: TopicRates,
     analysis = Analysis(path, info["namespace"], {}, kept, s.kept.stride)
     if s.kept.stride > 1:
         notes.append(f"S_c percentiles, FP loops and figures from every {s.kept.stride}th "
-                     f"sample (the run is longer than {KEPT_ROWS} samples)")  # fmt: skip
+                     f"sample (the run is longer than {s.kept.limit} samples)")  # fmt: skip
 
     def hysteresis() -> list[dict[str, Any]]:
         delta, force = kept[s.src.position], kept[s.src.force]

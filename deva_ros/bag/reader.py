@@ -52,6 +52,7 @@ Series = dict[str, NDArray[np.float64]]
 
 BLOCK = 32768  # messages per batch when reading through AnyReader
 MAX_LAYOUTS = 4  # layouts learnt per message length (beyond: one by one)
+MAX_PROBES = 16  # attempts to learn a layout per message length (then: one by one)
 
 # What rosbags raises on a damaged file (beyond its own error classes).
 READ_ERRORS = (
@@ -119,23 +120,24 @@ class TopicDecoder:
         self.width = len(NAMES[topic])
         self.reader = reader
         self._layouts: dict[int, list[Layout]] = {}
-        self._failed: set[bytes] = set()
+        self._probes: dict[int, int] = {}  # message length -> layouts tried
 
     def _deserialize(self, raw: bytes) -> Any:
         return deserialize(self.reader, raw, self.msgtype, self.topic)
 
     def _learn(self, raw: bytes) -> Layout | None:
-        """A new layout from ``raw``, if one can be found (and room is left)."""
+        """A new layout from ``raw``, if one can be found (and tries are left: messages whose
+        bytes vary beyond their values, e.g. padding not zeroed, are decoded one by one)."""
         known = self._layouts.setdefault(len(raw), [])
-        if len(known) >= MAX_LAYOUTS or raw in self._failed:
+        tried = self._probes.get(len(raw), 0)
+        if len(known) >= MAX_LAYOUTS or tried >= MAX_PROBES:
             return None
+        self._probes[len(raw)] = tried + 1
         layout = find_layout(
             self.topic, raw, self._deserialize(raw), self.reader.typestore.serialize_cdr
         )
-        if layout is None:
-            self._failed.add(raw)
-            return None
-        known.append(layout)
+        if layout is not None:
+            known.append(layout)
         return layout
 
     def decode(self, payloads: NDArray[np.uint8], log_ns: NDArray[np.int64]) -> Rows:
