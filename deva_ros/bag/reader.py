@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import gc
 import struct
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -103,10 +103,25 @@ class Rows:
         return len(self.t)
 
 
-def deserialize(reader: AnyReader, raw: bytes, msgtype: str, topic: str) -> Any:
+@dataclass(frozen=True)
+class Codec:
+    """rosbags' CDR (de)serialisation of a bag's types: AnyReader's (types from the bag), or
+    the Jazzy typestore's (MCAP files read chunk by chunk: the contract's types)."""
+
+    deserialize: Callable[[bytes, str], Any]
+    serialize: Callable[[Any, str], Any]
+
+    @classmethod
+    def of(cls, reader: AnyReader | None) -> Codec:
+        if reader is None:
+            return cls(TYPESTORE.deserialize_cdr, TYPESTORE.serialize_cdr)
+        return cls(reader.deserialize, reader.typestore.serialize_cdr)
+
+
+def deserialize(codec: Codec, raw: bytes, msgtype: str, topic: str) -> Any:
     """One message of ``topic``; a message rosbags cannot decode is a damaged bag."""
     try:
-        return reader.deserialize(raw, msgtype)
+        return codec.deserialize(raw, msgtype)
     except READ_ERRORS as err:
         raise BagDamagedError(f"a {topic} message cannot be decoded ({err})") from err
 
@@ -114,16 +129,16 @@ def deserialize(reader: AnyReader, raw: bytes, msgtype: str, topic: str) -> Any:
 class TopicDecoder:
     """Decodes one contract topic's payloads in bulk, learning their layouts as they come."""
 
-    def __init__(self, topic: str, reader: AnyReader) -> None:
+    def __init__(self, topic: str, codec: Codec) -> None:
         self.topic = topic
         self.msgtype = c.TOPICS[topic].msgtype
         self.width = len(NAMES[topic])
-        self.reader = reader
+        self.codec = codec
         self._layouts: dict[int, list[Layout]] = {}
         self._probes: dict[int, int] = {}  # message length -> layouts tried
 
     def _deserialize(self, raw: bytes) -> Any:
-        return deserialize(self.reader, raw, self.msgtype, self.topic)
+        return deserialize(self.codec, raw, self.msgtype, self.topic)
 
     def _learn(self, raw: bytes) -> Layout | None:
         """A new layout from ``raw``, if one can be found (and tries are left: messages whose
@@ -133,9 +148,7 @@ class TopicDecoder:
         if len(known) >= MAX_LAYOUTS or tried >= MAX_PROBES:
             return None
         self._probes[len(raw)] = tried + 1
-        layout = find_layout(
-            self.topic, raw, self._deserialize(raw), self.reader.typestore.serialize_cdr
-        )
+        layout = find_layout(self.topic, raw, self._deserialize(raw), self.codec.serialize)
         if layout is not None:
             known.append(layout)
         return layout
@@ -197,13 +210,13 @@ class DiagnosticRow:
     hardware_id: str
 
 
-def diagnostic_rows(reader: AnyReader, raws: Iterable[bytes], log_ns: Iterable[int]) -> list[
+def diagnostic_rows(codec: Codec, raws: Iterable[bytes], log_ns: Iterable[int]) -> list[
     DiagnosticRow
 ]:  # fmt: skip
     """The statuses of /diagnostics messages (few: 1 Hz and on change), deserialised."""
     out = []
     for raw, ns in zip(raws, log_ns, strict=True):
-        msg = deserialize(reader, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
+        msg = deserialize(codec, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
         t = message_time(msg, ns)
         for s in msg.status:
             level = s.level if isinstance(s.level, int) else ord(s.level)
@@ -333,18 +346,28 @@ class BagStream:
     """An open bag: what it holds, and its contract topics of one namespace batch by batch."""
 
     path: Path
-    reader: AnyReader
+    reader: AnyReader | None  # None: MCAP files read chunk by chunk (``summaries``)
     namespace: str
     namespaces: list[str]  # every namespace with contract topics
     counts: dict[str, int]  # contract topic -> messages the bag's index announces
     other_topics: dict[str, int] = field(default_factory=dict)  # topic -> message count
     notes: list[str] = field(default_factory=list)  # what was skipped, and why
-    bulk: bool = False  # read from MCAP chunks (else through AnyReader)
+    wanted: frozenset[str] | None = None  # contract topics (and 'diagnostics') read; None: all
+    summaries: list[tuple[Path, records.Summary]] = field(default_factory=list)
     _decoders: dict[str, TopicDecoder] = field(default_factory=dict)
+
+    @property
+    def codec(self) -> Codec:
+        return Codec.of(self.reader)
+
+    @property
+    def bulk(self) -> bool:
+        """Read from MCAP chunks (else through AnyReader)."""
+        return self.reader is None
 
     def _decoder(self, name: str) -> TopicDecoder:
         if name not in self._decoders:
-            self._decoders[name] = TopicDecoder(name, self.reader)
+            self._decoders[name] = TopicDecoder(name, self.codec)
         return self._decoders[name]
 
     def _kind(self, topic: str, msgtype: str) -> str | None:
@@ -356,11 +379,15 @@ class BagStream:
             return "diagnostics"
         return None
 
+    def _read(self, topic: str, msgtype: str) -> str | None:
+        """What a connection feeds among the topics to read (None: skip it)."""
+        kind = self._kind(topic, msgtype)
+        return kind if self.wanted is None or kind in self.wanted else None
+
     def batches(self) -> Iterator[Batch]:
         """The batches in reading order; per topic, each batch in log-time order. A file
         that cannot be read gives a BagDamagedError."""
-        files = _mcap_files(self.path)
-        source = self._chunks(files) if files is not None else self._blocks()
+        source = self._chunks() if self.reader is None else self._blocks()
         single = len(self.namespaces) == 1
         with _no_gc():
             while True:
@@ -380,7 +407,8 @@ class BagStream:
 
     def _blocks(self) -> Iterator[Batch]:
         """Through AnyReader (any storage), BLOCK messages at a time."""
-        kinds = {conn.id: self._kind(conn.topic, conn.msgtype) for conn in self.reader.connections}
+        assert self.reader is not None
+        kinds = {conn.id: self._read(conn.topic, conn.msgtype) for conn in self.reader.connections}
         chosen = [conn for conn in self.reader.connections if kinds[conn.id]]
         pending: dict[str, tuple[list[bytes], list[int]]] = {}
         count, last = 0, 0
@@ -398,18 +426,16 @@ class BagStream:
         rows, diagnostics = {}, []
         for kind, (raws, logs) in pending.items():
             if kind == "diagnostics":
-                diagnostics = diagnostic_rows(self.reader, raws, logs)
+                diagnostics = diagnostic_rows(self.codec, raws, logs)
             else:
                 rows[kind] = self._decoder(kind).decode_raws(raws, logs)
         return Batch(rows, diagnostics, watermark)
 
-    def _chunks(self, files: list[Path]) -> Iterator[Batch]:
+    def _chunks(self) -> Iterator[Batch]:
         """From the MCAP files, in file order, CHUNKS_PER_BATCH chunks at a time."""
         plan = []
-        for k, file in enumerate(files):
-            with file.open("rb") as stream:
-                summary = records.read_summary(stream)
-            kinds = {cid: self._kind(*spec) for cid, spec in summary.channels.items()}
+        for k, (file, summary) in enumerate(self.summaries):
+            kinds = {cid: self._read(*spec) for cid, spec in summary.channels.items()}
             for chunk in summary.chunks:
                 if not chunk.indexes or any(kinds.get(cid) for cid in chunk.indexes):
                     plan.append((k, file, chunk, kinds))
@@ -477,7 +503,7 @@ class _Gathered:
             raws = [raw for _, group in statuses for raw in group]
             order = np.lexsort((rank[2], rank[1], rank[0])).tolist()
             diagnostics = diagnostic_rows(
-                stream.reader, [raws[i] for i in order], rank[1][order].tolist()
+                stream.codec, [raws[i] for i in order], rank[1][order].tolist()
             )
         return Batch(out, diagnostics, watermark, file)
 
@@ -509,35 +535,78 @@ def _mcap_files(path: Path) -> list[Path] | None:
 
 
 @contextmanager
-def open_bag(path: Path, namespace: str | None = None) -> Iterator[BagStream]:
+def open_bag(
+    path: Path, namespace: str | None = None, topics: Iterable[str] | None = None
+) -> Iterator[BagStream]:
     """Open a bag (a rosbag2 folder, or an .mcap file) for the contract topics of one
-    namespace (see :func:`choose_namespace`); errors of reading it become BagErrors."""
+    namespace (see :func:`choose_namespace`), all or only ``topics`` (contract names, and
+    'diagnostics'); errors of reading it become BagErrors. MCAP files are opened from their
+    summaries (channels, counts, chunks), anything else with rosbags' AnyReader."""
     check_bag_path(path)
+    with _opening(path):
+        files = _mcap_files(path)
+        if files is None:
+            reader = AnyReader([path], default_typestore=TYPESTORE)
+            reader.open()
+            connections = [
+                (conn.topic, conn.msgtype, conn.msgcount) for conn in reader.connections
+            ]
+            summaries = []
+        else:
+            reader, summaries = None, []
+            for file in files:
+                with file.open("rb") as stream:
+                    summaries.append((file, records.read_summary(stream)))
+            connections = _connections(summaries)
     try:
-        with AnyReader([path], default_typestore=TYPESTORE) as reader:
-            found = contract_namespaces(conn.topic for conn in reader.connections)
-            chosen = choose_namespace(found, namespace, path)
-            stream = BagStream(path, reader, chosen, found, {})
-            for conn in reader.connections:
-                kind = stream._kind(conn.topic, conn.msgtype)
-                if kind is not None and kind != "diagnostics":
-                    stream.counts[kind] = stream.counts.get(kind, 0) + conn.msgcount
-                elif kind is None:
-                    namespace, _, name = conn.topic.rpartition("/")
-                    if (namespace or "/") == chosen and name in c.TOPICS:
-                        stream.notes.append(
-                            f"{conn.topic}: type {conn.msgtype} skipped (not the contract's)"
-                        )
-                    others = stream.other_topics
-                    others[conn.topic] = others.get(conn.topic, 0) + conn.msgcount
-            stream.bulk = _mcap_files(path) is not None
-            yield stream
+        with _opening(path):
+            opened = _stream(path, reader, connections, namespace, topics, summaries)
+        yield opened
+    finally:
+        if reader is not None:
+            reader.close()
+
+
+@contextmanager
+def _opening(path: Path) -> Iterator[None]:
+    """Errors of opening a bag as BagErrors naming it."""
+    try:
+        yield
     except BagError as err:
         if str(err).startswith(str(path)):
             raise
         raise type(err)(f"{path}: {err}") from err
     except READ_ERRORS as err:
         raise BagDamagedError(f"{path}: cannot read the bag ({_first_line(err)})") from err
+
+
+def _connections(summaries: Sequence[tuple[Path, records.Summary]]) -> list[tuple[str, str, int]]:
+    """(topic, type, messages) of the files' channels, one per topic and type."""
+    counts: dict[tuple[str, str], int] = {}
+    for _, summary in summaries:
+        for cid, key in summary.channels.items():
+            counts[key] = counts.get(key, 0) + summary.counts.get(cid, 0)
+    return [(topic, msgtype, n) for (topic, msgtype), n in counts.items()]
+
+
+def _stream(path: Path, reader: AnyReader | None, connections: list[tuple[str, str, int]],
+            namespace: str | None, topics: Iterable[str] | None,
+            summaries: list[tuple[Path, records.Summary]]) -> BagStream:  # fmt: skip
+    """The stream of a bag with these connections (topic, type, messages)."""
+    found = contract_namespaces(topic for topic, _, _ in connections)
+    chosen = choose_namespace(found, namespace, path)
+    wanted = None if topics is None else frozenset(topics)
+    stream = BagStream(path, reader, chosen, found, {}, wanted=wanted, summaries=summaries)
+    for topic, msgtype, count in connections:
+        kind = stream._kind(topic, msgtype)
+        if kind is not None and kind != "diagnostics":
+            stream.counts[kind] = stream.counts.get(kind, 0) + count
+        elif kind is None:
+            space, _, name = topic.rpartition("/")
+            if (space or "/") == chosen and name in c.TOPICS:
+                stream.notes.append(f"{topic}: type {msgtype} skipped (not the contract's)")
+            stream.other_topics[topic] = stream.other_topics.get(topic, 0) + count
+    return stream
 
 
 def _first_line(err: BaseException) -> str:
@@ -633,10 +702,13 @@ def _series(name: str, store: ColumnStore, bulk: bool) -> tuple[Series, NDArray[
     return {"t": t} | dict(zip(NAMES[name], columns, strict=True)), logs
 
 
-def read_bag(path: Path, namespace: str | None = None) -> BagData:
+def read_bag(
+    path: Path, namespace: str | None = None, topics: Iterable[str] | None = None
+) -> BagData:
     """Read the contract topics of one namespace (see :func:`choose_namespace`) and the
-    /diagnostics of a bag (a rosbag2 folder, or an .mcap file) into whole columns."""
-    with open_bag(path, namespace) as stream:
+    /diagnostics of a bag (a rosbag2 folder, or an .mcap file) into whole columns; with
+    ``topics``, only those (contract names, and 'diagnostics')."""
+    with open_bag(path, namespace, topics) as stream:
         stores: dict[str, ColumnStore] = {}
         diagnostics: list[DiagnosticRow] = []
         for batch in stream.batches():
@@ -656,9 +728,12 @@ def read_bag(path: Path, namespace: str | None = None) -> BagData:
     return data
 
 
-def read_topics(path: Path, namespace: str = c.NAMESPACE) -> dict[str, Series]:
-    """Per contract topic found in the bag: 't' [s] and its values by column name."""
-    return read_bag(path, namespace).topics
+def read_topics(
+    path: Path, namespace: str = c.NAMESPACE, topics: Iterable[str] | None = None
+) -> dict[str, Series]:
+    """Per contract topic found in the bag (all, or ``topics``): 't' [s] and its values by
+    column name."""
+    return read_bag(path, namespace, topics).topics
 
 
 class Aligned(Mapping[str, NDArray[np.float64]]):

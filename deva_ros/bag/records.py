@@ -168,7 +168,8 @@ def _close(storage: McapWriter, records: Records, a: int, b: int) -> None:
 
 # --- reading: chunks and their message indexes, payloads as arrays ---------------------------
 
-OP_FOOTER, OP_CHANNEL, OP_CHUNK_INDEX, OP_SUMMARY_OFFSET = 0x02, 0x04, 0x08, 0x0E
+OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_CHUNK_INDEX = 0x02, 0x03, 0x04, 0x08
+OP_STATISTICS, OP_SUMMARY_OFFSET = 0x0B, 0x0E
 MAGIC = b"\x89MCAP0\r\n"
 FOOTER = 37  # footer record (29 bytes) and the closing magic
 
@@ -187,11 +188,12 @@ class ChunkIndex:
 
 @dataclass(frozen=True)
 class Summary:
-    """What the summary of a complete MCAP file says: channels (topic, schema name) and the
-    chunks in file order."""
+    """What the summary of a complete MCAP file says: channels (topic, schema name), their
+    message counts, and the chunks in file order."""
 
     channels: dict[int, tuple[str, str]]
     chunks: list[ChunkIndex]
+    counts: dict[int, int]
 
 
 class _Body:
@@ -246,13 +248,20 @@ def read_summary(stream: BinaryIO) -> Summary:
     channels: dict[int, tuple[str, str]] = {}
     schemas: dict[int, str] = {}
     chunks = []
+    counts: dict[int, int] | None = None
     for op, body in _records(stream.read(size - FOOTER - start)):
         if op == OP_SUMMARY_OFFSET:
             break
         fields = _Body(body)
-        if op == 0x03:  # schema
+        if op == OP_SCHEMA:
             sid = fields.uint(2)
             schemas[sid] = fields.text()
+        elif op == OP_STATISTICS:
+            fields.pos = 42  # message, schema, channel, attachment, metadata, chunk counts, times
+            pairs = fields.blob()
+            counts = {int.from_bytes(pairs[i : i + 2], "little"):
+                      int.from_bytes(pairs[i + 2 : i + 10], "little")
+                      for i in range(0, len(pairs), 10)}  # fmt: skip
         elif op == OP_CHANNEL:
             cid, schema = fields.uint(2), fields.uint(2)
             channels[cid] = (fields.text(), schemas.get(schema, ""))
@@ -266,7 +275,20 @@ def read_summary(stream: BinaryIO) -> Summary:
                 for i in range(0, len(pairs), 10)
             }
             chunks.append(ChunkIndex(*head, indexes, fields.uint(8)))  # type: ignore[arg-type]
-    return Summary(channels, sorted(chunks, key=lambda chunk: chunk.offset))
+    chunks.sort(key=lambda chunk: chunk.offset)
+    return Summary(channels, chunks, counts if counts is not None else _indexed_counts(chunks))
+
+
+def _indexed_counts(chunks: Sequence[ChunkIndex]) -> dict[int, int]:
+    """Messages per channel from the sizes of the message index records (no statistics)."""
+    counts: dict[int, int] = {}
+    for chunk in chunks:
+        starts = sorted((offset, cid) for cid, offset in chunk.indexes.items())
+        ends = [offset for offset, _ in starts[1:]]
+        ends.append(chunk.offset + chunk.length + chunk.index_length)
+        for (offset, cid), end in zip(starts, ends, strict=True):
+            counts[cid] = counts.get(cid, 0) + (end - offset - 15) // 16
+    return counts
 
 
 @dataclass
