@@ -139,6 +139,7 @@ def _compiled(controller: Any, params: ControllerParams,
               rows: Array) -> tuple[Array, Array] | tuple[None, None]:  # fmt: skip
     """The run by :func:`run_recorded`, or (None, None) where it does not cover it."""
     from deva_ros.control.observer import GAIN_INTERVALS
+    from deva_ros.sim.progress import note_compiling
 
     S_d, b, reference = rows[:, 6], rows[:, 7], rows[:, 3:6]
     covered = (
@@ -154,6 +155,7 @@ def _compiled(controller: Any, params: ControllerParams,
               float(GAIN_INTERVALS))  # fmt: skip
     gains = np.array(controller.observer.gains)
     out = np.zeros((len(rows), 2 + len(STATE_COLUMNS)))
+    note_compiling(run_recorded, "rerun")
     try:
         done = run_recorded(rows, out, ctrl_c, gains, controller.kernel_film,
                             controller.law.constants)  # fmt: skip

@@ -6,17 +6,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from deva_ros.errors import BagError, DevaError
-from deva_ros.params import parse_override
-from deva_ros.scenarios import (
-    ClosedLoopScenario,
-    ForcePositionScenario,
-    load_scenario,
-    scenario_names,
-    scenario_path,
-)
-from deva_ros.sim.progress import progress_bar
+
+if TYPE_CHECKING:
+    from deva_ros.scenarios import ClosedLoopScenario, ForcePositionScenario
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -63,12 +58,15 @@ def run_force_position_case(scenario: ForcePositionScenario, out: Path, name: st
 
 def run_closed_loop_case(scenario: ClosedLoopScenario, out: Path, name: str) -> str:
     """Run a closed-loop scenario into ``out`` (bag, CSV, PNG); return a summary."""
+    from deva_ros.control.loop import run_periods
     from deva_ros.sim.closed_loop import run_closed_loop, summary
     from deva_ros.sim.output import write_outputs
+    from deva_ros.sim.progress import note_compiling, progress_bar
 
     bag = out / f"{name}_bag"
     if bag.exists():
         raise BagError(f"{bag}: already exists; remove it or choose another --out")
+    note_compiling(run_periods, "sim")
     result = run_closed_loop(scenario, progress_bar(f"sim {name}"))
     paths = write_outputs(result, out, name)
     return summary(result) + "\nwrote " + ", ".join(str(p) for p in paths)
@@ -78,6 +76,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sim``; user mistakes give one line on stderr and exit status 2."""
     parser = _parser()
     args = parser.parse_args(argv)
+    from deva_ros.params import parse_override  # (after parsing: --help stays quick)
+    from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_names, scenario_path
+
     if args.list:
         print("\n".join(scenario_names()))
         return 0

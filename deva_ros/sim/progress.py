@@ -26,3 +26,23 @@ def progress_bar(label: str, stream: TextIO | None = None) -> Callable[[float], 
         out.flush()
 
     return show
+
+
+COMPILE_SECONDS = "10-20"  # s to compile the kernels on the 2-core machine (bench/RESULTS.md)
+
+
+def note_compiling(kernel: object, prog: str, stream: TextIO | None = None) -> bool:
+    """Say on one line (stderr) that ``kernel`` is about to be compiled, when numba has no
+    machine code cached for it yet (the first run after an install or a change of the
+    source); whether it said so."""
+    from deva_ros.physics import jit
+
+    try:  # numba's cache index: empty when nothing (valid) is cached for this function
+        cached = bool(kernel._cache._cache_file._load_index())  # type: ignore[attr-defined]
+    except (AttributeError, OSError, ValueError, TypeError):
+        return False
+    if not jit.ENABLED or cached:
+        return False
+    print(f"{prog}: compiling the kernels once (about {COMPILE_SECONDS} s; later runs load them "
+          "from numba's cache)", file=stream or sys.stderr, flush=True)  # fmt: skip
+    return True
