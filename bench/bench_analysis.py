@@ -1,21 +1,25 @@
-"""Analysis (issue 6, item 5): seconds to ``analyze`` a 1-hour 1 kHz bag against merely
-iterating it with rosbags' AnyReader, both measured in the same run.
+"""Analysis (issue 10): ``analyze`` of a 60-minute 1 kHz bag against merely iterating it with
+rosbags' AnyReader, both measured in the same run as fresh processes, and the peak RSS of
+both; then ``analyze`` of a 10-hour bag, whose peak RSS must be that of the hour's (the bag
+is read in one pass in bounded memory).
 
-The bag is generated, not simulated: what a recorder writes in real-time mode over an hour
-(joint_states, load_cell, voltage_command, controller_state, plant_state at 1 kHz; reference,
-impedance, external_force at 100 Hz), with plausible fig8-like values
-(steps of delta_d and F_int, first-order responses). Messages are built by patching the float
-fields of one serialised template per topic with numpy, then written with ContractBagWriter.
-Iteration and analysis each run in a fresh process (same start-up cost; peak RSS measured).
+The bags are generated, not simulated: what a recorder writes in real-time mode (joint_states,
+load_cell, voltage_command, controller_state, plant_state at 1 kHz; reference, impedance,
+external_force at 100 Hz, logged a little after their stamps), with plausible fig8-like values
+(steps of delta_d and F_int, first-order responses), encoded in bulk by the contract and
+written with ContractBagWriter.write_rows. The 10-hour bag (190 M messages) is written with
+zstd chunks (~15x smaller: it fits the disk cache) and deleted afterwards.
 
-Usage: ``python bench/bench_analysis.py [--minutes M] [--bag DIR]`` (default 60 minutes, in
-a temporary folder; the run takes about 3-4 minutes, most of it writing and reading the bag).
+Usage: ``python bench/bench_analysis.py [--minutes M] [--hours H] [--bag DIR]`` (defaults 60
+minutes and 10 hours, in a temporary folder; about 12 minutes, mostly the AnyReader baseline
+and generating the long bag; ``--hours 0`` skips the long bag).
 """
 
 from __future__ import annotations
 
 import argparse
-import resource
+import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -123,50 +127,104 @@ def generate(path: Path, minutes: float, *, compression: str = "none") -> int:
     return periods * len(FAST) + periods // SLOW * len(SLOW_TOPICS)
 
 
-def timed_child(args: list[str]) -> tuple[float, int]:
-    """Wall time [s] of a fresh Python process and its peak RSS [MiB]."""
+PEAK = """
+import atexit, runpy, sys
+report, how, target, *rest = sys.argv[1:]
+def peak():  # the process's own high-water RSS (ru_maxrss would carry the parent's over fork)
+    with open("/proc/self/status") as status:
+        kb = next(line.split()[1] for line in status if line.startswith("VmHWM"))
+    with open(report, "w") as out:
+        out.write(kb)
+atexit.register(peak)
+sys.argv = [target, *rest]
+if how == "-m":
+    runpy.run_module(target, run_name="__main__", alter_sys=True)
+else:
+    runpy.run_path(target, run_name="__main__")
+"""
+
+
+def timed_child(args: list[str], folder: Path) -> tuple[float, float, int]:
+    """Wall and CPU time [s] of a fresh Python process (``-m MODULE ...`` or ``SCRIPT ...``)
+    and its own peak RSS [MiB]."""
+    report = folder / "peak_kb"
+    command = [sys.executable, "-c", PEAK, str(report), *(args if args[0] == "-m" else
+                                                          ["-s", *args])]  # fmt: skip
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, *args], check=True, stdout=subprocess.DEVNULL)
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
-    return wall, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss // 1024
+    if os.waitstatus_to_exitcode(status):
+        raise subprocess.CalledProcessError(os.waitstatus_to_exitcode(status), command)
+    return wall, usage.ru_utime + usage.ru_stime, int(report.read_text()) // 1024
 
 
-def _bag(folder: Path, minutes: float) -> tuple[int, str]:
+def _bag(folder: Path, minutes: float, compression: str = "none") -> tuple[int, str]:
     """Generate the bag in ``folder`` unless a complete one is there; (messages, how)."""
     if (folder / "metadata.yaml").is_file():
         meta = yaml.safe_load((folder / "metadata.yaml").read_text(encoding="utf-8"))
         return int(meta["rosbag2_bagfile_information"]["message_count"]), "reused"
     t0 = time.perf_counter()
-    count = generate(folder, minutes)
-    return count, f"generated in {time.perf_counter() - t0:.0f} s with ContractBagWriter"
+    count = generate(folder, minutes, compression=compression)
+    return count, f"generated in {time.perf_counter() - t0:.0f} s"
+
+
+def _size(bag: Path) -> float:
+    return sum(p.stat().st_size for p in bag.iterdir()) / 2**30
+
+
+def _analyze(bag: Path, out: Path) -> tuple[float, float, int]:
+    argv = ["-m", "deva_ros.cli.analyze", str(bag), "--out", str(out), "--no-csv"]
+    return timed_child(argv, out.parent)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--minutes", type=float, default=60.0, help="recorded duration")
+    parser.add_argument("--minutes", type=float, default=60.0, help="the compared bag [min]")
+    parser.add_argument("--hours", type=float, default=10.0, help="the long bag [h] (0: none)")
     parser.add_argument(
-        "--bag", type=Path, help="keep the bag here, and reuse it if it is there (~3.5 GiB)"
+        "--bag", type=Path, help="keep the compared bag here, and reuse it if it is there"
     )
     args = parser.parse_args()
+    rows, long_rows = [], []
     with tempfile.TemporaryDirectory(prefix="bench_analysis_") as tmp:
         bag = args.bag or Path(tmp) / "hour_bag"
         count, how = _bag(bag, args.minutes)
-        size = sum(p.stat().st_size for p in bag.iterdir()) / 2**30
-        iterate, rss_iter = timed_child(["-c", ITERATE, str(bag)])
-        argv = ["-m", "deva_ros.cli.analyze", str(bag), "--out", str(Path(tmp) / "analysis")]
-        analysis, rss_analysis = timed_child([*argv, "--no-csv"])
-    rows = [
-        ["iterate with AnyReader (baseline)", iterate, count / iterate / 1e6, 1.0, rss_iter],
-        ["analyze BAG --out DIR --no-csv (metrics, JSON, PNG)", analysis,
-         count / analysis / 1e6, analysis / iterate, rss_analysis],
-    ]  # fmt: skip
+        size = _size(bag)
+        script = Path(tmp) / "iterate.py"
+        script.write_text(ITERATE, encoding="utf-8")
+        iterate = timed_child([str(script), str(bag)], Path(tmp))
+        analysis = _analyze(bag, Path(tmp) / "analysis")
+        for name, (wall, cpu, rss) in (("iterate with AnyReader (baseline)", iterate),
+                                       ("analyze BAG --out DIR --no-csv (metrics, JSON, PNG)",
+                                        analysis)):  # fmt: skip
+            rows.append([name, wall, cpu, count / wall / 1e6, iterate[0] / wall, rss])
+        if args.hours:
+            long_bag = Path(tmp) / "long_bag"
+            long_count, long_how = _bag(long_bag, 60 * args.hours, compression="zstd")
+            long_size = _size(long_bag)
+            wall, cpu, rss = _analyze(long_bag, Path(tmp) / "long_analysis")
+            shutil.rmtree(long_bag)
+            long_rows.append([f"analyze, {args.hours:g} h bag ({long_count / 1e6:.0f} M "
+                              f"messages, {long_size:.2f} GiB, zstd; {long_how})", wall, cpu,
+                              long_count / wall / 1e6, rss, rss / analysis[2]])  # fmt: skip
+    ratio = iterate[0] / analysis[0]
     body = f"""{machine()}.
 Bag: {args.minutes:g} min at 1 kHz, {count / 1e6:.2f} M messages ({size:.2f} GiB MCAP, {how}).
-Each row is a fresh process (Python start-up included); peak RSS is the largest of the
-processes so far (the iteration runs first). Target: analyze < 3x the iteration time.
+Each row is a fresh process (Python start-up included), its own peak RSS (ru_maxrss).
+Target: analyze >= 3x faster than the iteration, peak RSS <= 400 MiB; the same peak RSS for
+a 10-hour bag. Measured: **{ratio:.1f}x** faster, peak {analysis[2]} MiB.
 
-{table(["run", "wall [s]", "M msg/s", "ratio to iteration", "peak RSS [MiB]"], rows)}
-"""
+{table(["run", "wall [s]", "CPU [s]", "M msg/s", "speed-up vs iteration", "peak RSS [MiB]"],
+       rows)}
+"""  # fmt: skip
+    if long_rows:
+        body += f"""
+The long bag, analysed the same way (generated, analysed, deleted in this run):
+
+{table(["run", "wall [s]", "CPU [s]", "M msg/s", "peak RSS [MiB]", "RSS / the hour's"],
+       long_rows)}
+"""  # fmt: skip
     write_section("analysis", f"Analysis of a {args.minutes:g}-minute 1 kHz bag", body)
 
 

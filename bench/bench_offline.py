@@ -1,11 +1,20 @@
-"""Offline simulator speed (issue 6, item 1): fig8 simulated seconds per wall second against
-the same model integrated by solve_ivp (LSODA) restarted at every control period with the
-voltages held, measured in the same run; cost against control rate and run length; accuracy
-of both against a reference solution."""
+"""Offline tools' speed. Issue 10: ``sim --scenario fig8 --out DIR`` and ``rerun`` of its bag
+timed as a user runs them (fresh processes, numba's cache warm, and once cold), with the time
+of each phase (import, set-up, loop, bag, CSV, PNG) beside the loop-only figure; ``--help`` of
+every executable. Issue 6: the fig8 loop in simulated seconds per wall second against the same
+model integrated by solve_ivp (LSODA) restarted at every control period, measured in the same
+run; cost against control rate and run length; accuracy against a reference solution."""
 
 from __future__ import annotations
 
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from baseline_lsoda import run_lsoda_loop
@@ -35,7 +44,121 @@ def fast(duration: float, rate: float = 1000.0, *, fused_loop: bool = True) -> f
     return best_of(lambda: run_closed_loop(sc, lambda _: None, fused_loop=fused_loop), 2)
 
 
+REPEAT = 3  # warm runs of each command (min and median reported)
+EXECUTABLES = ("sim", "analyze", "rerun", "replay", "repair", "plant", "controller",
+               "reference", "recorder", "bringup")  # fmt: skip
+
+PHASES = """
+import json, sys, time
+from pathlib import Path
+t0 = time.perf_counter()
+from deva_ros.scenarios import load_scenario
+from deva_ros.sim.closed_loop import ideal_response, run_closed_loop
+from deva_ros.sim.output import write_bag, write_csv
+t1 = time.perf_counter()
+scenario = load_scenario("fig8")
+result = run_closed_loop(scenario)
+t2 = time.perf_counter()
+run_closed_loop(scenario)
+t3 = time.perf_counter()
+out = Path(sys.argv[1])
+write_bag(result, out / "fig8_bag")
+t4 = time.perf_counter()
+write_csv(result, out / "fig8.csv")
+t5 = time.perf_counter()
+from deva_ros.plotting import plot_closed_loop
+ideal = ideal_response(result.columns, mass=scenario.controller.mass)
+plot_closed_loop(result.columns, out / "fig8.png", scenario.description, ideal)
+t6 = time.perf_counter()
+print(json.dumps({"import": t1 - t0, "set-up (gains, kernels loaded)": (t2 - t1) - (t3 - t2),
+                  "loop": t3 - t2, "bag": t4 - t3, "CSV": t5 - t4, "PNG": t6 - t5}))
+"""
+
+
+def command(argv: list[str], env: dict[str, str] | None = None) -> float:
+    """Wall time [s] of a fresh process running ``argv`` (output discarded)."""
+    t0 = time.perf_counter()
+    subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   env=env)  # fmt: skip
+    return time.perf_counter() - t0
+
+
+def exe(name: str) -> str:
+    return str(Path(sys.executable).parent / name)
+
+
+def repeated(make: object, repeat: int = REPEAT) -> tuple[float, float]:
+    """(min, median) of ``make()`` (a wall time) over ``repeat`` calls."""
+    times = [make() for _ in range(repeat)]  # type: ignore[operator]
+    return min(times), statistics.median(times)
+
+
+def whole_commands() -> str:
+    """The section on sim and rerun as the user runs them, and --help."""
+    with tempfile.TemporaryDirectory(prefix="bench_offline_") as tmp:
+        folder = Path(tmp)
+        runs = iter(range(1000))
+
+        def sim(env: dict[str, str] | None = None) -> float:
+            return command([exe("sim"), "--scenario", "fig8", "--out",
+                            str(folder / f"sim{next(runs)}")], env)  # fmt: skip
+
+        command([exe("sim"), "--scenario", "fig8", "--out", str(folder / "bag")])  # warm up
+        bag = folder / "bag" / "fig8_bag"
+
+        def rerun(env: dict[str, str] | None = None) -> float:
+            return command([exe("rerun"), str(bag), "--scenario", "fig8", "--out",
+                            str(folder / f"rerun{next(runs)}")], env)  # fmt: skip
+
+        def analyze() -> float:
+            return command([exe("analyze"), str(bag), "--out", str(folder / f"a{next(runs)}")])
+
+        sim_warm, rerun_warm, analyze_warm = repeated(sim), repeated(rerun), repeated(analyze)
+        cold = dict(os.environ, NUMBA_CACHE_DIR=str(folder / "empty_numba_cache"))
+        sim_cold, rerun_cold = sim(cold), rerun(cold)
+        (folder / "phases").mkdir()
+        ran = subprocess.run([sys.executable, "-c", PHASES, str(folder / "phases")], check=True,
+                             capture_output=True, text=True)  # fmt: skip
+        phases = json.loads(ran.stdout)
+        start = repeated(lambda: command([sys.executable, "-c", "pass"]))
+        helps = [[name, *repeated(lambda name=name: command([exe(name), "--help"]))]
+                 for name in EXECUTABLES]  # fmt: skip
+    rows = [
+        ["python -c pass (the floor)", *start, 60.0 / start[0], ""],
+        ["sim --scenario fig8 --out DIR (bag, CSV, PNG), warm", *sim_warm,
+         60.0 / sim_warm[0], ">= 30x"],
+        ["sim ..., cold (numba compiles the kernels)", sim_cold, sim_cold, 60.0 / sim_cold, ""],
+        ["rerun BAG --scenario fig8 --out DIR, warm", *rerun_warm, 60.0 / rerun_warm[0],
+         ">= 30x"],
+        ["rerun ..., cold", rerun_cold, rerun_cold, 60.0 / rerun_cold, ""],
+        ["analyze BAG --out DIR (CSV, PNG, JSON)", *analyze_warm, 60.0 / analyze_warm[0], ""],
+    ]  # fmt: skip
+    loop = phases["loop"]
+    phase_rows = [[name, seconds, seconds / loop] for name, seconds in phases.items()]
+    total = sum(phases.values())
+    phase_rows.append(["total (one process, no start-up)", total, total / loop])
+    return f"""Whole commands, each a fresh process ({REPEAT} runs: min and median; fig8 = 60 s of
+simulated time at 1 kHz, 480 000 messages in the bag):
+
+{table(["command", "min wall [s]", "median wall [s]", "x real time (min)", "target"], rows)}
+
+Phases of the same work in one process (sim's steps, timed one after the other; the loop is
+the fused kernel's second run, the set-up the first run's excess: the observer's gains and
+loading the compiled kernels):
+
+{table(["phase", "wall [s]", "/ loop"], phase_rows)}
+
+Target: the bag <= 5x the loop: **{"met" if phases["bag"] <= 5 * loop else "not met"}**
+({phases["bag"] / loop:.1f}x).
+
+`--help` of every executable (fresh process; target < 0.5 s):
+
+{table(["executable", "min [s]", "median [s]"], helps)}
+"""
+
+
 def main() -> None:
+    commands = whole_commands()
     run_closed_loop(load_scenario("fig8", {"duration": 0.01}))  # load / compile the kernels
     base_s = 10.0
     t_base = wall(lambda: run_lsoda_loop(load_scenario("fig8", {"duration": base_s})))
@@ -72,7 +195,10 @@ def main() -> None:
                          ("baseline LSODA rtol 1e-6", lsoda_delta),
                          ("LSODA rtol 1e-11, atol 1e-14", lsoda_tight))],
     )  # fmt: skip
-    body = f"""{machine()}; kernels: {mode}. Target: >= 100x real time and >= 5x the baseline.
+    body = f"""{machine()}; kernels: {mode}.
+
+{commands}
+The loop alone (issue 6). Target: >= 100x real time and >= 5x the baseline.
 The fused loop (`deva_ros/control/loop.py`) runs the plant and controller kernels of the class
 path in one compiled loop (equal results, `test/test_fused_loop.py`); the class path is the
 per-period `ClosedLoop` (Plant, Controller objects, as the ROS nodes run them).

@@ -170,7 +170,10 @@ def plot_closed_loop(
         a.legend(loc="best", fontsize=8)
     for a in axes[2]:
         a.set_xlabel("time from the start [s]")
-    fig.suptitle("\n".join(line for line in (title, time.note, note) if line))
-    fig.tight_layout()
+    lines = [line for line in (title, time.note, note) if line]
+    fig.suptitle("\n".join(lines))
+    # fixed margins (what tight_layout finds for these panels; it costs a draw of its own)
+    fig.subplots_adjust(left=0.065, right=0.985, bottom=0.065, top=0.97 - 0.024 * len(lines),
+                        wspace=0.2, hspace=0.1)  # fmt: skip
     fig.savefig(path, dpi=110)
     plt.close(fig)
