@@ -99,9 +99,9 @@ def whole_commands() -> str:
         folder = Path(tmp)
         runs = iter(range(1000))
 
-        def sim(env: dict[str, str] | None = None) -> float:
+        def sim(env: dict[str, str] | None = None, *only: str) -> float:
             return command([exe("sim"), "--scenario", "fig8", "--out",
-                            str(folder / f"sim{next(runs)}")], env)  # fmt: skip
+                            str(folder / f"sim{next(runs)}"), *only], env)  # fmt: skip
 
         command([exe("sim"), "--scenario", "fig8", "--out", str(folder / "bag")])  # warm up
         bag = folder / "bag" / "fig8_bag"
@@ -114,6 +114,7 @@ def whole_commands() -> str:
             return command([exe("analyze"), str(bag), "--out", str(folder / f"a{next(runs)}")])
 
         sim_warm, rerun_warm, analyze_warm = repeated(sim), repeated(rerun), repeated(analyze)
+        sim_bag = repeated(lambda: sim(None, "--no-csv", "--no-plots"))
         cold = dict(os.environ, NUMBA_CACHE_DIR=str(folder / "empty_numba_cache"))
         sim_cold, rerun_cold = sim(cold), rerun(cold)
         (folder / "phases").mkdir()
@@ -127,6 +128,7 @@ def whole_commands() -> str:
         ["python -c pass (the floor)", *start, 60.0 / start[0], ""],
         ["sim --scenario fig8 --out DIR (bag, CSV, PNG), warm", *sim_warm,
          60.0 / sim_warm[0], ">= 30x"],
+        ["sim ... --no-csv --no-plots (the bag alone), warm", *sim_bag, 60.0 / sim_bag[0], ""],
         ["sim ..., cold (numba compiles the kernels)", sim_cold, sim_cold, 60.0 / sim_cold, ""],
         ["rerun BAG --scenario fig8 --out DIR, warm", *rerun_warm, 60.0 / rerun_warm[0],
          ">= 30x"],

@@ -524,14 +524,6 @@ def _field(rows: NDArray[np.uint8], offset: int, dtype: str) -> NDArray[Any]:
     return field.view(dtype)[:, 0]
 
 
-def decode_block(
-    layout: Layout, raws: Sequence[bytes]
-) -> tuple[NDArray[np.bool_], NDArray[np.float64] | None, NDArray[np.float64]]:
-    """:func:`decode` of separate messages of ``layout.length`` bytes each."""
-    buf = b"".join(raws)
-    return decode(layout, np.frombuffer(buf, dtype=np.uint8).reshape(len(raws), layout.length))
-
-
 def columns_of(values: Mapping[str, NDArray[np.float64]], topic: str) -> list[NDArray[Any]]:
     """The COLUMNS[topic] arrays of a mapping of named columns (a run's, a bag's)."""
     return [values[name] for name in COLUMNS[topic]]

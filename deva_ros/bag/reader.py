@@ -39,14 +39,11 @@ from deva_ros.contract import (
     DIAGNOSTICS_TYPE,
     Layout,
     decode,
-    decode_block,
     find_layout,
     message_time,
     message_values,
 )
 from deva_ros.errors import BagError
-
-__all__ = ["Layout", "decode_block", "find_layout"]  # (for the tools that probe layouts)
 
 Series = dict[str, NDArray[np.float64]]
 

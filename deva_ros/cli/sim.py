@@ -36,6 +36,8 @@ def _parser() -> argparse.ArgumentParser:
         "or plant.films.C1=3e4 (repeatable; validated like the file)",
     )
     parser.add_argument("--list", action="store_true", help="list the shipped scenarios")
+    parser.add_argument("--no-csv", action="store_true", help="closed loop: skip NAME.csv")
+    parser.add_argument("--no-plots", action="store_true", help="closed loop: skip NAME.png")
     return parser
 
 
@@ -56,7 +58,9 @@ def run_force_position_case(scenario: ForcePositionScenario, out: Path, name: st
     return f"{table}\nwrote {out / name}.csv and {name}.png"
 
 
-def run_closed_loop_case(scenario: ClosedLoopScenario, out: Path, name: str) -> str:
+def run_closed_loop_case(
+    scenario: ClosedLoopScenario, out: Path, name: str, *, csv: bool = True, png: bool = True
+) -> str:
     """Run a closed-loop scenario into ``out`` (bag, CSV, PNG); return a summary."""
     from deva_ros.control.loop import run_periods
     from deva_ros.sim.closed_loop import run_closed_loop, summary
@@ -68,7 +72,7 @@ def run_closed_loop_case(scenario: ClosedLoopScenario, out: Path, name: str) -> 
         raise BagError(f"{bag}: already exists; remove it or choose another --out")
     note_compiling(run_periods, "sim")
     result = run_closed_loop(scenario, progress_bar(f"sim {name}"))
-    paths = write_outputs(result, out, name)
+    paths = write_outputs(result, out, name, csv=csv, png=png)
     return summary(result) + "\nwrote " + ", ".join(str(p) for p in paths)
 
 
@@ -89,7 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         name = scenario_path(args.scenario).stem
         args.out.mkdir(parents=True, exist_ok=True)
         if isinstance(scenario, ClosedLoopScenario):
-            report = run_closed_loop_case(scenario, args.out, name)
+            report = run_closed_loop_case(
+                scenario, args.out, name, csv=not args.no_csv, png=not args.no_plots
+            )
         else:
             report = run_force_position_case(scenario, args.out, name)
     except (DevaError, OSError) as err:

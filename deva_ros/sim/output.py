@@ -86,13 +86,21 @@ def write_csv(result: ClosedLoopResult, path: Path) -> None:
     write_columns_csv(result.columns, path)
 
 
-def write_outputs(result: ClosedLoopResult, out: Path, name: str) -> list[Path]:
-    """Bag ``out/NAME_bag``, ``out/NAME.csv`` and ``out/NAME.png``; returns the paths."""
-    from deva_ros.plotting import plot_closed_loop
-
+def write_outputs(
+    result: ClosedLoopResult, out: Path, name: str, *, csv: bool = True, png: bool = True
+) -> list[Path]:
+    """Bag ``out/NAME_bag``, ``out/NAME.csv`` and ``out/NAME.png`` (unless ``csv`` or ``png``
+    is off); returns the paths written."""
     bag, table, figure = out / f"{name}_bag", out / f"{name}.csv", out / f"{name}.png"
     write_bag(result, bag)
-    write_csv(result, table)
-    ideal = ideal_response(result.columns, mass=result.scenario.controller.mass)
-    plot_closed_loop(result.columns, figure, result.scenario.description, ideal)
-    return [bag, table, figure]
+    written = [bag]
+    if csv:
+        write_csv(result, table)
+        written.append(table)
+    if png:
+        from deva_ros.plotting import plot_closed_loop
+
+        ideal = ideal_response(result.columns, mass=result.scenario.controller.mass)
+        plot_closed_loop(result.columns, figure, result.scenario.description, ideal)
+        written.append(figure)
+    return written
