@@ -211,7 +211,7 @@ def main() -> None:
     ratio = iterate[0] / analysis[0]
     body = f"""{machine()}.
 Bag: {args.minutes:g} min at 1 kHz, {count / 1e6:.2f} M messages ({size:.2f} GiB MCAP, {how}).
-Each row is a fresh process (Python start-up included), its own peak RSS (ru_maxrss).
+Each row is a fresh process (Python start-up included), its own peak RSS (VmHWM).
 Target: analyze >= 3x faster than the iteration, peak RSS <= 400 MiB; the same peak RSS for
 a 10-hour bag. Measured: **{ratio:.1f}x** faster, peak {analysis[2]} MiB.
 

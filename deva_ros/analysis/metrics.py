@@ -84,7 +84,7 @@ class Stats:
             self.total += float(np.sum(x))
             self.samples += len(x)
             self.low, self.high = min(self.low, float(x.min())), max(self.high, float(x.max()))
-            self.max_abs = max(self.max_abs, -self.low, self.high)
+            self.max_abs = max(self.max_abs, float(np.max(np.abs(x))))
 
     def result(self) -> dict[str, float | int | None]:
         """{"rms", "max_abs", "samples"} (None without a finite sample)."""
