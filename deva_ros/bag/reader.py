@@ -1,21 +1,24 @@
-"""Read contract bags (from ``sim``, ``bringup`` or the recorder) into columns, fast.
+"""Read contract bags (from ``sim``, ``bringup`` or the recorder) into columns, fast and in
+bounded memory.
 
 Opening is checked first, so a missing path, a bag a crash left without ``metadata.yaml`` or
-MCAP summary, and garbage give one clear :class:`BagError` each. Messages come from rosbags'
-``AnyReader``; their CDR bytes are decoded in blocks with numpy (the float64 fields sit at
-fixed byte offsets once a topic's layout is known, found by serialising a probe message), so a
-1-hour 1 kHz bag costs little more than iterating it. A message whose bytes do not match its
-topic's layout is deserialised one by one: the result is the same either way.
+MCAP summary, and garbage give one clear :class:`BagError` each. A bag is read batch by batch
+(:func:`open_bag`): from MCAP files a chunk at a time, each channel's payloads taken as arrays
+from the chunk's message index (``bag/records.py``); from anything else (sqlite3, compressed
+messages) through rosbags' ``AnyReader``, in blocks. Either way the payloads of a contract
+topic are decoded with numpy once its layout is known (``contract.decode``: the float64 fields
+and the stamp sit at fixed byte offsets, found by serialising a probe message); a message
+whose bytes do not match a layout is deserialised by rosbags one by one, with the same result.
+:func:`read_bag` gathers the batches into whole columns; ``analysis`` streams them.
 """
 
 from __future__ import annotations
 
 import gc
-import math
 import struct
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,14 +31,25 @@ from rosbags.rosbag2.errors import ReaderError as Rosbag2ReaderError
 from rosbags.serde import SerdeError
 
 from deva_ros import contract as c
+from deva_ros.bag import records
 from deva_ros.bag.repair import MAGIC as MCAP_MAGIC
 from deva_ros.bag.writer import EXTENSIONS, TYPESTORE
-from deva_ros.contract import DIAGNOSTICS_TOPIC, DIAGNOSTICS_TYPE
+from deva_ros.contract import (
+    DIAGNOSTICS_TOPIC,
+    DIAGNOSTICS_TYPE,
+    Layout,
+    decode,
+    find_layout,
+    message_time,
+    message_values,
+)
 from deva_ros.errors import BagError
 
 Series = dict[str, NDArray[np.float64]]
 
-BLOCK = 32768  # messages per topic decoded at once
+BLOCK = 32768  # messages per batch when reading through AnyReader
+MAX_LAYOUTS = 4  # layouts learnt per message length (beyond: one by one)
+MAX_PROBES = 16  # attempts to learn a layout per message length (then: one by one)
 
 # What rosbags raises on a damaged file (beyond its own error classes).
 READ_ERRORS = (
@@ -52,312 +66,134 @@ class BagContentError(BagError):
     """The bag reads, but lacks the topics (or the namespace) that were asked for."""
 
 
-NAMES = {
-    "joint_states": ("delta_measured",),
-    "load_cell": ("force_measured",),
-    "external_force": ("external_force",),
-    "voltage_command": ("V1_command", "V2_command"),
-    "impedance": ("S_d_command", "b_command"),
-    "reference": ("delta_d", "delta_d_dot", "delta_d_ddot"),
-    "controller_state": tuple(f"controller_{n}" for n in c.CONTROLLER_STATE_NAMES),
-    "plant_state": tuple(f"plant_{n}" for n in c.PLANT_STATE_NAMES),
-}
+NAMES = c.COLUMNS  # contract topic -> its value columns
 
 
-# --- one message at a time (the reference decoding) ---------------------------------------
+# --- decoding one topic's payloads ----------------------------------------------------------
 
 
-def _time(msg: Any, log_ns: int) -> float:
-    """Header stamp when the message has one, else the log time [s]."""
-    header = getattr(msg, "header", None)
-    return c.stamp_seconds(msg) if header is not None else log_ns * 1e-9
+@dataclass
+class Rows:
+    """Decoded messages of one topic: stamps t [s] (header stamp, else log time), log times
+    [ns] and the topic's columns, values shape (n, columns)."""
 
+    t: NDArray[np.float64]
+    log_ns: NDArray[np.int64]
+    values: NDArray[np.float64]
 
-def _values(topic: str, msg: Any) -> Sequence[float]:
-    """The columns NAMES[topic] of one deserialised message."""
-    if topic in ("joint_states",):
-        return (c.joint_position(msg),)
-    if topic in ("load_cell", "external_force"):
-        return (c.axial_force(msg),)
-    if topic in ("voltage_command", "impedance"):
-        data = [*msg.data, np.nan, np.nan]
-        return data[:2]
-    if topic == "reference":
-        p = msg.points[0] if msg.points else None
-        if p is None:
-            return (np.nan, np.nan, np.nan)
-        return tuple(
-            float(v[0]) if len(v) else 0.0 for v in (p.positions, p.velocities, p.accelerations)
+    @classmethod
+    def join(cls, parts: Sequence[Rows]) -> Rows:
+        """The rows of ``parts`` one after the other."""
+        if len(parts) == 1:
+            return parts[0]
+        return cls(
+            np.concatenate([p.t for p in parts]),
+            np.concatenate([p.log_ns for p in parts]),
+            np.concatenate([p.values for p in parts]),
         )
-    if topic == "controller_state":
-        return tuple(c.vector_values(msg, c.CONTROLLER_STATE_NAMES).values())
-    if topic == "plant_state":
-        return tuple(c.vector_values(msg, c.PLANT_STATE_NAMES).values())
-    raise KeyError(topic)
 
+    def take(self, order: NDArray[np.int64]) -> Rows:
+        """The rows in ``order``."""
+        return Rows(self.t[order], self.log_ns[order], self.values[order])
 
-# --- byte layouts: where the float64 columns sit in a topic's CDR messages -------------------
-
-_SENTINEL = 2.0**900  # probe values (1 + k/2^20) * 2^900: finite, never in real data
-
-
-def _sentinels(n: int, first: int) -> NDArray[np.float64]:
-    return (1.0 + np.arange(first, first + n) / 2.0**20) * _SENTINEL
-
-
-Slot = int | float  # the sentinel index of a column, or the constant it takes (NaN, 0.0)
-Probe = tuple[Any, list[Slot], list[int]]  # probe message, column slots, sentinels placed
-
-
-def _probe_vector(msg: Any, names: Sequence[str]) -> Probe:
-    """JointState as a named vector (the last entry of a name wins, as in vector_values)."""
-    n = len(msg.position)
-    where = {name: j for j, name in enumerate(msg.name) if j < n}
-    slots: list[Slot] = [where.get(name, math.nan) for name in names]
-    return replace(msg, position=_sentinels(n, 0)), slots, list(range(n))
-
-
-def _probe(topic: str, msg: Any) -> Probe:
-    """A copy of ``msg`` with sentinel floats, where each column of NAMES[topic] comes from,
-    and which sentinels were placed."""
-    if topic == "joint_states":
-        return _probe_vector(msg, (c.JOINT_NAME,))
-    if topic == "controller_state":
-        return _probe_vector(msg, c.CONTROLLER_STATE_NAMES)
-    if topic == "plant_state":
-        return _probe_vector(msg, c.PLANT_STATE_NAMES)
-    if topic in ("load_cell", "external_force"):  # force.z
-        force = replace(msg.wrench.force, z=float(_sentinels(1, 0)[0]))
-        return replace(msg, wrench=replace(msg.wrench, force=force)), [0], [0]
-    if topic in ("voltage_command", "impedance"):  # data[0], data[1]
-        n = len(msg.data)
-        slots: list[Slot] = [k if k < n else math.nan for k in (0, 1)]
-        return replace(msg, data=_sentinels(n, 0)), slots, list(range(n))
-    if topic == "reference":  # points[0]: positions[0], velocities[0], accelerations[0]
-        if not msg.points:
-            return msg, [math.nan] * 3, []
-        point, fields, slots, placed = msg.points[0], {}, [], []
-        for k, name in enumerate(("positions", "velocities", "accelerations")):
-            n = len(getattr(point, name))
-            fields[name] = _sentinels(n, 64 * k)
-            slots.append(64 * k if n else 0.0)
-            placed += range(64 * k, 64 * k + n)
-        points = [replace(point, **fields), *msg.points[1:]]
-        return replace(msg, points=points), slots, placed
-    raise KeyError(topic)
-
-
-def _stamp_probe(msg: Any) -> tuple[Any, bytes | None]:
-    """``msg`` with a sentinel header stamp, and that stamp's bytes (None: no header)."""
-    header = getattr(msg, "header", None)
-    if header is None:
-        return msg, None
-    sec, nanosec = 0x2BADF00D, 0x1EE7C0DE
-    stamp = replace(header.stamp, sec=sec, nanosec=nanosec)
-    return replace(msg, header=replace(header, stamp=stamp)), struct.pack("<iI", sec, nanosec)
+    def __len__(self) -> int:
+        return len(self.t)
 
 
 @dataclass(frozen=True)
-class Layout:
-    """Where the columns and the stamp sit in a topic's messages of one length [bytes]."""
+class Codec:
+    """rosbags' CDR (de)serialisation of a bag's types: AnyReader's (types from the bag), or
+    the Jazzy typestore's (MCAP files read chunk by chunk: the contract's types)."""
 
-    length: int
-    spans: tuple[tuple[int, int], ...]  # byte ranges that must equal the template's
-    template: bytes
-    offsets: tuple[int | float, ...]  # byte offset of each float64 column, or its constant
-    stamp: int | None  # offset of header.stamp (int32 sec, uint32 nanosec); None: log time
+    deserialize: Callable[[bytes, str], Any]
+    serialize: Callable[[Any, str], Any]
 
-
-def _spans(length: int, variable: Sequence[int]) -> tuple[tuple[int, int], ...]:
-    """The byte ranges of [0, length) outside the 8-byte fields that start at ``variable``."""
-    mask = np.ones(length + 2, dtype=np.int8)
-    mask[0] = mask[-1] = 0
-    for start in variable:
-        mask[start + 1 : start + 9] = 0
-    edges = np.flatnonzero(np.diff(mask))
-    return tuple((int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True))
+    @classmethod
+    def of(cls, reader: AnyReader | None) -> Codec:
+        if reader is None:
+            return cls(TYPESTORE.deserialize_cdr, TYPESTORE.serialize_cdr)
+        return cls(reader.deserialize, reader.typestore.serialize_cdr)
 
 
-def _unique_offset(data: bytes, pattern: bytes) -> int | None:
-    return data.index(pattern) if data.count(pattern) == 1 else None
-
-
-def find_layout(
-    topic: str, raw: bytes, msg: Any, serialize: Callable[[Any, str], Any]
-) -> Layout | None:
-    """The layout of ``raw`` (``msg`` deserialised), or None when the probe cannot place it."""
-    probe, slots, placed = _probe(topic, msg)
-    probe, stamp_bytes = _stamp_probe(probe)
-    data = bytes(serialize(probe, c.TOPICS[topic].msgtype))
-    if len(data) != len(raw):
-        return None
-    at = {k: _unique_offset(data, struct.pack("<d", _sentinels(1, k)[0])) for k in placed}
-    stamp = None if stamp_bytes is None else _unique_offset(data, stamp_bytes)
-    if None in at.values() or (stamp_bytes is not None and stamp is None):
-        return None
-    variable = [*at.values(), *([] if stamp is None else [stamp])]
-    spans = _spans(len(raw), variable)  # type: ignore[arg-type]
-    if any(raw[a:b] != data[a:b] for a, b in spans):
-        return None  # the probe changed more than the floats: not understood
-    offsets = tuple(slot if isinstance(slot, float) else at[slot] for slot in slots)
-    return Layout(len(raw), spans, bytes(raw), offsets, stamp)  # type: ignore[arg-type]
-
-
-def decode_block(
-    layout: Layout, raws: Sequence[bytes]
-) -> tuple[NDArray[np.bool_], NDArray[np.float64] | None, NDArray[np.float64]]:
-    """Messages of ``layout.length`` bytes: which match the layout, their stamps [s] (None
-    without a header) and their columns, shape (n, columns)."""
-    n, length = len(raws), layout.length
-    buf = b"".join(raws)
-    rows = np.frombuffer(buf, dtype=np.uint8).reshape(n, length)
-    template = np.frombuffer(layout.template, dtype=np.uint8)
-    ok = np.ones(n, dtype=bool)
-    for a, b in layout.spans:
-        ok &= (rows[:, a:b] == template[a:b]).all(axis=1)
-    values = np.empty((n, len(layout.offsets)))
-    for j, offset in enumerate(layout.offsets):
-        if isinstance(offset, float):
-            values[:, j] = offset
-        else:
-            values[:, j] = np.ndarray((n,), "<f8", buf, offset, (length,))
-    if layout.stamp is None:
-        return ok, None, values
-    sec = np.ndarray((n,), "<i4", buf, layout.stamp, (length,))
-    nanosec = np.ndarray((n,), "<u4", buf, layout.stamp + 4, (length,))
-    return ok, sec + nanosec * 1e-9, values
-
-
-# --- per-topic accumulation ------------------------------------------------------------------
-
-MAX_LAYOUTS = 4  # layouts learnt per message length (beyond: one by one)
-
-
-class ColumnStore:
-    """A topic's decoded rows (t, log time, columns), appended block by block into arrays
-    sized for the count the bag announces (grown if more arrive): no second copy."""
-
-    def __init__(self, width: int, expected: int) -> None:
-        self.n = 0
-        self.t = np.empty(max(expected, 1))
-        self.logs = np.empty(len(self.t), dtype=np.int64)
-        self.columns = [np.empty(len(self.t)) for _ in range(width)]
-
-    def _grow(self, size: int) -> None:
-        def grown(a: NDArray[Any]) -> NDArray[Any]:
-            out = np.empty(size, dtype=a.dtype)
-            out[: self.n] = a[: self.n]
-            return out
-
-        self.t, self.logs = grown(self.t), grown(self.logs)
-        self.columns = [grown(column) for column in self.columns]
-
-    def append(self, t: NDArray[np.float64], values: NDArray[np.float64],
-               logs: NDArray[np.int64]) -> None:  # fmt: skip
-        """Rows t (n,), values (n, width), log times (n,)."""
-        end = self.n + len(t)
-        if end > len(self.t):
-            self._grow(max(end, 2 * len(self.t)))
-        self.t[self.n : end], self.logs[self.n : end] = t, logs
-        for j, column in enumerate(self.columns):
-            column[self.n : end] = values[:, j]
-        self.n = end
-
-    def arrays(self) -> tuple[NDArray[np.float64], NDArray[np.int64], list[NDArray[np.float64]]]:
-        """t, log times and columns of the rows stored (views)."""
-        n = self.n
-        return self.t[:n], self.logs[:n], [column[:n] for column in self.columns]
-
-
-def deserialize(reader: AnyReader, raw: bytes, msgtype: str, topic: str) -> Any:
+def deserialize(codec: Codec, raw: bytes, msgtype: str, topic: str) -> Any:
     """One message of ``topic``; a message rosbags cannot decode is a damaged bag."""
     try:
-        return reader.deserialize(raw, msgtype)
+        return codec.deserialize(raw, msgtype)
     except READ_ERRORS as err:
         raise BagDamagedError(f"a {topic} message cannot be decoded ({err})") from err
 
 
 class TopicDecoder:
-    """Collects one contract topic's raw messages and decodes them block by block."""
+    """Decodes one contract topic's payloads in bulk, learning their layouts as they come."""
 
-    def __init__(self, topic: str, reader: AnyReader, expected: int = 0) -> None:
+    def __init__(self, topic: str, codec: Codec) -> None:
         self.topic = topic
         self.msgtype = c.TOPICS[topic].msgtype
-        self.reader = reader
-        self.raws: list[bytes] = []
-        self.logs: list[int] = []
+        self.width = len(NAMES[topic])
+        self.codec = codec
         self._layouts: dict[int, list[Layout]] = {}
-        self._failed: set[bytes] = set()
-        self._store = ColumnStore(len(NAMES[topic]), expected)
+        self._probes: dict[int, int] = {}  # message length -> layouts tried
 
     def _deserialize(self, raw: bytes) -> Any:
-        return deserialize(self.reader, raw, self.msgtype, self.topic)
+        return deserialize(self.codec, raw, self.msgtype, self.topic)
 
     def _learn(self, raw: bytes) -> Layout | None:
-        """A new layout from ``raw``, if one can be found (and room is left)."""
+        """A new layout from ``raw``, if one can be found (and tries are left: messages whose
+        bytes vary beyond their values, e.g. padding not zeroed, are decoded one by one)."""
         known = self._layouts.setdefault(len(raw), [])
-        if len(known) >= MAX_LAYOUTS or raw in self._failed:
+        tried = self._probes.get(len(raw), 0)
+        if len(known) >= MAX_LAYOUTS or tried >= MAX_PROBES:
             return None
-        layout = find_layout(
-            self.topic, raw, self._deserialize(raw), self.reader.typestore.serialize_cdr
-        )
-        if layout is None:
-            self._failed.add(raw)
-            return None
-        known.append(layout)
+        self._probes[len(raw)] = tried + 1
+        layout = find_layout(self.topic, raw, self._deserialize(raw), self.codec.serialize)
+        if layout is not None:
+            known.append(layout)
         return layout
 
-    def flush(self) -> None:
-        """Decode the collected messages into a block of columns."""
-        raws, n = self.raws, len(self.raws)
-        if not n:
-            return
-        logs = np.array(self.logs, dtype=np.int64)
-        t, values = logs * 1e-9, np.empty((n, len(NAMES[self.topic])))
+    def decode(self, payloads: NDArray[np.uint8], log_ns: NDArray[np.int64]) -> Rows:
+        """Messages of one length, payloads (n, length): by layout where one fits (known
+        ones first, then one learnt from the first message left), else one by one."""
+        n, length = payloads.shape
+        t, values = log_ns * 1e-9, np.empty((n, self.width))
         todo = np.ones(n, dtype=bool)
-        lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
-        for length in np.unique(lengths):
-            self._decode_length(int(length), lengths, raws, todo, t, values)
-        for i in np.flatnonzero(todo):
-            msg = self._deserialize(raws[i])
-            t[i], values[i] = _time(msg, int(logs[i])), _values(self.topic, msg)
-        self._store.append(t, values, logs)
-        self.raws.clear()
-        self.logs.clear()
-
-    def _decode_length(
-        self, length: int, lengths: NDArray[np.int64], raws: list[bytes],
-        todo: NDArray[np.bool_], t: NDArray[np.float64], values: NDArray[np.float64],
-    ) -> None:  # fmt: skip
-        """Vectorised decoding of the messages of one length, layout after layout."""
         layouts = iter(self._layouts.get(length, []))
-        while True:
-            idx = np.flatnonzero((lengths == length) & todo)
-            if not len(idx):
-                return
-            layout = next(layouts, None) or self._learn(raws[idx[0]])
+        left = np.arange(n)
+        while len(left):
+            layout = next(layouts, None) or self._learn(payloads[left[0]].tobytes())
             if layout is None:
-                return
-            ok, stamps, vals = decode_block(layout, [raws[i] for i in idx])
-            good = idx[ok]
+                break
+            ok, stamps, vals = decode(layout, payloads if len(left) == n else payloads[left])
+            good = left[ok]
             values[good] = vals[ok]
             if stamps is not None:
                 t[good] = stamps[ok]
             todo[good] = False
+            left = left[~ok]
+        for i in left.tolist():
+            msg = self._deserialize(payloads[i].tobytes())
+            t[i], values[i] = message_time(msg, int(log_ns[i])), message_values(self.topic, msg)
+        return Rows(t, log_ns, values)
 
-    @property
-    def has_data(self) -> bool:
-        """Whether any message was collected."""
-        return bool(self.raws or self._store.n)
+    def decode_raws(self, raws: Sequence[bytes], log_ns: Sequence[int]) -> Rows:
+        """Separate messages (any lengths), in their order."""
+        logs = np.array(log_ns, dtype=np.int64)
+        lengths = np.fromiter(map(len, raws), dtype=np.int64, count=len(raws))
+        parts, where = [], []
+        for length in np.unique(lengths).tolist():
+            idx = np.flatnonzero(lengths == length)
+            buf = b"".join([raws[i] for i in idx.tolist()])
+            payloads = np.frombuffer(buf, dtype=np.uint8).reshape(len(idx), length)
+            parts.append(self.decode(payloads, logs[idx]))
+            where.append(idx)
+        return in_order(parts, where)
 
-    def result(self) -> tuple[Series, NDArray[np.int64]]:
-        """The topic's series ('t' [s] and its columns, sorted by t) and its log times [ns]."""
-        self.flush()
-        t, logs, columns = self._store.arrays()
-        if np.any(np.diff(t) < 0):
-            order = np.argsort(t, kind="stable")
-            t, columns = t[order], [column[order] for column in columns]
-        return {"t": t} | dict(zip(NAMES[self.topic], columns, strict=True)), logs
+
+def in_order(parts: Sequence[Rows], where: Sequence[NDArray[np.int64]]) -> Rows:
+    """Rows decoded in groups put back in the order of their positions ``where``."""
+    rows = Rows.join(parts)
+    if len(parts) == 1:
+        return rows
+    return rows.take(np.argsort(np.concatenate(where), kind="stable"))
 
 
 @dataclass(frozen=True)
@@ -371,24 +207,18 @@ class DiagnosticRow:
     hardware_id: str
 
 
-class DiagnosticsDecoder:
-    """Collects /diagnostics messages (few: 1 Hz and on change) and deserialises them."""
-
-    def __init__(self, reader: AnyReader) -> None:
-        self.reader = reader
-        self.raws: list[bytes] = []
-        self.logs: list[int] = []
-        self.rows: list[DiagnosticRow] = []
-
-    def flush(self) -> None:
-        for raw, log_ns in zip(self.raws, self.logs, strict=True):
-            msg = deserialize(self.reader, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
-            t = _time(msg, log_ns)
-            for s in msg.status:
-                level = s.level if isinstance(s.level, int) else ord(s.level)
-                self.rows.append(DiagnosticRow(t, level, s.name, s.message, s.hardware_id))
-        self.raws.clear()
-        self.logs.clear()
+def diagnostic_rows(codec: Codec, raws: Iterable[bytes], log_ns: Iterable[int]) -> list[
+    DiagnosticRow
+]:  # fmt: skip
+    """The statuses of /diagnostics messages (few: 1 Hz and on change), deserialised."""
+    out = []
+    for raw, ns in zip(raws, log_ns, strict=True):
+        msg = deserialize(codec, raw, DIAGNOSTICS_TYPE, DIAGNOSTICS_TOPIC)
+        t = message_time(msg, ns)
+        for s in msg.status:
+            level = s.level if isinstance(s.level, int) else ord(s.level)
+            out.append(DiagnosticRow(t, level, s.name, s.message, s.hardware_id))
+    return out
 
 
 # --- opening ---------------------------------------------------------------------------------
@@ -475,7 +305,363 @@ def choose_namespace(found: Sequence[str], wanted: str | None, path: Path) -> st
     raise BagContentError(f"{path}: several namespaces ({listed}): choose one with --namespace")
 
 
-# --- reading ---------------------------------------------------------------------------------
+# --- reading, batch by batch ----------------------------------------------------------------
+
+
+@dataclass
+class Batch:
+    """The messages read together (a chunk, or a block of AnyReader's stream): per contract
+    topic its rows, the /diagnostics statuses, and the watermark: every message logged before
+    it [ns] has been read (the stream is complete up to there)."""
+
+    rows: dict[str, Rows]
+    diagnostics: list[DiagnosticRow]
+    watermark: int
+    file: int = 0  # index of the bag file the messages come from
+
+
+def _mine(row: DiagnosticRow, namespace: str) -> bool:
+    """A status of this namespace's nodes (hardware_id is the node's namespace)."""
+    return row.hardware_id == namespace or row.name.startswith(namespace.rstrip("/") + "/")
+
+
+@contextmanager
+def _no_gc() -> Iterator[None]:
+    """The cyclic garbage collector paused: reading allocates many short-lived objects, and
+    collections triggered by them cost as much as the decoding."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+@dataclass
+class BagStream:
+    """An open bag: what it holds, and its contract topics of one namespace batch by batch."""
+
+    path: Path
+    reader: AnyReader | None  # None: MCAP files read chunk by chunk (``summaries``)
+    namespace: str
+    namespaces: list[str]  # every namespace with contract topics
+    counts: dict[str, int]  # contract topic -> messages the bag's index announces
+    other_topics: dict[str, int] = field(default_factory=dict)  # topic -> message count
+    notes: list[str] = field(default_factory=list)  # what was skipped, and why
+    wanted: frozenset[str] | None = None  # contract topics (and 'diagnostics') read; None: all
+    summaries: list[tuple[Path, records.Summary]] = field(default_factory=list)
+    _decoders: dict[str, TopicDecoder] = field(default_factory=dict)
+
+    @property
+    def codec(self) -> Codec:
+        return Codec.of(self.reader)
+
+    @property
+    def bulk(self) -> bool:
+        """Read from MCAP chunks (else through AnyReader)."""
+        return self.reader is None
+
+    def _decoder(self, name: str) -> TopicDecoder:
+        if name not in self._decoders:
+            self._decoders[name] = TopicDecoder(name, self.codec)
+        return self._decoders[name]
+
+    def _kind(self, topic: str, msgtype: str) -> str | None:
+        """The contract topic name a connection feeds, 'diagnostics', or None."""
+        namespace, _, name = topic.rpartition("/")
+        if (namespace or "/") == self.namespace and name in c.TOPICS:
+            return name if msgtype == c.TOPICS[name].msgtype else None
+        if topic == DIAGNOSTICS_TOPIC and msgtype == DIAGNOSTICS_TYPE:
+            return "diagnostics"
+        return None
+
+    def _read(self, topic: str, msgtype: str) -> str | None:
+        """What a connection feeds among the topics to read (None: skip it)."""
+        kind = self._kind(topic, msgtype)
+        return kind if self.wanted is None or kind in self.wanted else None
+
+    def batches(self) -> Iterator[Batch]:
+        """The batches in reading order; per topic, each batch in log-time order. A file
+        that cannot be read gives a BagDamagedError."""
+        source = self._chunks() if self.reader is None else self._blocks()
+        single = len(self.namespaces) == 1
+        with _no_gc():
+            while True:
+                try:
+                    batch = next(source, None)
+                except BagError as err:
+                    raise type(err)(f"{self.path}: {err}") from err
+                except READ_ERRORS as err:
+                    raise BagDamagedError(
+                        f"{self.path}: cannot read the bag ({_first_line(err)})"
+                    ) from err
+                if batch is None:
+                    return
+                if not single:
+                    batch.diagnostics = [r for r in batch.diagnostics if _mine(r, self.namespace)]
+                yield batch
+
+    def _blocks(self) -> Iterator[Batch]:
+        """Through AnyReader (any storage), BLOCK messages at a time."""
+        assert self.reader is not None
+        kinds = {conn.id: self._read(conn.topic, conn.msgtype) for conn in self.reader.connections}
+        chosen = [conn for conn in self.reader.connections if kinds[conn.id]]
+        pending: dict[str, tuple[list[bytes], list[int]]] = {}
+        count, last = 0, 0
+        for conn, log_ns, raw in self.reader.messages(connections=chosen):
+            raws, logs = pending.setdefault(kinds[conn.id], ([], []))  # type: ignore[arg-type]
+            raws.append(raw)
+            logs.append(log_ns)
+            count, last = count + 1, log_ns
+            if count >= BLOCK:
+                yield self._batch(pending, last)
+                pending, count = {}, 0
+        yield self._batch(pending, 2**63 - 1)
+
+    def _batch(self, pending: dict[str, tuple[list[bytes], list[int]]], watermark: int) -> Batch:
+        rows, diagnostics = {}, []
+        for kind, (raws, logs) in pending.items():
+            if kind == "diagnostics":
+                diagnostics = diagnostic_rows(self.codec, raws, logs)
+            else:
+                rows[kind] = self._decoder(kind).decode_raws(raws, logs)
+        return Batch(rows, diagnostics, watermark)
+
+    def _chunks(self) -> Iterator[Batch]:
+        """From the MCAP files, in file order, CHUNKS_PER_BATCH chunks at a time."""
+        plan = []
+        for k, (file, summary) in enumerate(self.summaries):
+            kinds = {cid: self._read(*spec) for cid, spec in summary.channels.items()}
+            for chunk in summary.chunks:
+                if not chunk.indexes or any(kinds.get(cid) for cid in chunk.indexes):
+                    plan.append((k, file, chunk, kinds))
+        starts = [chunk.start for _, _, chunk, _ in plan] + [2**63 - 1]
+        watermarks = np.minimum.accumulate(starts[::-1])[::-1][1:].tolist()
+        gathered = _Gathered()
+        for i, (k, file, index, kinds) in enumerate(plan):
+            with file.open("rb") as stream:  # (a file open per chunk: ~10 us, the chunk ~1 ms)
+                gathered.add(records.read_chunk(stream, index), kinds)
+            last = i + 1 == len(plan) or plan[i + 1][0] != k
+            if last or len(gathered.chunks) >= CHUNKS_PER_BATCH:
+                yield gathered.batch(self, kinds, watermarks[i], k)
+                gathered = _Gathered()
+        if not plan:
+            yield Batch({}, [], 2**63 - 1)
+
+
+CHUNKS_PER_BATCH = 16  # MCAP chunks (1 MiB each from rosbags) decoded together
+
+
+class _Gathered:
+    """A few chunks read, to be decoded together: per (topic, length) one decoding each."""
+
+    def __init__(self) -> None:
+        self.chunks: list[records.Chunk] = []
+
+    def add(self, chunk: records.Chunk, kinds: dict[int, str | None]) -> None:
+        wanted = {cid: v for cid, v in chunk.messages.items() if kinds.get(cid) is not None}
+        self.chunks.append(records.Chunk(chunk.data, wanted))
+
+    def batch(self, stream: BagStream, kinds: dict[int, str | None], watermark: int,
+              file: int) -> Batch:  # fmt: skip
+        """The gathered messages decoded: per topic in reading order (chunk by chunk, each by
+        log time, ties in file order: as rosbags reads a chunk)."""
+        joined, numbers = records.join(self.chunks)
+        groups: dict[tuple[str, int], list[tuple[Any, ...]]] = {}
+        for cid, (logs, offsets) in joined.messages.items():
+            kind = kinds[cid]
+            for where, payloads in records.payloads(joined, cid):
+                group = groups.setdefault((kind, payloads.shape[1]), [])  # type: ignore[arg-type]
+                group.append((numbers[cid][where], logs[where], offsets[where], payloads))
+        parts: dict[str, list[tuple[Rows, Any]]] = {}
+        statuses: list[tuple[Any, list[bytes]]] = []
+        for (kind, _), group in groups.items():
+            rank = [np.concatenate([g[j] for g in group]) for j in range(3)]
+            payloads = group[0][3] if len(group) == 1 else np.concatenate([g[3] for g in group])
+            order = _reading_order(*rank)
+            if order is not None:
+                rank, payloads = [r[order] for r in rank], payloads[order]
+            if kind == "diagnostics":
+                statuses.append((rank, [row.tobytes() for row in payloads]))
+                continue
+            parts.setdefault(kind, []).append((stream._decoder(kind).decode(payloads, rank[1]),
+                                               rank))  # fmt: skip
+        out = {}
+        for kind, found in parts.items():
+            rows = Rows.join([rows for rows, _ in found])
+            if len(found) > 1:  # several channels or lengths: merged in reading order
+                rank = [np.concatenate([r[j] for _, r in found]) for j in range(3)]
+                rows = rows.take(np.lexsort((rank[2], rank[1], rank[0])))
+            out[kind] = rows
+        diagnostics = []
+        if statuses:
+            rank = [np.concatenate([r[j] for r, _ in statuses]) for j in range(3)]
+            raws = [raw for _, group in statuses for raw in group]
+            order = np.lexsort((rank[2], rank[1], rank[0])).tolist()
+            diagnostics = diagnostic_rows(
+                stream.codec, [raws[i] for i in order], rank[1][order].tolist()
+            )
+        return Batch(out, diagnostics, watermark, file)
+
+
+def _reading_order(numbers: NDArray[np.int64], logs: NDArray[np.int64],
+                   offsets: NDArray[np.int64]) -> NDArray[np.int64] | None:  # fmt: skip
+    """The order by (chunk, log time, offset), or None when the messages are in it."""
+    dn, dl, do = np.diff(numbers), np.diff(logs), np.diff(offsets)
+    if np.all((dn > 0) | ((dn == 0) & ((dl > 0) | ((dl == 0) & (do > 0))))):
+        return None
+    return np.lexsort((offsets, logs, numbers))
+
+
+def _mcap_files(path: Path) -> list[Path] | None:
+    """The bag's MCAP files in order when all of it can be read chunk by chunk (MCAP storage,
+    no per-message compression), else None."""
+    if path.is_file():
+        return [path] if path.suffix == ".mcap" else None
+    try:
+        meta = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
+        info = meta["rosbag2_bagfile_information"]
+        files = [path / str(name) for name in info["relative_file_paths"]]
+        per_message = info.get("compression_mode") == "message"
+    except (OSError, UnicodeError, yaml.YAMLError, KeyError, TypeError):
+        return None
+    if per_message or not files or any(f.suffix != ".mcap" for f in files):
+        return None
+    return files
+
+
+@contextmanager
+def open_bag(
+    path: Path, namespace: str | None = None, topics: Iterable[str] | None = None
+) -> Iterator[BagStream]:
+    """Open a bag (a rosbag2 folder, or an .mcap file) for the contract topics of one
+    namespace (see :func:`choose_namespace`), all or only ``topics`` (contract names, and
+    'diagnostics'); errors of reading it become BagErrors. MCAP files are opened from their
+    summaries (channels, counts, chunks), anything else with rosbags' AnyReader."""
+    check_bag_path(path)
+    with _opening(path):
+        files = _mcap_files(path)
+        if files is None:
+            reader = AnyReader([path], default_typestore=TYPESTORE)
+            reader.open()
+            connections = [
+                (conn.topic, conn.msgtype, conn.msgcount) for conn in reader.connections
+            ]
+            summaries = []
+        else:
+            reader, summaries = None, []
+            for file in files:
+                with file.open("rb") as stream:
+                    summaries.append((file, records.read_summary(stream)))
+            connections = _connections(summaries)
+    try:
+        with _opening(path):
+            opened = _stream(path, reader, connections, namespace, topics, summaries)
+        yield opened
+    finally:
+        if reader is not None:
+            reader.close()
+
+
+@contextmanager
+def _opening(path: Path) -> Iterator[None]:
+    """Errors of opening a bag as BagErrors naming it."""
+    try:
+        yield
+    except BagError as err:
+        if str(err).startswith(str(path)):
+            raise
+        raise type(err)(f"{path}: {err}") from err
+    except READ_ERRORS as err:
+        raise BagDamagedError(f"{path}: cannot read the bag ({_first_line(err)})") from err
+
+
+def _connections(summaries: Sequence[tuple[Path, records.Summary]]) -> list[tuple[str, str, int]]:
+    """(topic, type, messages) of the files' channels, one per topic and type."""
+    counts: dict[tuple[str, str], int] = {}
+    for _, summary in summaries:
+        for cid, key in summary.channels.items():
+            counts[key] = counts.get(key, 0) + summary.counts.get(cid, 0)
+    return [(topic, msgtype, n) for (topic, msgtype), n in counts.items()]
+
+
+def _stream(path: Path, reader: AnyReader | None, connections: list[tuple[str, str, int]],
+            namespace: str | None, topics: Iterable[str] | None,
+            summaries: list[tuple[Path, records.Summary]]) -> BagStream:  # fmt: skip
+    """The stream of a bag with these connections (topic, type, messages)."""
+    found = contract_namespaces(topic for topic, _, _ in connections)
+    chosen = choose_namespace(found, namespace, path)
+    wanted = None if topics is None else frozenset(topics)
+    stream = BagStream(path, reader, chosen, found, {}, wanted=wanted, summaries=summaries)
+    for topic, msgtype, count in connections:
+        kind = stream._kind(topic, msgtype)
+        if kind is not None and kind != "diagnostics":
+            stream.counts[kind] = stream.counts.get(kind, 0) + count
+        elif kind is None:
+            space, _, name = topic.rpartition("/")
+            if (space or "/") == chosen and name in c.TOPICS:
+                stream.notes.append(f"{topic}: type {msgtype} skipped (not the contract's)")
+            stream.other_topics[topic] = stream.other_topics.get(topic, 0) + count
+    return stream
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
+
+
+# --- whole columns ---------------------------------------------------------------------------
+
+
+class ColumnStore:
+    """A topic's decoded rows (t, log time, columns), appended block by block into arrays
+    sized for the count the bag announces (grown if more arrive): no second copy."""
+
+    def __init__(self, width: int, expected: int) -> None:
+        self.n = 0
+        self.t = np.empty(max(expected, 1))
+        self.logs = np.empty(len(self.t), dtype=np.int64)
+        self.columns = [np.empty(len(self.t)) for _ in range(width)]
+        self.files: list[tuple[int, int]] = []  # (file, first row) where a file's rows start
+
+    def _grow(self, size: int) -> None:
+        def grown(a: NDArray[Any]) -> NDArray[Any]:
+            out = np.empty(size, dtype=a.dtype)
+            out[: self.n] = a[: self.n]
+            return out
+
+        self.t, self.logs = grown(self.t), grown(self.logs)
+        self.columns = [grown(column) for column in self.columns]
+
+    def append(self, t: NDArray[np.float64], values: NDArray[np.float64],
+               logs: NDArray[np.int64], file: int = 0) -> None:  # fmt: skip
+        """Rows t (n,), values (n, width), log times (n,) from bag file ``file``."""
+        end = self.n + len(t)
+        if end > len(self.t):
+            self._grow(max(end, 2 * len(self.t)))
+        if not self.files or self.files[-1][0] != file:
+            self.files.append((file, self.n))
+        self.t[self.n : end], self.logs[self.n : end] = t, logs
+        for j, column in enumerate(self.columns):
+            column[self.n : end] = values[:, j]
+        self.n = end
+
+    def arrays(self) -> tuple[NDArray[np.float64], NDArray[np.int64], list[NDArray[np.float64]]]:
+        """t, log times and columns of the rows stored (views)."""
+        n = self.n
+        return self.t[:n], self.logs[:n], [column[:n] for column in self.columns]
+
+    def log_order(self) -> NDArray[np.int64] | None:
+        """The order that sorts each file's rows by log time (stable: as AnyReader reads
+        them), or None when they are in that order already."""
+        _, logs, _ = self.arrays()
+        if not np.any(np.diff(logs) < 0):
+            return None
+        files = np.zeros(self.n, dtype=np.int64)
+        for file, first in self.files:
+            files[first:] = file
+        return np.lexsort((logs, files))
 
 
 @dataclass
@@ -492,11 +678,6 @@ class BagData:
     notes: list[str] = field(default_factory=list)  # what was skipped, and why
 
 
-def _mine(row: DiagnosticRow, namespace: str) -> bool:
-    """A status of this namespace's nodes (hardware_id is the node's namespace)."""
-    return row.hardware_id == namespace or row.name.startswith(namespace.rstrip("/") + "/")
-
-
 def _share_times(topics: dict[str, Series]) -> None:
     """Let the newest topic use an equal earlier topic's 't' array (one copy in memory)."""
     *earlier, newest = topics.values()
@@ -506,88 +687,50 @@ def _share_times(topics: dict[str, Series]) -> None:
             return
 
 
-@contextmanager
-def _no_gc() -> Iterator[None]:
-    """The cyclic garbage collector paused: the loop allocates millions of short-lived tuples,
-    and collections triggered by them cost as much as the rest of the decoding."""
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if was_enabled:
-            gc.enable()
+def _series(name: str, store: ColumnStore, bulk: bool) -> tuple[Series, NDArray[np.int64]]:
+    """A topic's series ('t' and its columns, sorted by t) and log times (read order)."""
+    t, logs, columns = store.arrays()
+    order = store.log_order() if bulk else None
+    if order is not None:
+        t, logs, columns = t[order], logs[order], [column[order] for column in columns]
+    if np.any(np.diff(t) < 0):
+        by_t = np.argsort(t, kind="stable")
+        t, columns = t[by_t], [column[by_t] for column in columns]
+    return {"t": t} | dict(zip(NAMES[name], columns, strict=True)), logs
 
 
-def _collect(reader: AnyReader, namespace: str, data: BagData) -> None:
-    """Iterate the bag once, handing every message's bytes to its topic's decoder."""
-    wanted = {c.full_name(name, namespace): name for name in c.TOPICS}
-    decoders: dict[int, TopicDecoder | DiagnosticsDecoder] = {}
-    by_topic: dict[str, TopicDecoder] = {}
-    diagnostics = DiagnosticsDecoder(reader)
-    expected: dict[str, int] = {}  # messages per topic, as the bag's index announces
-    for conn in reader.connections:
-        expected[conn.topic] = expected.get(conn.topic, 0) + conn.msgcount
-    for conn in reader.connections:
-        name = wanted.get(conn.topic)
-        if name is not None and conn.msgtype == c.TOPICS[name].msgtype:
-            if name not in by_topic:
-                by_topic[name] = TopicDecoder(name, reader, expected[conn.topic])
-            decoders[conn.id] = by_topic[name]
-        elif conn.topic == DIAGNOSTICS_TOPIC and conn.msgtype == DIAGNOSTICS_TYPE:
-            decoders[conn.id] = diagnostics
-        else:
-            if name is not None:
-                data.notes.append(
-                    f"{conn.topic}: type {conn.msgtype} skipped (not the contract's)"
-                )
-            data.other_topics[conn.topic] = data.other_topics.get(conn.topic, 0) + conn.msgcount
-    chosen = [conn for conn in reader.connections if conn.id in decoders]
-    with _no_gc():
-        for conn, log_ns, raw in reader.messages(connections=chosen):
-            decoder = decoders[conn.id]
-            decoder.raws.append(raw)
-            decoder.logs.append(log_ns)
-            if len(decoder.raws) >= BLOCK:
-                decoder.flush()
-    for name, decoder in by_topic.items():
-        if decoder.has_data:
-            data.topics[name], data.log_ns[name] = decoder.result()
-            _share_times(data.topics)
-    diagnostics.flush()
-    single = len(data.namespaces) == 1
-    data.diagnostics = [r for r in diagnostics.rows if single or _mine(r, namespace)]
-
-
-def read_bag(path: Path, namespace: str | None = None) -> BagData:
+def read_bag(
+    path: Path, namespace: str | None = None, topics: Iterable[str] | None = None
+) -> BagData:
     """Read the contract topics of one namespace (see :func:`choose_namespace`) and the
-    /diagnostics of a bag (a rosbag2 folder, or an .mcap file)."""
-    check_bag_path(path)
-    try:
-        with AnyReader([path], default_typestore=TYPESTORE) as reader:
-            found = contract_namespaces(conn.topic for conn in reader.connections)
-            chosen = choose_namespace(found, namespace, path)
-            data = BagData(path, chosen, found, {}, {})
-            _collect(reader, chosen, data)
-    except BagError as err:
-        if str(err).startswith(str(path)):
-            raise
-        raise type(err)(f"{path}: {err}") from err
-    except READ_ERRORS as err:
-        raise BagDamagedError(f"{path}: cannot read the bag ({_first_line(err)})") from err
+    /diagnostics of a bag (a rosbag2 folder, or an .mcap file) into whole columns; with
+    ``topics``, only those (contract names, and 'diagnostics')."""
+    with open_bag(path, namespace, topics) as stream:
+        stores: dict[str, ColumnStore] = {}
+        diagnostics: list[DiagnosticRow] = []
+        for batch in stream.batches():
+            for name, rows in batch.rows.items():
+                if name not in stores:
+                    stores[name] = ColumnStore(len(NAMES[name]), stream.counts.get(name, 0))
+                stores[name].append(rows.t, rows.values, rows.log_ns, batch.file)
+            diagnostics += batch.diagnostics
+        data = BagData(path, stream.namespace, stream.namespaces, {}, {}, diagnostics,
+                       stream.other_topics, stream.notes)  # fmt: skip
+        for name in NAMES:
+            if name in stores and stores[name].n:
+                data.topics[name], data.log_ns[name] = _series(name, stores[name], stream.bulk)
+                _share_times(data.topics)
     if not data.topics:
-        raise BagContentError(f"{path}: no messages on the {chosen} topics")
+        raise BagContentError(f"{path}: no messages on the {data.namespace} topics")
     return data
 
 
-def _first_line(err: BaseException) -> str:
-    text = str(err).strip()
-    return text.splitlines()[0] if text else type(err).__name__
-
-
-def read_topics(path: Path, namespace: str = c.NAMESPACE) -> dict[str, Series]:
-    """Per contract topic found in the bag: 't' [s] and its values by column name."""
-    return read_bag(path, namespace).topics
+def read_topics(
+    path: Path, namespace: str = c.NAMESPACE, topics: Iterable[str] | None = None
+) -> dict[str, Series]:
+    """Per contract topic found in the bag (all, or ``topics``): 't' [s] and its values by
+    column name."""
+    return read_bag(path, namespace, topics).topics
 
 
 class Aligned(Mapping[str, NDArray[np.float64]]):
