@@ -9,12 +9,22 @@ from deva_ros.bag.reader import DiagnosticRow
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 MAX_LISTED = 20  # events listed in full (all are counted)
+# the kind of an event: the status's own `kind` value (deva_ros nodes set it: supply, refused,
+# control, recorder, traffic), refined for the states a user looks for; statuses of other
+# nodes (no kind) by their text
 KINDS = ("watchdog", "breakdown", "stale", "reject", "refused", "infeasible", "disabled")
+REFINED = {  # kind -> (word in the message, finer kind)
+    "supply": (("watchdog", "watchdog"), ("breakdown", "breakdown")),
+    "control": (("stale", "stale"), ("disabled", "disabled"), ("admissible", "infeasible")),
+}
 
 
-def _kind(message: str, name: str) -> str:
-    text = f"{name} {message}".lower()
-    return next((k for k in KINDS if k in text), "other")
+def _kind(row: DiagnosticRow) -> str:
+    kind = row.value("kind")
+    text = row.message.lower()
+    if kind:
+        return next((fine for word, fine in REFINED.get(kind, ()) if word in text), kind)
+    return next((k for k in KINDS if k in f"{row.name} {text}".lower()), "other")
 
 
 def diagnostic_events(rows: Sequence[DiagnosticRow], t0: float) -> dict[str, Any]:
@@ -28,7 +38,7 @@ def diagnostic_events(rows: Sequence[DiagnosticRow], t0: float) -> dict[str, Any
         if row.level and (row.level, row.message) != before:
             events.append({
                 "t": row.t - t0, "name": row.name, "level": LEVELS.get(row.level, str(row.level)),
-                "message": row.message, "kind": _kind(row.message, row.name),
+                "message": row.message, "kind": _kind(row),
             })  # fmt: skip
     counts: dict[str, int] = {}
     for event in events:

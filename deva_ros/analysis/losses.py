@@ -12,8 +12,10 @@ and why (overload, late start), and more than 1 % of the periods missed.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import yaml
 from rosbags.highlevel import AnyReader
@@ -60,6 +62,7 @@ class LossReport:
     periods: dict[str, int] = field(default_factory=dict)  # published, missed, without_command
     nodes_without_counts: list[str] = field(default_factory=list)
     recorder_failure: str = ""
+    known: bool = True  # the bag holds the nodes' or the recorder's counts (not a sim bag)
 
     @property
     def findings(self) -> list[str]:
@@ -85,6 +88,13 @@ class LossReport:
             out.append(f"the recorder's writer failed: {self.recorder_failure}")
         return out
 
+    def as_dict(self) -> dict[str, Any]:
+        """The report for JSON: per topic its counts and missing, periods, findings."""
+        topics = {x.topic: {**asdict(x), "missing": x.missing} for x in self.topics}
+        for entry in topics.values():
+            del entry["topic"]
+        return {"topics": topics, "periods": self.periods, "findings": self.findings}
+
     def table(self) -> str:
         """Per topic: published, recorded, missing, and the recorder's figures."""
         head = f"{'topic':<18}{'published':>11}{'recorded':>10}{'missing':>9}{'lost':>7}" \
@@ -103,22 +113,21 @@ class LossReport:
         return "\n".join(rows)
 
 
-def _last_traffic(reader: AnyReader, namespace: str) -> dict[str, dict[str, str]]:
-    """Node -> the values of its last '<ns>/<node>: traffic' status in the bag."""
+def last_traffic(
+    statuses: Iterable[tuple[str, Iterable[tuple[str, str]]]], namespace: str
+) -> dict[str, dict[str, str]]:
+    """Node -> the values of its last '<ns>/<node>: traffic' status, from (name, key-value
+    pairs) of /diagnostics statuses in the order they were published."""
     prefix = namespace.rstrip("/") + "/"
-    conns = [x for x in reader.connections if x.topic == c.DIAGNOSTICS_TOPIC]
     last: dict[str, dict[str, str]] = {}
-    for conn, _, raw in reader.messages(connections=conns):
-        for status in reader.deserialize(raw, conn.msgtype).status:
-            name = status.name
-            if name.startswith(prefix) and name.endswith(": traffic"):
-                node = name[len(prefix) : -len(": traffic")]
-                last[node] = {kv.key: kv.value for kv in status.values}
+    for name, values in statuses:
+        if name.startswith(prefix) and name.endswith(": traffic"):
+            last[name[len(prefix) : -len(": traffic")]] = dict(values)
     return last
 
 
-def _recorder_report(path: Path) -> dict[str, object]:
-    """The recorder's final counts from the bag's metadata.yaml (custom_data), if any."""
+def recorder_report(path: Path) -> dict[str, Any]:
+    """The recorder's final counts from a bag folder's metadata.yaml (custom_data), if any."""
     meta = path / "metadata.yaml"
     if not meta.is_file():
         return {}
@@ -127,32 +136,49 @@ def _recorder_report(path: Path) -> dict[str, object]:
     return json.loads(custom[RECORDER_REPORT]) if RECORDER_REPORT in custom else {}
 
 
-def loss_report(path: Path, namespace: str = c.NAMESPACE) -> LossReport:
-    """The losses of the run recorded in ``path`` (a bag folder) for one namespace."""
-    from deva_ros.bag.writer import TYPESTORE
-
-    with AnyReader([path], default_typestore=TYPESTORE) as reader:
-        counts: dict[str, int] = {}
-        for conn in reader.connections:
-            counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
-        traffic = _last_traffic(reader, namespace)
-    recorder = _recorder_report(path)
+def build_report(
+    namespace: str,
+    recorded: Mapping[str, int],
+    traffic: Mapping[str, Mapping[str, str]],
+    recorder: Mapping[str, Any],
+) -> LossReport:
+    """The report from the messages in the bag per contract topic (relative name), the
+    nodes' last traffic statuses and the recorder's counts."""
     per_topic = recorder.get("topics", {})
-    assert isinstance(per_topic, dict)
     topics = []
     for topic, node in PUBLISHER.items():
-        full = c.full_name(topic, namespace)
-        if full not in counts and node not in traffic:
+        if topic not in recorded and node not in traffic:
             continue  # neither recorded nor published here
         published = traffic.get(node, {}).get(f"published {topic}")
-        mine = per_topic.get(full, {})
+        mine = per_topic.get(c.full_name(topic, namespace), {})
         topics.append(TopicLoss(
-            topic, None if published is None else int(published), counts.get(full, 0),
+            topic, None if published is None else int(published), recorded.get(topic, 0),
             **{k: int(mine.get(k, 0)) for k in ("lost", "late", "dropped", "refused")},
         ))  # fmt: skip
     plant = traffic.get("plant", {})
     periods = {k: int(plant[f"periods_{k}"]) for k in ("published", "missed", "without_command")
                if f"periods_{k}" in plant}  # fmt: skip
     silent = sorted({PUBLISHER[x.topic] for x in topics if x.published is None})
-    failure = str(recorder.get("failure", "") or "")
-    return LossReport(topics, periods, silent, failure)
+    known = bool(traffic) or bool(recorder)
+    return LossReport(topics, periods, silent if known else [],
+                      str(recorder.get("failure", "") or ""), known)  # fmt: skip
+
+
+def loss_report(path: Path, namespace: str = c.NAMESPACE) -> LossReport:
+    """The losses of the run recorded in ``path`` (a bag folder) for one namespace."""
+    from deva_ros.bag.writer import TYPESTORE
+
+    prefix = namespace.rstrip("/") + "/"
+    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+        recorded: dict[str, int] = {}
+        for conn in reader.connections:
+            if conn.topic.startswith(prefix) and conn.topic[len(prefix) :] in PUBLISHER:
+                topic = conn.topic[len(prefix) :]
+                recorded[topic] = recorded.get(topic, 0) + conn.msgcount
+        conns = [x for x in reader.connections if x.topic == c.DIAGNOSTICS_TOPIC]
+        statuses = [(s.name, [(kv.key, kv.value) for kv in s.values])
+                    for conn, _, raw in (reader.messages(connections=conns) if conns else ())
+                    for s in reader.deserialize(raw, conn.msgtype).status]  # fmt: skip
+        # (AnyReader.messages(connections=[]) would read every message)
+    return build_report(namespace, recorded, last_traffic(statuses, namespace),
+                        recorder_report(path))  # fmt: skip

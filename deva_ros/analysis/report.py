@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros import contract as c
-from deva_ros.analysis import cycles, events, metrics
+from deva_ros.analysis import cycles, events, losses, metrics
 from deva_ros.analysis.metrics import Model, Sources
 from deva_ros.analysis.rates import TopicRates
 from deva_ros.analysis.stream import WINDOW, Aligner, Window
@@ -240,9 +240,22 @@ def _finish(path: Path, info: dict[str, Any], s: _Sections, rates: TopicRates,
         "model": {"mass": s.model.mass, "alpha": s.model.alpha, "d": s.model.d},
     }  # fmt: skip
     analysis.metrics |= {name: compute() for name, compute in sections.items()}
+    analysis.metrics["recording"] = _recording(path, info["namespace"], analysis.metrics,
+                                               diagnostics)  # fmt: skip
     analysis.metrics["other_topics"] = other_topics
     analysis.metrics["notes"] = notes
     return analysis
+
+
+def _recording(path: Path, namespace: str, m: dict[str, Any],
+               diagnostics: list[DiagnosticRow]) -> dict[str, Any] | None:  # fmt: skip
+    """End to end (deva_ros.analysis.losses): each topic's messages its publisher counted at
+    exit against the bag, with the recorder's counts; None for a bag without them (sim)."""
+    recorded = {topic: r["messages"] for topic, r in m["topics"].items()}
+    traffic = losses.last_traffic(((row.name, row.values) for row in diagnostics), namespace)
+    folder = path if path.is_dir() else path.parent
+    report = losses.build_report(namespace, recorded, traffic, losses.recorder_report(folder))
+    return report.as_dict() if report.known else None
 
 
 # --- the table -------------------------------------------------------------------------------
@@ -316,8 +329,10 @@ def _loops_lines(loops: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
-def losses_line(losses: dict[str, dict[str, Any]]) -> str:
-    """One line: per topic, the messages missing by stamp gaps against its nominal rate."""
+def losses_line(losses: dict[str, dict[str, Any]], end_to_end: bool = False) -> str:
+    """One line: per topic, the messages missing by stamp gaps against its nominal rate. With
+    the nodes' own counts in the bag (``end_to_end``) a gap may be a message never published
+    (a period the controller skipped, a slow timer): the counts, on the next line, tell."""
     parts = []
     for topic, loss in losses.items():
         if "missing" not in loss:
@@ -325,6 +340,8 @@ def losses_line(losses: dict[str, dict[str, Any]]) -> str:
             continue
         share = 100 * loss["missing"] / max(loss["expected"], 1)
         parts.append(f"{topic} {loss['missing']} of {loss['expected']} ({share:.1f} %)")
+    if end_to_end:
+        return "stamp gaps against the nominal rate (not published or lost): " + ", ".join(parts)
     lost = any(loss.get("missing") for loss in losses.values())
     return ("LOSSES" if lost else "losses") + " (missing by stamp gaps): " + ", ".join(parts)
 
@@ -334,6 +351,24 @@ def losses_note(losses: dict[str, dict[str, Any]]) -> str:
     lost = [f"{topic}: {loss['missing']} of {loss['expected']} missing"
             for topic, loss in losses.items() if loss.get("missing")]  # fmt: skip
     return "; ".join(lost)
+
+
+def _recording_lines(rec: dict[str, Any] | None) -> list[str]:
+    """Published by the nodes vs in the bag (a recorder or bringup bag), WARNING lines."""
+    if rec is None:
+        return []
+
+    def n(x: int | None) -> str:
+        return "?" if x is None else str(x)
+
+    parts = [f"{t} {n(x['recorded'])}/{n(x['published'])}" for t, x in rec["topics"].items()]
+    head = "LOSSES" if rec["findings"] else "losses"
+    lines = [f"{head} (in the bag / published, by the nodes' own counts): " + ", ".join(parts)]
+    p = rec["periods"]
+    if p:
+        lines.append(f"  plant periods: {p.get('published', 0)} published, {p.get('missed', 0)} "
+                     f"missed, {p.get('without_command', 0)} without a fresh command")  # fmt: skip
+    return lines + [f"WARNING: {line}" for line in rec["findings"]]
 
 
 def _topic_lines(rates: dict[str, dict[str, Any]], namespace: str) -> list[str]:
@@ -365,8 +400,9 @@ def format_table(m: dict[str, Any]) -> str:
     lines = [
         f"bag: {m['bag']} (namespace {m['namespace']}): {m['samples']} samples over "
         f"{m['duration']:.3f} s, aligned to {m['base_topic']}",
-        losses_line(m["losses"]),
+        losses_line(m["losses"], end_to_end=m.get("recording") is not None),
     ]
+    lines += _recording_lines(m.get("recording"))
     tr = m["tracking"]
     lines.append(
         "tracking error e = delta - delta_d: n/a (no reference)" if tr is None

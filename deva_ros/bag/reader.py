@@ -205,6 +205,10 @@ class DiagnosticRow:
     name: str
     message: str
     hardware_id: str
+    values: tuple[tuple[str, str], ...] = ()  # its key-value pairs (e.g. kind, counts)
+
+    def value(self, key: str, default: str = "") -> str:
+        return next((v for k, v in self.values if k == key), default)
 
 
 def diagnostic_rows(codec: Codec, raws: Iterable[bytes], log_ns: Iterable[int]) -> list[
@@ -217,7 +221,8 @@ def diagnostic_rows(codec: Codec, raws: Iterable[bytes], log_ns: Iterable[int]) 
         t = message_time(msg, ns)
         for s in msg.status:
             level = s.level if isinstance(s.level, int) else ord(s.level)
-            out.append(DiagnosticRow(t, level, s.name, s.message, s.hardware_id))
+            values = tuple((kv.key, kv.value) for kv in s.values)
+            out.append(DiagnosticRow(t, level, s.name, s.message, s.hardware_id, values))
     return out
 
 

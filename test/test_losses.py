@@ -1,0 +1,147 @@
+"""End-to-end loss accounting of a recorded run (deva_ros.analysis.losses): each topic's
+messages published (the nodes' last traffic status) against the bag and the recorder's counts
+(metadata custom_data), in the report bringup prints and in analyze's table and JSON."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from deva_ros import contract as c
+from deva_ros.analysis.losses import RECORDER_REPORT, loss_report
+from deva_ros.bag.writer import TYPESTORE, rosbags_qos
+
+KIT = c.RosbagsKit(TYPESTORE)
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _status(name: str, values: dict[str, object]) -> Any:
+    kv = TYPESTORE.types["diagnostic_msgs/msg/KeyValue"]
+    return TYPESTORE.types["diagnostic_msgs/msg/DiagnosticStatus"](
+        level=0, name=f"/deva/{name}", message="ok", hardware_id="/deva",
+        values=[kv(key=k, value=str(v)) for k, v in values.items()],
+    )  # fmt: skip
+
+
+def write_run(path: Path, *, lost_in_bag: int, recorder: dict[str, Any] | None) -> None:
+    """100 periods of plant_state and voltage_command, controller_state without its last
+    ``lost_in_bag``; the nodes' final traffic statuses; the recorder's report."""
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as bag:
+        conns: dict[str, Any] = {}
+
+        def put(topic: str, msgtype: str, t: float, msg: Any) -> None:
+            if topic not in conns:
+                qos = rosbags_qos(c.STATE_QOS)
+                conns[topic] = bag.add_connection(topic, msgtype, typestore=TYPESTORE,
+                                                  offered_qos_profiles=[qos])  # fmt: skip
+            bag.write(conns[topic], round(t * 1e9), TYPESTORE.serialize_cdr(msg, msgtype))
+
+        names = c.PLANT_STATE_NAMES
+        for k in range(100):
+            t = 1e-3 * k
+            put("/deva/plant_state", "sensor_msgs/msg/JointState", t,
+                c.named_vector(KIT, t, names, [0.0] * len(names)))  # fmt: skip
+            put("/deva/voltage_command", "std_msgs/msg/Float64MultiArray", t,
+                c.voltage_command(KIT, 1.0, 2.0))  # fmt: skip
+            if k < 100 - lost_in_bag:
+                put("/deva/controller_state", "sensor_msgs/msg/JointState", t,
+                    c.named_vector(KIT, t, c.CONTROLLER_STATE_NAMES,
+                                   [0.0] * len(c.CONTROLLER_STATE_NAMES)))  # fmt: skip
+        array = TYPESTORE.types["diagnostic_msgs/msg/DiagnosticArray"](
+            header=c.named_vector(KIT, 0.1, (), ()).header,
+            status=[
+                _status("plant: traffic", {"kind": "traffic", "periods_published": 100,
+                        "periods_missed": 0, "periods_without_command": 1,
+                        "published plant_state": 100, "published joint_states": 100,
+                        "published load_cell": 100}),
+                _status("controller: traffic", {"kind": "traffic", "published voltage_command":
+                        100, "published controller_state": 100}),
+            ],
+        )  # fmt: skip
+        put(c.DIAGNOSTICS_TOPIC, c.DIAGNOSTICS_TYPE, 0.1, array)
+        if recorder is not None:
+            bag.set_custom_data(RECORDER_REPORT, json.dumps(recorder))
+
+
+def test_a_complete_run_has_no_finding(tmp_path: Path) -> None:
+    write_run(tmp_path / "bag", lost_in_bag=0, recorder={"topics": {}})
+    report = loss_report(tmp_path / "bag")
+    by = {x.topic: x for x in report.topics}
+    assert (by["plant_state"].published, by["plant_state"].recorded) == (100, 100)
+    assert by["joint_states"].missing == 100  # published, not recorded (the bag lacks them)
+    assert report.periods == {"published": 100, "missed": 0, "without_command": 1}
+
+
+def test_missing_messages_are_findings_with_the_recorders_reason(tmp_path: Path) -> None:
+    recorder = {"topics": {"/deva/controller_state": {"received": 97, "lost": 3, "late": 0,
+                                                      "dropped": 0, "refused": 0}}}  # fmt: skip
+    write_run(tmp_path / "bag", lost_in_bag=3, recorder=recorder)
+    report = loss_report(tmp_path / "bag")
+    state = next(x for x in report.topics if x.topic == "controller_state")
+    assert (state.published, state.recorded, state.missing, state.lost) == (100, 97, 3, 3)
+    found = [f for f in report.findings if f.startswith("controller_state")]
+    assert found == ["controller_state (reliable): 3 of 100 published messages not in the bag "
+                     "(3 lost before the recorder)"]  # fmt: skip
+    analyzed = subprocess.run(
+        [sys.executable, "-m", "deva_ros.cli.analyze", str(tmp_path / "bag"), "--json"],
+        cwd=REPO, capture_output=True, text=True, timeout=120, check=True,
+    )  # fmt: skip
+    recording = json.loads(analyzed.stdout)["recording"]
+    assert recording["topics"]["controller_state"]["missing"] == 3
+    assert recording["findings"] == report.findings
+    table = subprocess.run(
+        [sys.executable, "-m", "deva_ros.cli.analyze", str(tmp_path / "bag")],
+        cwd=REPO, capture_output=True, text=True, timeout=120, check=True,
+    ).stdout  # fmt: skip
+    assert "LOSSES (in the bag / published" in table and "controller_state 97/100" in table
+    assert f"WARNING: {found[0]}" in table
+
+
+def test_a_bag_without_counts_has_no_recording_section(tmp_path: Path) -> None:
+    """A sim bag (no node ever ran): nothing to set against, no section, no finding."""
+    out = tmp_path / "sim"
+    subprocess.run([sys.executable, "-m", "deva_ros.cli.sim", "--scenario", "fig8", "--out",
+                    str(out), "--set", "duration=0.2", "--no-plots", "--no-csv"],
+                   cwd=REPO, check=True, capture_output=True, timeout=180)  # fmt: skip
+    report = loss_report(out / "fig8_bag")
+    assert not report.known and report.findings == []
+    analyzed = subprocess.run(
+        [sys.executable, "-m", "deva_ros.cli.analyze", str(out / "fig8_bag"), "--json"],
+        cwd=REPO, capture_output=True, text=True, timeout=120, check=True,
+    )  # fmt: skip
+    assert json.loads(analyzed.stdout)["recording"] is None
+
+
+def test_events_are_classified_by_their_kind_key_before_their_text() -> None:
+    from deva_ros.analysis.events import diagnostic_events
+    from deva_ros.bag.reader import DiagnosticRow
+
+    rows = [
+        DiagnosticRow(
+            0.1,
+            1,
+            "/deva/recorder: bag",
+            "3 messages lost; stale publisher",
+            "/deva",
+            (("kind", "recorder"),),
+        ),  # fmt: skip
+        DiagnosticRow(
+            0.2,
+            1,
+            "/deva/plant: supply1",
+            "watchdog: no fresh command",
+            "/deva",
+            (("kind", "supply"),),
+        ),  # fmt: skip
+        DiagnosticRow(
+            0.3, 2, "/deva/plant: supply2", "field 160 MV/m", "/deva", (("kind", "supply"),)
+        ),  # fmt: skip
+        DiagnosticRow(0.4, 1, "/other/node", "input rejected", "/other"),  # no kind: its text
+    ]
+    events = diagnostic_events(rows, 0.0)
+    assert [e["kind"] for e in events["listed"]] == ["recorder", "watchdog", "supply", "reject"]
