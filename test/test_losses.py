@@ -129,7 +129,7 @@ def test_events_are_classified_by_their_kind_key_before_their_text() -> None:
             "3 messages lost; stale publisher",
             "/deva",
             (("kind", "recorder"),),
-        ),  # fmt: skip
+        ),
         DiagnosticRow(
             0.2,
             1,
@@ -137,10 +137,10 @@ def test_events_are_classified_by_their_kind_key_before_their_text() -> None:
             "watchdog: no fresh command",
             "/deva",
             (("kind", "supply"),),
-        ),  # fmt: skip
+        ),
         DiagnosticRow(
             0.3, 2, "/deva/plant: supply2", "field 160 MV/m", "/deva", (("kind", "supply"),)
-        ),  # fmt: skip
+        ),
         DiagnosticRow(0.4, 1, "/other/node", "input rejected", "/other"),  # no kind: its text
     ]
     events = diagnostic_events(rows, 0.0)
