@@ -1,0 +1,428 @@
+"""``sweep``: parameter grids and Monte-Carlo studies of a closed-loop scenario on Dask."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from deva_ros.errors import DevaError
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+EPILOG = """\
+keys: the dotted keys of `sim --set` (b.offset, S_d.offset, plant.mass, plant.films.C1,
+controller.dob_gain, ...). --grid KEY=START:STOP:STEP (STOP included when on the step) or
+KEY=V1,V2,... (values in YAML syntax); K1,K2=... ties keys to the same values (e.g.
+plant.mass,controller.mass). --spread KEY=REL[,uniform|normal]: member j gets
+value * (1 + REL z), z uniform in [-1, 1] (default) or standard normal, from a stream of the
+key's own seeded by --seed. Grids and spreads combine: every grid cell gets the same N
+Monte-Carlo members. When c0 or c1 of a film set varies, c2 = 1 - c0 - c1 follows. Invalid
+keys and values, and modes the batch path cannot run, are refused before any work (exit 2).
+
+execution: a local Dask cluster with one single-threaded worker process per core (--workers
+N sizes it), or --scheduler tcp://HOST:PORT for an existing cluster (`dask scheduler`,
+`dask worker`, dask-jobqueue, Kubernetes; the workers need deva_ros installed). Members that
+share their profiles are run together by the batch path (deva_ros.sim.batch.run_batch), in
+chunks of --chunk-size (one chunk = one task); a worker that dies mid-chunk is replaced by
+Dask and the chunk runs again.
+
+files in --out DIR: sweep.parquet and sweep.csv (one row per member: member, a column per
+axis / spread / derived key named as given, stable, then the metrics below; fractions are
+of the samples recorded every --record-every periods), sweep.json (the spec, the scenario with
+--set applied, the chunk plan, versions, seed, runs: enough to re-run it exactly), chunks/
+(one file per finished chunk, written as they finish), heatmap.png (2-D grid) or grid.png
+(1-D grid), montecarlo.png (Monte-Carlo: histograms, worst members).
+
+metrics: {metrics}
+
+Ctrl-C stops cleanly: finished chunks stay; `sweep --resume --out DIR` runs only the others.
+`sweep --member DIR ROW` re-runs one member as a normal `sim` run (bag, CSV, PNG).
+
+exit status: 0 done; 1 the cluster failed the sweep (unreachable, no workers, a chunk
+failed): finished chunks stay, --resume continues; 2 usage error or invalid spec;
+130 interrupted (Ctrl-C or SIGTERM).
+"""
+
+
+def _epilog() -> str:
+    from deva_ros.sweep.metrics import METRICS, SEGMENT_PREFIX
+
+    lines = [f"{m.name}{f' [{m.unit}]' if m.unit and m.unit != '1' else ''}: {m.description}"
+             for m in METRICS]  # fmt: skip
+    lines.append(f"{SEGMENT_PREFIX}S [m]: e_ss - F_int/S_d of the segment starting at S s")
+    lines.append("failure: the batch path's error for a member it could not run (else empty)")
+    return EPILOG.format(metrics="\n  ".join(["", *lines]))
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sweep",
+        description="Run a grid and/or a Monte-Carlo study of a closed-loop scenario on Dask "
+        "(a local cluster by default) and write a table, figures and the record to re-run it.",
+        epilog=_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--scenario", help="scenario name (config/scenarios) or YAML path")
+    p.add_argument("--out", type=Path, help="results folder (created)")
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=START:STOP:STEP|V1,V2",
+        help="a grid axis (repeatable; the first varies slowest)",
+    )
+    p.add_argument(
+        "--monte-carlo",
+        type=int,
+        default=0,
+        metavar="N",
+        help="N Monte-Carlo members (per grid cell)",
+    )
+    p.add_argument(
+        "--spread",
+        action="append",
+        default=[],
+        metavar="KEY=REL[,uniform|normal]",
+        help="a Monte-Carlo spread (repeatable)",
+    )
+    p.add_argument("--seed", type=int, default=None, help="seed of the draws (default 0)")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="fix a value as in `sim --set` (repeatable)",
+    )
+    p.add_argument(
+        "--record-every",
+        type=int,
+        default=None,
+        metavar="N",
+        help="periods between the samples the metrics use (default 10)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="run on this Dask scheduler instead of a local cluster",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="worker processes of the local cluster (default: one per core)",
+    )
+    p.add_argument(
+        "--chunk-size",
+        type=int,
+        metavar="N",
+        help="members per task (default: the largest batch over 2 tasks per "
+        "worker, bounded by memory)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="finish the interrupted sweep in --out (its spec from sweep.json)",
+    )
+    p.add_argument(
+        "--member",
+        nargs=2,
+        metavar=("DIR", "ROW"),
+        help="re-run member ROW of the sweep in DIR as a sim run (into --out, "
+        "default DIR/member_ROW)",
+    )
+    return p
+
+
+def _spec_given(args: argparse.Namespace) -> bool:
+    return bool(args.scenario or args.grid or args.spread or args.sets or args.monte_carlo
+                or args.seed is not None or args.record_every is not None)  # fmt: skip
+
+
+def _spec(args: argparse.Namespace) -> Any:
+    from deva_ros.errors import ConfigError
+    from deva_ros.sweep.spec import DEFAULT_RECORD_EVERY, SweepSpec
+
+    if not args.scenario:
+        raise ConfigError("--scenario is required (or --resume / --member)")
+    return SweepSpec(
+        scenario=args.scenario, sets=tuple(args.sets), grids=tuple(args.grid),
+        spreads=tuple(args.spread), samples=args.monte_carlo,
+        seed=0 if args.seed is None else args.seed,
+        record_every=DEFAULT_RECORD_EVERY if args.record_every is None else args.record_every,
+    )  # fmt: skip
+
+
+@contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    """SIGTERM stops the sweep like Ctrl-C (KeyboardInterrupt)."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class ReportedInterruptError(Exception):
+    """Ctrl-C or SIGTERM during the chunks (already reported)."""
+
+
+@dataclass
+class _Run:
+    """The bookkeeping of one invocation (one entry of sweep.json's runs)."""
+
+    where: str = ""
+    threads: int = 0
+    chunks_run: int = 0
+    task_seconds: float = 0.0
+    started: float = field(default_factory=time.time)
+    worker_versions: list[list[list[str]]] = field(default_factory=list)
+
+    def entry(self, status: str) -> dict[str, Any]:
+        return {
+            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self.started)),
+            "where": self.where, "worker_threads": self.threads, "chunks_run": self.chunks_run,
+            "seconds": round(time.time() - self.started, 3),
+            "task_seconds": round(self.task_seconds, 3), "status": status,
+            "worker_versions": self.worker_versions,
+        }  # fmt: skip
+
+
+def _new_record(sweep: Any, plan: list[list[int]], chunk_size: int) -> dict[str, Any]:
+    from deva_ros.params import to_yaml
+    from deva_ros.sweep.chunk import versions
+    from deva_ros.sweep.metrics import METRICS
+    from deva_ros.sweep.store import FORMAT
+
+    return {
+        "format": FORMAT,
+        "command": _command_line(sweep.spec),
+        "spec": sweep.spec.to_json(),
+        "scenario": to_yaml(sweep.base),
+        "members": sweep.size,
+        "axes": [
+            {"column": a.name, "keys": list(a.keys), "values": list(a.values)} for a in sweep.axes
+        ],
+        "spreads": [
+            {
+                "key": s.key,
+                "rel": s.rel,
+                "distribution": s.distribution.value,
+                "nominal": s.nominal,
+            }
+            for s in sweep.spreads
+        ],
+        "derived": [f"{k} = 1 - c0 - c1" for k in sweep.derived],
+        "metrics": {m.name: {"unit": m.unit, "description": m.description} for m in METRICS},
+        "chunk_size": chunk_size,
+        "chunks": plan,
+        "versions": dict(versions()),
+        "runs": [],
+        "status": "running",
+    }
+
+
+def _command_line(spec: Any) -> str:
+    import shlex
+
+    words = ["sweep", "--scenario", spec.scenario]
+    for flag, values in (("--set", spec.sets), ("--grid", spec.grids),
+                         ("--spread", spec.spreads)):  # fmt: skip
+        for v in values:
+            words += [flag, v]
+    if spec.samples:
+        words += ["--monte-carlo", str(spec.samples)]
+    words += ["--seed", str(spec.seed), "--record-every", str(spec.record_every)]
+    return shlex.join(words)
+
+
+def _prepare(args: argparse.Namespace, folder: Any) -> tuple[Any, dict[str, Any] | None]:
+    """(sweep, stored record or None) after every check that needs no cluster."""
+    from deva_ros.errors import ConfigError
+    from deva_ros.params import load_yaml_text
+    from deva_ros.scenarios import scenario_from_mapping
+    from deva_ros.sweep.chunk import check_batch_support
+    from deva_ros.sweep.spec import SweepSpec, build, support_cases
+
+    if not args.resume:
+        if folder.has_record():
+            raise ConfigError(f"{folder.path}: holds a sweep already; --resume finishes it, "
+                              "or choose another --out")  # fmt: skip
+        sweep = build(_spec(args))
+        check_batch_support(support_cases(sweep))
+        return sweep, None
+    record = folder.read_record()
+    stored = SweepSpec.from_json(record["spec"])
+    if _spec_given(args):
+        given = _spec(args)
+        diff = [k for k, v in given.to_json().items() if stored.to_json()[k] != v]
+        if diff:
+            raise ConfigError(f"--resume: {', '.join(diff)} differ from the sweep in "
+                              f"{folder.path} ({record['command']})")  # fmt: skip
+    base = scenario_from_mapping(load_yaml_text(record["scenario"]), "sweep.json scenario")
+    return build(stored, base, check_members=False), record  # type: ignore[arg-type]
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    """Validate, run the missing chunks, assemble and draw; returns the exit status."""
+    from deva_ros.errors import ConfigError
+    from deva_ros.sim.progress import progress_bar
+    from deva_ros.sweep import engine
+    from deva_ros.sweep.chunk import ChunkResult, versions
+    from deva_ros.sweep.figures import draw
+    from deva_ros.sweep.report import summarise
+    from deva_ros.sweep.spec import auto_chunk_size, plan_chunks
+    from deva_ros.sweep.store import CSV, RECORD, TABLE, ResultsFolder, chunk_table
+
+    if args.out is None:
+        raise ConfigError("--out DIR is required")
+    if args.scheduler is not None:
+        engine.check_address(args.scheduler)
+        if args.workers is not None:
+            raise ConfigError("--workers sizes the local cluster; not with --scheduler")
+    for flag, value in (("--workers", args.workers), ("--chunk-size", args.chunk_size)):
+        if value is not None and value < 1:
+            raise ConfigError(f"{flag}: must be >= 1, got {value}")
+    folder = ResultsFolder(args.out)
+    sweep, record = _prepare(args, folder)
+    run = _Run()
+    started = time.monotonic()
+    status = "interrupted"
+    with engine.connect(args.scheduler, args.workers) as cluster:
+        run.where, run.threads = cluster.description, cluster.threads
+        if record is None:
+            size = args.chunk_size or auto_chunk_size(sweep.members, cluster.threads,
+                                                      sweep.spec.record_every)  # fmt: skip
+            record = _new_record(sweep, plan_chunks(sweep.members, size), size)
+            folder.write_record(record)
+        plan: list[list[int]] = record["chunks"]
+        todo = [i for i in range(len(plan)) if i not in folder.done(plan)]
+        done_members = sweep.size - sum(len(plan[i]) for i in todo)
+        show = progress_bar("sweep")
+
+        def on_result(index: int, result: ChunkResult) -> None:
+            nonlocal done_members
+            folder.write_chunk(index, chunk_table(sweep, plan[index], result.columns))
+            run.chunks_run += 1
+            run.task_seconds += result.seconds
+            theirs = [list(v) for v in result.versions]
+            if theirs not in run.worker_versions:
+                run.worker_versions.append(theirs)
+                if result.versions != versions():
+                    print(f"sweep: warning: a worker runs other versions: {theirs}",
+                          file=sys.stderr)  # fmt: skip
+            done_members += len(plan[index])
+            if show is not None:
+                show(done_members / sweep.size)
+
+        if todo and len(todo) < len(plan):
+            print(f"sweep: resuming: {len(plan) - len(todo)} of {len(plan)} chunks done, "
+                  f"running {len(todo)}", flush=True)  # fmt: skip
+        try:
+            jobs = {i: [sweep.member(m) for m in plan[i]] for i in todo}
+            engine.run_chunks(cluster, jobs, sweep.spec.record_every, on_result)
+            status = "complete"
+        except KeyboardInterrupt:
+            missing = len(todo) - run.chunks_run
+            print(f"\nsweep: interrupted: {len(plan) - missing} of {len(plan)} chunks are in "
+                  f"{folder.chunks}; `sweep --resume --out {folder.path}` runs the other "
+                  f"{missing}", file=sys.stderr)  # fmt: skip
+            raise ReportedInterruptError from None
+        except engine.SweepError:
+            status = "failed"
+            raise
+        finally:
+            record["runs"].append(run.entry(status))
+            record["status"] = status
+            folder.write_record(record)
+    table = folder.assemble(plan)
+    figures = draw(table, sweep, folder.path)
+    summary = summarise(table)
+    record["summary"] = summary.to_json()
+    folder.write_record(record)
+    files = ", ".join([TABLE, CSV, RECORD, *(p.name for p in figures)])
+    print(summary.line(time.monotonic() - started, run.where, f"{folder.path}/{{{files}}}"))
+    return EXIT_OK
+
+
+def run_member(args: argparse.Namespace) -> int:
+    """``--member DIR ROW``: one member as a sim run (bag, CSV, PNG)."""
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    from deva_ros.cli.sim import run_closed_loop_case
+    from deva_ros.errors import ConfigError
+    from deva_ros.params import load_yaml_text
+    from deva_ros.scenarios import scenario_from_mapping
+    from deva_ros.sweep.spec import SweepSpec, build
+    from deva_ros.sweep.store import TABLE, ResultsFolder
+
+    directory, row_text = args.member
+    try:
+        row = int(row_text)
+    except ValueError as err:
+        raise ConfigError(f"--member: ROW must be an integer, got {row_text!r}") from err
+    folder = ResultsFolder(Path(directory))
+    record = folder.read_record()
+    base = scenario_from_mapping(load_yaml_text(record["scenario"]), "sweep.json scenario")
+    sweep = build(SweepSpec.from_json(record["spec"]), base, check_members=False)  # type: ignore[arg-type]
+    scenario = sweep.member(row)
+    given = ", ".join(f"{k}={v}" for k, v in sweep.parameters(row).items())
+    print(f"member {row}: {given}")
+    table_path = folder.path / TABLE
+    if table_path.is_file():
+        found = pq.read_table(table_path).filter(pc.field("member") == row)
+        if found.num_rows:
+            r = found.to_pylist()[0]
+            print(f"sweep: stable {r['stable']}, rms error {r['rms_error']:.6g} m, "
+                  f"rms(delta - delta_ideal) {r['rms_dev_ideal']:.6g} m, "
+                  f"max S_c {r['S_c_max']:.6g} N/m")  # fmt: skip
+    out = args.out or folder.path / f"member_{row:05d}"
+    out.mkdir(parents=True, exist_ok=True)
+    name = f"{Path(sweep.spec.scenario).stem}_member{row}"
+    print(run_closed_loop_case(scenario, out, name))
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sweep``: one line on stderr for a mistake (exit 2) or a failure
+    (exit 1); 130 after Ctrl-C / SIGTERM."""
+    args = _parser().parse_args(argv)
+    from deva_ros.errors import BagError, ConfigError
+
+    try:
+        with _sigterm_interrupts():
+            if args.member is not None:
+                if args.resume or _spec_given(args):
+                    raise ConfigError("--member DIR ROW takes no spec (and no --resume)")
+                return run_member(args)
+            return run_sweep(args)
+    except ReportedInterruptError:
+        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:
+        print("\nsweep: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (ConfigError, BagError) as err:
+        print(f"sweep: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    except (DevaError, OSError) as err:  # SweepError: the cluster failed the sweep
+        print(f"sweep: error: {err}", file=sys.stderr)
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""The results folder of a sweep.
+
+- ``sweep.json``: the spec, the base scenario (YAML, ``--set`` applied), the chunk plan,
+  versions, the runs and their status: enough to re-run the sweep exactly.
+- ``chunks/NNNNN.parquet``: one file per finished chunk, written (atomically) as it arrives;
+  ``--resume`` runs the chunks without a file.
+- ``sweep.parquet`` and ``sweep.csv``: the table, one row per member, in member order.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pa_csv
+import pyarrow.parquet as pq
+
+from deva_ros.errors import ConfigError
+from deva_ros.sweep.metrics import FAILURE, METRICS, SEGMENT_PREFIX
+from deva_ros.sweep.spec import Sweep
+
+RECORD = "sweep.json"
+TABLE = "sweep.parquet"
+CSV = "sweep.csv"
+FORMAT = "deva_ros sweep 1"
+
+
+def _write_atomic(path: Path, write: Any) -> None:
+    """``write(tmp_path)`` then rename over ``path``: readers never see half a file."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+class ResultsFolder:
+    """``DIR`` of ``sweep --out DIR``."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.chunks = path / "chunks"
+
+    def has_record(self) -> bool:
+        """Whether a sweep was started here."""
+        return (self.path / RECORD).is_file()
+
+    def read_record(self) -> dict[str, Any]:
+        """sweep.json; ConfigError if it is missing or not a sweep record."""
+        path = self.path / RECORD
+        try:
+            record = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError as err:
+            raise ConfigError(f"{path}: no such file (not a sweep folder)") from err
+        except (OSError, ValueError) as err:
+            raise ConfigError(f"{path}: cannot read the sweep record ({err})") from err
+        if not isinstance(record, dict) or record.get("format") != FORMAT:
+            raise ConfigError(f"{path}: not a sweep record of this version ({FORMAT})")
+        return record
+
+    def write_record(self, record: dict[str, Any]) -> None:
+        """Write sweep.json (atomically)."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        text = json.dumps(record, indent=1, allow_nan=False) + "\n"
+        _write_atomic(self.path / RECORD, lambda p: p.write_text(text, encoding="utf-8"))
+
+    def chunk_path(self, index: int) -> Path:
+        """File of chunk ``index``."""
+        return self.chunks / f"{index:05d}.parquet"
+
+    def write_chunk(self, index: int, table: pa.Table) -> None:
+        """Write one finished chunk (atomically)."""
+        self.chunks.mkdir(parents=True, exist_ok=True)
+        _write_atomic(self.chunk_path(index), lambda p: pq.write_table(table, p))
+
+    def done(self, plan: Sequence[Sequence[int]]) -> set[int]:
+        """Chunks with a readable file holding exactly their members."""
+        out = set()
+        for index, members in enumerate(plan):
+            path = self.chunk_path(index)
+            if not path.is_file():
+                continue
+            try:
+                column = pq.read_table(path, columns=["member"]).column("member").to_pylist()
+            except (OSError, pa.ArrowException):
+                continue  # unreadable: run it again
+            if column == list(members):
+                out.add(index)
+        return out
+
+    def assemble(self, plan: Sequence[Sequence[int]]) -> pa.Table:
+        """The table of every chunk, in member order; written as sweep.parquet and sweep.csv."""
+        tables = [pq.read_table(self.chunk_path(i)) for i in range(len(plan))]
+        table = pa.concat_tables(tables, promote_options="default").sort_by("member")
+        table = table.select(_ordered(table.column_names))
+        _write_atomic(self.path / TABLE, lambda p: pq.write_table(table, p))
+        _write_atomic(self.path / CSV, lambda p: pa_csv.write_csv(table, p))
+        return table
+
+
+def _ordered(names: Iterable[str]) -> list[str]:
+    """Column order: member, parameters, the metrics, the segments by start time, failure."""
+    names = list(names)
+    metrics = [m.name for m in METRICS]
+    segments = sorted((n for n in names if n.startswith(SEGMENT_PREFIX)),
+                      key=lambda n: float(n.removeprefix(SEGMENT_PREFIX)))  # fmt: skip
+    tail = set(metrics) | set(segments) | {FAILURE, "member"}
+    params = [n for n in names if n not in tail]
+    known = [n for n in metrics if n in names]
+    return ["member", *params, *known, *segments, *([FAILURE] if FAILURE in names else [])]
+
+
+def chunk_table(sweep: Sweep, members: Sequence[int], columns: dict[str, np.ndarray]) -> pa.Table:
+    """One chunk's rows: member index, its parameter values, then the metric columns."""
+    data: dict[str, pa.Array] = {"member": pa.array(list(members), pa.int64())}
+    rows = [sweep.parameters(i) for i in members]
+    for name in sweep.columns:
+        data[name] = pa.array([r[name] for r in rows])
+    for name, values in columns.items():
+        data[name] = pa.array(values.tolist() if values.dtype == object else values)
+    return pa.table(data)

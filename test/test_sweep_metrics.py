@@ -1,0 +1,112 @@
+"""Per-member metrics of a sweep (deva_ros.sweep.metrics) against analyze's metrics and the
+plant's ground truth of the same run; the divergence rule on known cases."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from deva_ros.analysis import metrics as am
+from deva_ros.scenarios import ClosedLoopScenario, load_scenario
+from deva_ros.sim.batch import BatchResult
+from deva_ros.sim.closed_loop import ideal_response, run_closed_loop
+from deva_ros.sweep.metrics import member_metrics
+
+
+def _as_batch(sc: ClosedLoopScenario, cols: dict[str, NDArray[np.float64]], k: int) -> BatchResult:
+    """A one-member BatchResult of a scalar run, recorded every k-th period at t = j T (as
+    run_batch records it)."""
+    n = len(cols["t"])
+
+    def c(name: str) -> NDArray[np.float64]:
+        return cols[name][::k][:, None]
+
+    t = np.arange(0, n, k) * sc.controller.period
+    return BatchResult(t, c("plant_delta"), c("plant_delta_dot"), c("V1_command"),
+                       c("V2_command"), c("controller_S_c"), c("controller_F_dist_hat"),
+                       c("controller_infeasible") > 0.5)  # fmt: skip
+
+
+def _run(name: str, overrides: dict[str, Any] | None = None) -> tuple[Any, Any]:
+    sc = load_scenario(name, overrides or {})
+    return sc, run_closed_loop(sc).columns
+
+
+@pytest.mark.parametrize("name", ["fig8", "fig10"])
+def test_metrics_equal_analyze_on_every_sample(name: str) -> None:
+    """record_every = 1: the same samples analyze reads, the same figures."""
+    sc, cols = _run(name)
+    m = {k: v[0] for k, v in member_metrics([sc], _as_batch(sc, cols, 1)).items()}
+    model = am.Model.of(sc.controller)
+    track = am.tracking(cols)
+    assert m["rms_error"] == pytest.approx(track["rms"], rel=1e-12)
+    assert m["max_error"] == pytest.approx(track["max_abs"], rel=1e-12)
+    ss = am.steady_state(cols, model)
+    settled = [s for s in ss["segments"] if s["settled"]]
+    assert len(settled) == 6  # fig8/fig10: every force / reference segment settles
+    for s in settled:
+        assert m[f"ss_error_t{round(s['t_start'], 6):g}"] == pytest.approx(s["error"], abs=1e-12)
+    assert m["ss_worst_rel_error"] == pytest.approx(ss["worst_rel_error"], rel=1e-9)
+    assert m["ss_worst_rel_error"] < 1e-3  # Eq 28 at rest: e = F_int / S_d
+    stiff, volts = am.stiffness(cols), am.voltages(cols, model)
+    assert m["raised_fraction"] == pytest.approx(stiff["raised_fraction"], rel=1e-12)
+    assert m["raised_fraction"] > 0.3  # the 8 mm step raises S_c for the rest of the run
+    assert m["S_c_max"] == pytest.approx(stiff["S_c"]["max"], rel=1e-12)
+    assert m["u_min_fraction"] == pytest.approx(volts["either_at_u_min_fraction"], rel=1e-12)
+    assert m["V_max"] == pytest.approx(max(volts["V1"]["max"], volts["V2"]["max"]), rel=1e-12)
+    assert m["V_min"] == pytest.approx(1.0)  # an input at u_min = (1 V)^2
+    ideal = ideal_response(cols, mass=sc.controller.mass)
+    dev = cols["plant_delta"] - ideal
+    assert m["rms_dev_ideal"] == pytest.approx(np.sqrt(np.mean(dev**2)), rel=1e-6)
+    assert m["rms_dev_ideal"] < 1e-5  # fig10: the DOB keeps it on the ideal response
+    # the largest commanded field leads the supplies' (first-order lag, no overshoot)
+    true_field = max(cols["plant_E1"].max(), cols["plant_E2"].max())
+    assert true_field <= m["field_max"] <= 1.01 * true_field
+    assert m["stable"] and np.isnan(m["diverged_at"]) and not m["breakdown_trip"]
+    assert m["bT_over_m"] == pytest.approx(10.0 * 1e-3 / 0.1)
+
+
+def test_decimated_metrics_stay_close() -> None:
+    """record_every = 10 (the default): the figures move by little."""
+    sc, cols = _run("fig10")
+    full = member_metrics([sc], _as_batch(sc, cols, 1))
+    every = member_metrics([sc], _as_batch(sc, cols, 10))
+    for name, rel in (("rms_error", 1e-3), ("rms_dev_ideal", 0.2), ("raised_fraction", 1e-3),
+                      ("S_c_max", 0.01), ("V_max", 0.01), ("ss_error_t5", 0.05)):  # fmt: skip
+        assert every[name][0] == pytest.approx(full[name][0], rel=rel), name
+
+
+def test_breakdown_trip_matches_the_plant() -> None:
+    """With the breakdown field lowered to 80 MV/m the plant's supply trips in fig8 (the
+    8 mm step needs ~120 MV/m): the sweep reports the trip."""
+    sc, cols = _run("fig8", {"plant.supply.breakdown_field": 80e6})
+    m = member_metrics([sc], _as_batch(sc, cols, 10))
+    assert cols["plant_fault"].max() == 1.0
+    assert m["breakdown_trip"][0] and m["field_max"][0] > 80e6
+    nominal, cols = _run("fig8")
+    assert cols["plant_fault"].max() == 0.0
+    assert not member_metrics([nominal], _as_batch(nominal, cols, 10))["breakdown_trip"][0]
+
+
+def test_divergence_needs_sustained_saturation() -> None:
+    """Diverged: half of a 0.1 s window infeasible, |delta| >= d, or a non-finite value;
+    a brief infeasible spell is not divergence."""
+    sc = load_scenario("fig8", {"duration": 1.0})
+    n, period = 1000, sc.controller.period
+    t = np.arange(n) * period
+    zeros = np.zeros((n, 4))
+    infeasible = np.zeros((n, 4), dtype=bool)
+    infeasible[300:330, 0] = True  # 30 ms: brief
+    infeasible[500::2, 1] = True  # every other period from 0.5 s: sustained
+    delta = zeros.copy()
+    delta[700, 2] = 0.02  # reaches d
+    delta[800, 3] = np.nan
+    v = np.full((n, 4), 100.0)
+    result = BatchResult(t, delta, zeros, v, v, zeros + 50.0, zeros, infeasible)
+    m = member_metrics([sc] * 4, result)
+    assert m["stable"].tolist() == [True, False, False, False]
+    np.testing.assert_allclose(m["diverged_at"][1:], [0.5, 0.7, 0.8])
+    assert np.isnan(m["diverged_at"][0])

@@ -1,0 +1,137 @@
+"""Sweep specs (deva_ros.sweep.spec) and the sweep CLI's refusals: everything before any work."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deva_ros.cli import sweep as sweep_cli
+from deva_ros.errors import ConfigError
+from deva_ros.scenarios import load_scenario
+from deva_ros.sweep.spec import SweepSpec, auto_chunk_size, build, plan_chunks
+
+
+def test_range_includes_stop_on_the_step_with_exact_decimals() -> None:
+    s = build(SweepSpec("fig10", grids=("S_d.offset=20:200:10", "b.offset=0.1:0.35:0.05")))
+    assert s.axes[0].values == tuple(float(v) for v in range(20, 201, 10))  # 19, STOP in
+    assert s.axes[1].values == (0.1, 0.15, 0.2, 0.25, 0.3, 0.35)  # no 0.30000000000000004
+    assert s.size == 19 * 6
+    # the first axis varies slowest; member i is cell (i // 6, i % 6)
+    assert s.parameters(7) == {"S_d.offset": 30.0, "b.offset": 0.15}
+    assert s.member(7).S_d.offset == 30.0 and s.member(7).b.offset == 0.15
+    off_step = build(SweepSpec("fig10", grids=("b.offset=2:51:4",)))
+    assert off_step.axes[0].values[-1] == 50.0  # STOP not on the step: not included
+
+
+def test_lists_tied_keys_and_typed_values() -> None:
+    s = build(SweepSpec("fig10", grids=("controller.observer=kalman,luenberger",
+                                        "plant.mass,controller.mass=0.05,0.2")))  # fmt: skip
+    assert s.axes[0].values == ("kalman", "luenberger")
+    m = s.member(3)  # luenberger, 0.2 kg
+    assert m.controller.observer == "luenberger"
+    assert m.plant.mass == m.controller.mass == 0.2
+    assert s.columns == ("controller.observer", "plant.mass,controller.mass")
+    steps = build(SweepSpec("fig10", grids=("external_force.step_values=[0.05,-0.05,0.1,-0.1],"
+                                            "[0.1,-0.1,0.2,-0.2]",)))  # fmt: skip
+    assert steps.member(1).external_force.step_values == (0.1, -0.1, 0.2, -0.2)
+
+
+def test_spreads_are_reproducible_per_key_and_independent_of_n() -> None:
+    one = build(SweepSpec("fig10", spreads=("plant.films.C1=0.1",), samples=50, seed=3))
+    two = build(SweepSpec("fig10", spreads=("plant.films.v1=0.2,normal", "plant.films.C1=0.1"),
+                          samples=500, seed=3))  # fmt: skip
+    c1_one = np.array([one.parameters(i)["plant.films.C1"] for i in range(50)])
+    c1_two = np.array([two.parameters(i)["plant.films.C1"] for i in range(50)])
+    np.testing.assert_array_equal(c1_one, c1_two)  # same stream: other spreads, N don't matter
+    nominal = load_scenario("fig10").plant.films.C1
+    factors = c1_one / nominal - 1.0
+    assert np.all(np.abs(factors) <= 0.1) and np.ptp(factors) > 0.1  # uniform in [-0.1, 0.1]
+    v1 = np.array([two.parameters(i)["plant.films.v1"] for i in range(500)]) / 5.16 - 1.0
+    assert abs(np.std(v1) - 0.2) < 0.03 and np.max(np.abs(v1)) > 0.3  # normal, sd 20 %
+    other = build(SweepSpec("fig10", spreads=("plant.films.C1=0.1",), samples=50, seed=4))
+    assert other.parameters(0) != one.parameters(0)
+
+
+def test_c2_follows_a_varied_c1_and_grid_cells_share_the_draws() -> None:
+    s = build(SweepSpec("fig10", grids=("b.offset=10,20",), spreads=("plant.films.c1=0.2",),
+                        samples=4, seed=1))  # fmt: skip
+    assert s.derived == ("plant.films.c2",) and s.size == 8
+    for i in range(8):
+        films = s.member(i).plant.films
+        assert films.c0 + films.c1 + films.c2 == pytest.approx(1.0, abs=1e-12)
+        assert s.parameters(i)["plant.films.c2"] == films.c2
+    assert s.parameters(1)["plant.films.c1"] == s.parameters(5)["plant.films.c1"]
+    assert s.member(1).b.offset == 10.0 and s.member(5).b.offset == 20.0
+
+
+def test_members_that_share_profiles_are_batched_together() -> None:
+    s = build(SweepSpec("fig10", grids=("plant.mass=0.05,0.1", "b.offset=10,20,30")))
+    plan = plan_chunks(s.members, chunk_size=100)
+    assert plan == [[0, 3], [1, 4], [2, 5]]  # one batch per b (a profile), masses within
+    assert plan_chunks(s.members, chunk_size=1) == [[0], [3], [1], [4], [2], [5]]
+    mc = build(SweepSpec("fig10", spreads=("plant.films.C1=0.1",), samples=1000))
+    assert auto_chunk_size(mc.members, workers=2, record_every=10) == 250  # 2 chunks a worker
+    assert auto_chunk_size(mc.members, workers=2, record_every=1) < 250  # memory bound
+
+
+@pytest.mark.parametrize(
+    ("flags", "named"),
+    [
+        (["--grid", "b.ofset=1:5:1"], "b.ofset: unknown key"),
+        (["--grid", "plant.mass=0.1,-0.1"], "plant.mass: must be >= 0"),
+        (["--grid", "b.offset=5:1:1"], "--grid b.offset: needs STEP > 0 and STOP >= START"),
+        (["--grid", "b.offset=1:x:1"], "--grid b.offset: START:STOP:STEP must be numbers"),
+        (["--grid", "controller.admissibility=co_contraction,sigma"],
+         "controller.admissibility: 'sigma' is not one of"),
+        (["--monte-carlo", "10", "--spread", "plant.films.C1=abc"],
+         "--spread plant.films.C1: REL must be a number"),
+        (["--monte-carlo", "10", "--spread", "controller.observer=0.1"],
+         "--spread controller.observer: a relative spread needs a real-valued parameter"),
+        (["--monte-carlo", "10", "--spread", "plant.films.C1=0.1,gauss"],
+         "--spread plant.films.C1: 'gauss' is not one of uniform, normal"),
+        (["--monte-carlo", "10", "--spread", "plant.films.C1=2,normal"],
+         "plant.films.C1: must be >= 0 Pa"),  # a member draws a negative C1
+        (["--grid", "b.offset=1,2", "--set", "b.offset=3"], "b.offset: given more than once"),
+        (["--set", "plant.mas=1", "--grid", "b.offset=1,2"], "plant.mas: unknown key"),
+        (["--spread", "plant.films.C1=0.1"], "--monte-carlo N and --spread KEY=REL go together"),
+        ([], "nothing to sweep"),
+        # modes the batch path cannot run: refused, not computed another way
+        (["--grid", "controller.observer=kalman,open_loop"],
+         "--grid controller.observer=open_loop: the batch path cannot run it"),
+        (["--grid", "plant.environment.contact_enabled=false,true"],
+         "--grid plant.environment.contact_enabled=true: the batch path cannot run it"),
+        (["--set", "plant.sensors.position_noise=1e-6", "--grid", "b.offset=1,2"],
+         "--set plant.sensors.position_noise=1e-6: the batch path cannot run it"),
+        (["--grid", "b.offset=1,2", "--scheduler", "localhost"], "--scheduler: expected tcp://"),
+        (["--grid", "b.offset=1,2", "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"],
+         "--workers sizes the local cluster"),
+    ],
+)  # fmt: skip
+def test_bad_specs_exit_2_naming_the_key_before_any_work(
+    flags: list[str], named: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    status = sweep_cli.main(["--scenario", "fig10", "--out", str(out), *flags])
+    err = capsys.readouterr().err
+    assert status == 2, err
+    assert named in err and err.startswith("sweep: error: ") and err.count("\n") == 1, err
+    assert not out.exists()  # nothing written, no cluster started
+    assert time.monotonic() - t0 < 60.0
+
+
+def test_force_position_scenarios_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["--scenario", "fig5", "--grid", "amplitude=0.01,0.02", "--out", str(tmp_path / "o")]
+    assert sweep_cli.main(args) == 2
+    assert "fig5: is a force_position scenario" in capsys.readouterr().err
+
+
+def test_member_index_is_checked() -> None:
+    s = build(SweepSpec("fig10", grids=("b.offset=10,20",)))
+    with pytest.raises(ConfigError, match=r"member 2: the sweep has members 0 \.\. 1"):
+        s.member(2)
