@@ -10,8 +10,9 @@ import pytest
 
 from deva_ros.cli import sweep as sweep_cli
 from deva_ros.errors import ConfigError
+from deva_ros.params import with_overrides
 from deva_ros.scenarios import load_scenario
-from deva_ros.sweep.spec import SweepSpec, auto_chunk_size, build, plan_chunks
+from deva_ros.sweep.spec import SweepSpec, apply_overrides, auto_chunk_size, build, plan_chunks
 
 
 def test_range_includes_stop_on_the_step_with_exact_decimals() -> None:
@@ -135,3 +136,20 @@ def test_member_index_is_checked() -> None:
     s = build(SweepSpec("fig10", grids=("b.offset=10,20",)))
     with pytest.raises(ConfigError, match=r"member 2: the sweep has members 0 \.\. 1"):
         s.member(2)
+
+
+def test_members_equal_with_overrides_and_errors_read_the_same() -> None:
+    """apply_overrides (the fast path members use) = params.with_overrides."""
+    s = build(SweepSpec("fig10", grids=("plant.mass,controller.mass=0.05,0.2",
+                                        "delta_d.step_times=[1.0],[2.0]"),
+                        spreads=("plant.films.c1=0.2", "controller.films.C1=0.1,normal"),
+                        samples=3, seed=5))  # fmt: skip
+    for i in range(s.size):
+        assert s.member(i) == with_overrides(s.base, s.overrides(i))
+    assert s.member(3).delta_d.step_times == (2.0,)  # cell 1: (0.05 kg, 2.0 s)
+    for bad in ({"plant.films.c1": 0.5}, {"controller.films.C1": -1.0}, {"b.offset": "x"}):
+        with pytest.raises(ConfigError) as slow:
+            with_overrides(s.base, bad)
+        with pytest.raises(ConfigError) as fast:
+            apply_overrides(s.base, bad)
+        assert str(fast.value) == str(slow.value)

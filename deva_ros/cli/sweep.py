@@ -188,7 +188,8 @@ class _Run:
     where: str = ""
     threads: int = 0
     chunks_run: int = 0
-    task_seconds: float = 0.0
+    task_seconds: float = 0.0  # compute time the tasks reported
+    chunk_seconds: float = 0.0  # wall time from submitting the chunks to the last result
     started: float = field(default_factory=time.time)
     worker_versions: list[list[list[str]]] = field(default_factory=list)
 
@@ -197,6 +198,7 @@ class _Run:
             "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self.started)),
             "where": self.where, "worker_threads": self.threads, "chunks_run": self.chunks_run,
             "seconds": round(time.time() - self.started, 3),
+            "chunk_seconds": round(self.chunk_seconds, 3),
             "task_seconds": round(self.task_seconds, 3), "status": status,
             "worker_versions": self.worker_versions,
         }  # fmt: skip
@@ -277,82 +279,108 @@ def _prepare(args: argparse.Namespace, folder: Any) -> tuple[Any, dict[str, Any]
     return build(stored, base, check_members=False), record  # type: ignore[arg-type]
 
 
-def run_sweep(args: argparse.Namespace) -> int:
-    """Validate, run the missing chunks, assemble and draw; returns the exit status."""
+def _check_execution(args: argparse.Namespace) -> None:
     from deva_ros.errors import ConfigError
-    from deva_ros.sim.progress import progress_bar
-    from deva_ros.sweep import engine
-    from deva_ros.sweep.chunk import ChunkResult, versions
-    from deva_ros.sweep.figures import draw
-    from deva_ros.sweep.report import summarise
-    from deva_ros.sweep.spec import auto_chunk_size, plan_chunks
-    from deva_ros.sweep.store import CSV, RECORD, TABLE, ResultsFolder, chunk_table
+    from deva_ros.sweep.engine import check_address
 
     if args.out is None:
         raise ConfigError("--out DIR is required")
     if args.scheduler is not None:
-        engine.check_address(args.scheduler)
+        check_address(args.scheduler)
         if args.workers is not None:
             raise ConfigError("--workers sizes the local cluster; not with --scheduler")
     for flag, value in (("--workers", args.workers), ("--chunk-size", args.chunk_size)):
         if value is not None and value < 1:
             raise ConfigError(f"{flag}: must be >= 1, got {value}")
-    folder = ResultsFolder(args.out)
-    sweep, record = _prepare(args, folder)
-    run = _Run()
-    started = time.monotonic()
-    status = "interrupted"
-    with engine.connect(args.scheduler, args.workers) as cluster:
-        run.where, run.threads = cluster.description, cluster.threads
-        if record is None:
-            size = args.chunk_size or auto_chunk_size(sweep.members, cluster.threads,
-                                                      sweep.spec.record_every)  # fmt: skip
-            record = _new_record(sweep, plan_chunks(sweep.members, size), size)
-            folder.write_record(record)
-        plan: list[list[int]] = record["chunks"]
-        todo = [i for i in range(len(plan)) if i not in folder.done(plan)]
-        done_members = sweep.size - sum(len(plan[i]) for i in todo)
-        show = progress_bar("sweep")
 
-        def on_result(index: int, result: ChunkResult) -> None:
-            nonlocal done_members
-            folder.write_chunk(index, chunk_table(sweep, plan[index], result.columns))
-            run.chunks_run += 1
-            run.task_seconds += result.seconds
-            theirs = [list(v) for v in result.versions]
-            if theirs not in run.worker_versions:
-                run.worker_versions.append(theirs)
-                if result.versions != versions():
-                    print(f"sweep: warning: a worker runs other versions: {theirs}",
-                          file=sys.stderr)  # fmt: skip
-            done_members += len(plan[index])
-            if show is not None:
-                show(done_members / sweep.size)
 
-        if todo and len(todo) < len(plan):
+class _Chunks:
+    """The chunks of one invocation: which to run, and each result as it arrives."""
+
+    def __init__(self, folder: Any, sweep: Any, record: dict[str, Any], run: _Run) -> None:
+        from deva_ros.sim.progress import progress_bar
+
+        self.folder, self.sweep, self.record, self.run = folder, sweep, record, run
+        self.plan: list[list[int]] = record["chunks"]
+        finished = folder.done(self.plan)
+        self.todo = [i for i in range(len(self.plan)) if i not in finished]
+        self.done_members = sweep.size - sum(len(self.plan[i]) for i in self.todo)
+        self.show = progress_bar("sweep")
+
+    def on_result(self, index: int, result: Any) -> None:
+        """Write the chunk, note its cost and versions, move the progress bar."""
+        from deva_ros.sweep.chunk import versions
+        from deva_ros.sweep.store import chunk_table
+
+        self.folder.write_chunk(index, chunk_table(self.sweep, self.plan[index], result.columns))
+        self.run.chunks_run += 1
+        self.run.task_seconds += result.seconds
+        theirs = [list(v) for v in result.versions]
+        if theirs not in self.run.worker_versions:
+            self.run.worker_versions.append(theirs)
+            if result.versions != versions():
+                print(f"sweep: warning: a worker runs other versions: {theirs}", file=sys.stderr)
+        self.done_members += len(self.plan[index])
+        if self.show is not None:
+            self.show(self.done_members / self.sweep.size)
+
+    def execute(self, cluster: Any) -> None:
+        """Run the missing chunks; the record notes how it ended (also when interrupted)."""
+        from deva_ros.sweep import engine
+
+        plan, todo, status = self.plan, self.todo, "interrupted"
+        self.run.where, self.run.threads = cluster.description, cluster.threads
+        if 0 < len(todo) < len(plan):
             print(f"sweep: resuming: {len(plan) - len(todo)} of {len(plan)} chunks done, "
                   f"running {len(todo)}", flush=True)  # fmt: skip
+        t0 = time.monotonic()
         try:
-            jobs = {i: [sweep.member(m) for m in plan[i]] for i in todo}
-            engine.run_chunks(cluster, jobs, sweep.spec.record_every, on_result)
+            jobs = {i: [self.sweep.member(m) for m in plan[i]] for i in todo}
+            engine.run_chunks(cluster, jobs, self.sweep.spec.record_every, self.on_result)
             status = "complete"
         except KeyboardInterrupt:
-            missing = len(todo) - run.chunks_run
+            missing = len(todo) - self.run.chunks_run
             print(f"\nsweep: interrupted: {len(plan) - missing} of {len(plan)} chunks are in "
-                  f"{folder.chunks}; `sweep --resume --out {folder.path}` runs the other "
-                  f"{missing}", file=sys.stderr)  # fmt: skip
+                  f"{self.folder.chunks}; `sweep --resume --out {self.folder.path}` runs the "
+                  f"other {missing}", file=sys.stderr)  # fmt: skip
             raise ReportedInterruptError from None
         except engine.SweepError:
             status = "failed"
             raise
         finally:
-            record["runs"].append(run.entry(status))
-            record["status"] = status
-            folder.write_record(record)
-    table = folder.assemble(plan)
+            self.run.chunk_seconds = time.monotonic() - t0
+            self.record["runs"].append(self.run.entry(status))
+            self.record["status"] = status
+            self.folder.write_record(self.record)
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    """Validate, run the missing chunks, assemble and draw; returns the exit status."""
+    from deva_ros.sweep import engine
+    from deva_ros.sweep.figures import draw
+    from deva_ros.sweep.report import summarise
+    from deva_ros.sweep.spec import auto_chunk_size, plan_chunks
+    from deva_ros.sweep.store import CSV, RECORD, TABLE, ResultsFolder
+
+    _check_execution(args)
+    folder = ResultsFolder(args.out)
+    sweep, record = _prepare(args, folder)
+    started, run = time.monotonic(), _Run()
+    if record is not None and not _Chunks(folder, sweep, record, run).todo:
+        run.where = "this process (every chunk was done already)"
+    else:
+        with engine.connect(args.scheduler, args.workers) as cluster:
+            if record is None:
+                size = args.chunk_size or auto_chunk_size(
+                    sweep.members, cluster.threads, sweep.spec.record_every)  # fmt: skip
+                record = _new_record(sweep, plan_chunks(sweep.members, size), size)
+                folder.write_record(record)
+            _Chunks(folder, sweep, record, run).execute(cluster)
+    table = folder.assemble(record["chunks"])
     figures = draw(table, sweep, folder.path)
     summary = summarise(table)
     record["summary"] = summary.to_json()
+    record["status"] = "complete"
     folder.write_record(record)
     files = ", ".join([TABLE, CSV, RECORD, *(p.name for p in figures)])
     print(summary.line(time.monotonic() - started, run.where, f"{folder.path}/{{{files}}}"))

@@ -81,12 +81,12 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Cluster]:
                 with dask.config.set(env):  # one thread per worker process, numba included
                     cluster = LocalCluster(
                         n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address=None, silence_logs=logging.ERROR,
+                        dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,
                         preload=["deva_ros.sweep.worker_setup"],
                     )  # fmt: skip
                 client = Client(cluster, timeout=f"{CONNECT_TIMEOUT:g}s")
                 description = f"local cluster, {n} worker{'s' * (n != 1)}"
-        except (OSError, TimeoutError) as err:
+        except (OSError, TimeoutError, RuntimeError) as err:  # RuntimeError: a nanny failed
             if cluster is not None:
                 cluster.close(timeout=CLOSE_TIMEOUT)
             where = scheduler or "the local cluster"

@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pyarrow as pa
+from matplotlib.collections import PatchCollection
 from matplotlib.colors import LogNorm
 from matplotlib.patches import Patch, Rectangle
 
@@ -46,21 +47,30 @@ def draw(table: pa.Table, sweep: Sweep, out: Path) -> list[Path]:
     return paths
 
 
-def _cell_values(table: pa.Table, sweep: Sweep, name: str) -> tuple[np.ndarray, np.ndarray]:
+def _cell_values(
+    table: pa.Table, sweep: Sweep, name: str, *, stable_only: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Per cell of the first two axes: the mean of ``name`` over the cell's stable members
-    and the fraction of diverged members, shape (len(axis 0), len(axis 1))."""
+    (all members: ``stable_only=False``) and the fraction of diverged members, shape
+    (len(axis 0), len(axis 1))."""
     shape = tuple(len(a.values) for a in sweep.axes[:2])
     total, count, diverged, members = (np.zeros(shape) for _ in range(4))
     values, stable = column(table, name), column(table, "stable").astype(bool)
     for row, i in enumerate(column(table, "member").astype(int)):
         k = sweep.cell(i)[:2]
         members[k] += 1
-        if stable[row] and np.isfinite(values[row]):
+        if (stable[row] or not stable_only) and np.isfinite(values[row]):
             total[k] += values[row]
             count[k] += 1
         diverged[k] += not stable[row]
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(count > 0, total / count, np.nan), diverged / members
+
+
+def _title(sweep: Sweep) -> str:
+    """ "sweep of fig10 (--set duration=1.0, ...)"."""
+    sets = f" (--set {', '.join(sweep.spec.sets)})" if sweep.spec.sets else ""
+    return f"sweep of {Path(sweep.spec.scenario).stem}{sets}"
 
 
 def _bound_text(field: np.ndarray) -> str:
@@ -81,7 +91,7 @@ def _ticks(ax: plt.Axes, sweep: Sweep) -> None:
 
 
 def _heatmap(table: pa.Table, sweep: Sweep, path: Path) -> Path:
-    field, _ = _cell_values(table, sweep, "bT_over_m")
+    field, _ = _cell_values(table, sweep, "bT_over_m", stable_only=False)
     fig, axes = plt.subplots(2, 2, figsize=(11, 8.5))
     for ax, (name, label, scale) in zip(axes.flat, MAIN, strict=True):
         mean, diverged = _cell_values(table, sweep, name)
@@ -93,9 +103,10 @@ def _heatmap(table: pa.Table, sweep: Sweep, path: Path) -> Path:
         mesh = ax.imshow(data, origin="lower", cmap=cmap, norm=norm, aspect="auto",
                          interpolation="nearest")  # fmt: skip
         fig.colorbar(mesh, ax=ax, label=label)
-        for x, y in zip(*np.nonzero(diverged > 0), strict=True):
-            ax.add_patch(Rectangle((x - 0.5, y - 0.5), 1, 1, fill=False, hatch="xx",
-                                   edgecolor="black", linewidth=0))  # fmt: skip
+        cells = [Rectangle((x - 0.5, y - 0.5), 1, 1)
+                 for x, y in zip(*np.nonzero(diverged > 0), strict=True)]  # fmt: skip
+        ax.add_collection(PatchCollection(cells, facecolor="none", hatch="xx",
+                                          edgecolor="black", linewidth=0))  # fmt: skip
         if min(field.shape) > 1 and np.isfinite(field).all():
             ax.contour(field.T, levels=[BOUND], colors="red", linestyles="--", linewidths=1.5)
         _ticks(ax, sweep)
@@ -106,8 +117,8 @@ def _heatmap(table: pa.Table, sweep: Sweep, path: Path) -> Path:
     extra = (
         f", mean over {sweep.samples} Monte-Carlo members per cell" if sweep.samples > 1 else ""
     )
-    fig.suptitle(f"sweep of {Path(sweep.spec.scenario).stem}: {sweep.size} members{extra}; "
-                 f"{_bound_text(field)}", fontsize=11)  # fmt: skip
+    fig.suptitle(f"{_title(sweep)}: {sweep.size} members{extra}; {_bound_text(field)}",
+                 fontsize=11)  # fmt: skip
     fig.tight_layout(rect=(0, 0.04, 1, 0.96))
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -137,8 +148,8 @@ def _grid_1d(table: pa.Table, sweep: Sweep, path: Path) -> Path:
         if not numeric:
             ax.set_xticks(range(len(axis.values)), [str(v) for v in axis.values])
     axes.flat[0].legend(fontsize=8)
-    fig.suptitle(f"sweep of {Path(sweep.spec.scenario).stem} over {axis.name}: "
-                 f"{sweep.size} members; {_bound_text(field)}", fontsize=11)  # fmt: skip
+    fig.suptitle(f"{_title(sweep)} over {axis.name}: {sweep.size} members; "
+                 f"{_bound_text(field)}", fontsize=11)  # fmt: skip
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -185,7 +196,7 @@ def _monte_carlo(table: pa.Table, sweep: Sweep, path: Path) -> Path:
         tab.auto_set_font_size(False)
         tab.set_fontsize(7)
     ax.set_title("worst members", fontsize=10)
-    title = (f"Monte-Carlo of {Path(sweep.spec.scenario).stem}: {sweep.size} members, "
+    title = (f"Monte-Carlo, {_title(sweep)}: {sweep.size} members, "
              f"{int((~stable).sum())} diverged (histograms: stable members)")  # fmt: skip
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
