@@ -82,11 +82,12 @@ def test_decimated_metrics_stay_close() -> None:
 def test_breakdown_trip_matches_the_plant() -> None:
     """With the breakdown field lowered to 80 MV/m the plant's supply trips in fig8 (the
     8 mm step needs ~120 MV/m): the sweep reports the trip."""
-    sc, cols = _run("fig8", {"plant.supply.breakdown_field": 80e6})
+    early = {"duration": 2.0, "delta_d.step_times": [1.0]}  # the step at 1 s, not 30 s
+    sc, cols = _run("fig8", {**early, "plant.supply.breakdown_field": 80e6})
     m = member_metrics([sc], _as_batch(sc, cols, 10))
     assert cols["plant_fault"].max() == 1.0
     assert m["breakdown_trip"][0] and m["field_max"][0] > 80e6
-    nominal, cols = _run("fig8")
+    nominal, cols = _run("fig8", early)
     assert cols["plant_fault"].max() == 0.0
     assert not member_metrics([nominal], _as_batch(nominal, cols, 10))["breakdown_trip"][0]
 

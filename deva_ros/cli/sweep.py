@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import textwrap
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -43,7 +44,7 @@ of the samples recorded every --record-every periods), sweep.json (the spec, the
 (one file per finished chunk, written as they finish), heatmap.png (2-D grid) or grid.png
 (1-D grid), montecarlo.png (Monte-Carlo: histograms, worst members).
 
-metrics: {metrics}
+metrics:{metrics}
 
 Ctrl-C stops cleanly: finished chunks stay; `sweep --resume --out DIR` runs only the others.
 `sweep --member DIR ROW` re-runs one member as a normal `sim` run (bag, CSV, PNG).
@@ -55,13 +56,15 @@ failed): finished chunks stay, --resume continues; 2 usage error or invalid spec
 
 
 def _epilog() -> str:
-    from deva_ros.sweep.metrics import METRICS, SEGMENT_PREFIX
+    from deva_ros.sweep.columns import METRICS, SEGMENT_PREFIX
 
-    lines = [f"{m.name}{f' [{m.unit}]' if m.unit and m.unit != '1' else ''}: {m.description}"
+    items = [(f"{m.name}{f' [{m.unit}]' if m.unit and m.unit != '1' else ''}", m.description)
              for m in METRICS]  # fmt: skip
-    lines.append(f"{SEGMENT_PREFIX}S [m]: e_ss - F_int/S_d of the segment starting at S s")
-    lines.append("failure: the batch path's error for a member it could not run (else empty)")
-    return EPILOG.format(metrics="\n  ".join(["", *lines]))
+    items.append((f"{SEGMENT_PREFIX}S [m]", "e_ss - F_int/S_d of the segment starting at S s"))
+    items.append(("failure", "the batch path's error for a member it could not run"))
+    lines = [textwrap.fill(f"{name}: {text}", width=92, initial_indent="  ",
+                           subsequent_indent="      ") for name, text in items]  # fmt: skip
+    return EPILOG.format(metrics="\n" + "\n".join(lines))
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -207,7 +210,7 @@ class _Run:
 def _new_record(sweep: Any, plan: list[list[int]], chunk_size: int) -> dict[str, Any]:
     from deva_ros.params import to_yaml
     from deva_ros.sweep.chunk import versions
-    from deva_ros.sweep.metrics import METRICS
+    from deva_ros.sweep.columns import METRICS
     from deva_ros.sweep.store import FORMAT
 
     return {

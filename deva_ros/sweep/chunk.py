@@ -24,7 +24,8 @@ from numpy.typing import NDArray
 from deva_ros.errors import ConfigError, SimulationError
 from deva_ros.scenarios import ClosedLoopScenario
 from deva_ros.sim.batch import run_batch
-from deva_ros.sweep.metrics import FAILURE, member_metrics
+from deva_ros.sweep.columns import FAILURE
+from deva_ros.sweep.metrics import member_metrics
 
 Columns = dict[str, NDArray[np.generic]]
 

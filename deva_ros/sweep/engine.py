@@ -29,6 +29,13 @@ CONNECT_TIMEOUT = 30.0  # s, to reach the scheduler / start the local cluster
 WORKER_TIMEOUT = 120.0  # s without any worker before the sweep fails
 POLL = 0.5  # s between checks while chunks run
 CLOSE_TIMEOUT = 20.0  # s to close the client / the local cluster
+# The environment of the local cluster's worker processes: one thread each (numba included).
+# Dask's default also sets MALLOC_TRIM_THRESHOLD_=65536, which made the batch path's many
+# temporary arrays cost 15-20 % more CPU (3.5x the page faults, measured on a 2500-member
+# chunk): left at the C library's default here.
+WORKER_ENV = dict.fromkeys(
+    ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"), 1
+)
 ADDRESS = re.compile(r"^(tcp|tls)://[^\s:/]+:\d{1,5}$")
 DASK_CONFIG = {  # bound every message to the cluster; no dashboard dependency
     "distributed.comm.timeouts.connect": f"{CONNECT_TIMEOUT:g}s",
@@ -77,8 +84,7 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Cluster]:
                 description = scheduler
             else:
                 n = workers or local_workers()
-                env = {"distributed.nanny.pre-spawn-environ.NUMBA_NUM_THREADS": 1}
-                with dask.config.set(env):  # one thread per worker process, numba included
+                with dask.config.set({"distributed.nanny.pre-spawn-environ": WORKER_ENV}):
                     cluster = LocalCluster(
                         n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                         dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR,

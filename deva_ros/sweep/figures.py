@@ -176,8 +176,11 @@ def _monte_carlo(table: pa.Table, sweep: Sweep, path: Path) -> Path:
         ax = fig.add_subplot(grid[k // 2, k % 2])
         values = column(table, name)[stable] * scale
         values = values[np.isfinite(values)]
-        if len(values):
+        if len(values) and np.ptp(values) > 1e-9 * np.abs(values).max():
             ax.hist(values, bins=min(50, max(5, len(values) // 20)), color="C0")
+        elif len(values):  # one value (to 1e-9): no bins to spread it over
+            ax.axvline(values[0], color="C0", linewidth=3, label=f"all {values[0]:.6g}")
+            ax.legend(fontsize=8)
         ax.set_xlabel(label)
         ax.set_ylabel("members")
         ax.grid(True, alpha=0.3)

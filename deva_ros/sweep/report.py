@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from deva_ros.sweep.metrics import FAILURE
+from deva_ros.sweep.columns import FAILURE
 
 RANK_BY = "rms_dev_ideal"  # the Fig 10 question: how far from the ideal Eq 28 response
 

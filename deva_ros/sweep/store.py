@@ -21,7 +21,7 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
 from deva_ros.errors import ConfigError
-from deva_ros.sweep.metrics import FAILURE, METRICS, SEGMENT_PREFIX
+from deva_ros.sweep.columns import FAILURE, METRICS, SEGMENT_PREFIX
 from deva_ros.sweep.spec import Sweep
 
 RECORD = "sweep.json"
