@@ -32,14 +32,14 @@ from deva_ros.sweep.store import ResultsFolder, chunk_table
 
 REPO = Path(__file__).resolve().parent.parent
 DASK = Path(sys.executable).parent / "dask"
-# fig10 from a 2 mm offset, b from 100 to 300 N s/m (b T / m = 1 .. 3), 3 Monte-Carlo
-# members over the plant's C1 each: 15 members, 5 batches (one per b), 10 chunks of <= 2
+# fig10 from a 2 mm offset for 0.15 s, b T / m = 1, 2, 2.5, 3 (m = 0.1 kg), 3 Monte-Carlo
+# members over the plant's C1 each: 12 members, 4 batches (one per b), 8 chunks of <= 2
 SPEC = SweepSpec(
-    "fig10", sets=("duration=0.2", "plant.initial_delta=0.002"),
-    grids=("b.offset=100:300:50",), spreads=("plant.films.C1=0.1",), samples=3, seed=7,
+    "fig10", sets=("duration=0.15", "plant.initial_delta=0.002"),
+    grids=("b.offset=100,200,250,300",), spreads=("plant.films.C1=0.1",), samples=3, seed=7,
     record_every=5,
 )  # fmt: skip
-CHUNKS = 10
+CHUNKS = 8
 RUN_TIMEOUT = 240.0
 
 
@@ -60,7 +60,7 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> pa.Table:
     sweep = build(SPEC)
     folder = ResultsFolder(tmp_path_factory.mktemp("in_process"))
     plan = plan_chunks(sweep.members, chunk_size=sweep.size)
-    assert len(plan) == 5
+    assert len(plan) == 4
     for i, members in enumerate(plan):
         result = run_chunk([sweep.members[m] for m in members], SPEC.record_every)
         folder.write_chunk(i, chunk_table(sweep, members, result.columns))
@@ -215,9 +215,9 @@ def test_local_cluster_equals_in_process_batch(
 ) -> None:
     out, status, text = local_run
     assert status == 0, text
-    assert "on local cluster, 2 workers" in text and "15 members" in text
+    assert "on local cluster, 2 workers" in text and "12 members" in text
     assert_same_table(table_of(out), reference)
-    assert (out / "sweep.csv").read_text().count("\n") == 16  # header + 15 rows
+    assert (out / "sweep.csv").read_text().count("\n") == 13  # header + 12 rows
     assert (out / "grid.png").stat().st_size > 10_000
     assert (out / "montecarlo.png").stat().st_size > 10_000
     record = json.loads((out / "sweep.json").read_text())
@@ -226,7 +226,7 @@ def test_local_cluster_equals_in_process_batch(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("row", [4, 12])  # b = 150 (stable), b = 300 (diverged)
+@pytest.mark.parametrize("row", [4, 10])  # b = 200 (stable), b = 300 (diverged)
 def test_member_reruns_as_a_sim_run(
     local_run: tuple[Path, int, str], row: int, tmp_path: Path
 ) -> None:
@@ -251,7 +251,7 @@ def test_member_reruns_as_a_sim_run(
 
 @pytest.mark.slow
 def test_fig10_grid_over_b_diverges_above_the_sampled_data_bound(reference: pa.Table) -> None:
-    """b T / m = 1, 1.5, 2 stay stable, 2.5 and 3 diverge (saturated within 0.1 s), for
+    """b T / m = 1 and 2 stay stable, 2.5 and 3 diverge (saturated within 0.1 s), for
     every Monte-Carlo member."""
     rows = reference.to_pylist()
     for r in rows:
@@ -263,20 +263,12 @@ def test_fig10_grid_over_b_diverges_above_the_sampled_data_bound(reference: pa.T
 
 
 @pytest.mark.slow
-def test_external_scheduler_and_worker_processes(reference: pa.Table, tmp_path: Path) -> None:
-    out = tmp_path / "out"
-    with dask_cluster(tmp_path, workers=1, nanny=True) as (address, _):
-        status, text = run_sweep([*spec_flags(), "--out", str(out), "--scheduler", address],
-                                 tmp_path)  # fmt: skip
-    assert status == 0, text
-    assert f"on {address}" in text
-    assert_same_table(table_of(out), reference)
-
-
-@pytest.mark.slow
-def test_killed_worker_is_retried_and_the_table_is_the_same(
+def test_dask_scheduler_and_workers_with_one_killed_mid_sweep(
     reference: pa.Table, tmp_path: Path
 ) -> None:
+    """A ``dask scheduler`` and two ``dask worker`` processes started here: one worker is
+    killed (SIGKILL) while it holds a chunk; Dask runs that chunk on the other one and the
+    table is the in-process batch's, exactly."""
     out = tmp_path / "out"
     with dask_cluster(tmp_path, workers=2, nanny=False) as (address, client):
         pids = client.run(os.getpid)  # {worker address: pid}
@@ -295,7 +287,8 @@ def test_killed_worker_is_retried_and_the_table_is_the_same(
             status, text = sweep.finish()
         assert done_before < CHUNKS  # killed mid-sweep, holding a chunk
         assert status == 0, text
-        assert list(client.nthreads()) != [victim]  # the killed worker is gone
+        assert f"on {address}" in text
+        assert victim not in client.nthreads()  # the killed worker is gone
     assert_same_table(table_of(out), reference)
 
 

@@ -99,6 +99,8 @@ def test_members_that_share_profiles_are_batched_together() -> None:
         (["--set", "plant.mas=1", "--grid", "b.offset=1,2"], "plant.mas: unknown key"),
         (["--spread", "plant.films.C1=0.1"], "--monte-carlo N and --spread KEY=REL go together"),
         ([], "nothing to sweep"),
+        (["--grid", "b.offset=1,2", "--set", "duration=0.01"],
+         "--record-every: 10 leaves fewer than 2 samples of the 10 control periods"),
         # modes the batch path cannot run: refused, not computed another way
         (["--grid", "controller.observer=kalman,open_loop"],
          "--grid controller.observer=open_loop: the batch path cannot run it"),

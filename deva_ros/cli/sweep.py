@@ -278,6 +278,9 @@ def _prepare(args: argparse.Namespace, folder: Any) -> tuple[Any, dict[str, Any]
         if diff:
             raise ConfigError(f"--resume: {', '.join(diff)} differ from the sweep in "
                               f"{folder.path} ({record['command']})")  # fmt: skip
+    if args.chunk_size is not None and args.chunk_size != record["chunk_size"]:
+        raise ConfigError(f"--chunk-size: a resumed sweep keeps its chunks "
+                          f"({record['chunk_size']} members each)")  # fmt: skip
     base = scenario_from_mapping(load_yaml_text(record["scenario"]), "sweep.json scenario")
     return build(stored, base, check_members=False), record  # type: ignore[arg-type]
 

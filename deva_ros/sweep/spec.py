@@ -332,6 +332,10 @@ def build(
         raise ConfigError("--monte-carlo N and --spread KEY=REL go together")
     if not spec.grids and not spec.samples:
         raise ConfigError("nothing to sweep: give --grid and/or --monte-carlo with --spread")
+    steps = round(base.duration / base.controller.period)
+    if steps < 2 * spec.record_every:
+        raise ConfigError(f"--record-every: {spec.record_every} leaves fewer than 2 samples of "
+                          f"the {steps} control periods of a run")  # fmt: skip
     axes = tuple(parse_axis(g, base) for g in spec.grids)
     spreads = tuple(parse_spread(s, base) for s in spec.spreads)
     set_keys = [parse_override(s)[0] for s in spec.sets]
