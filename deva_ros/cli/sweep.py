@@ -11,9 +11,15 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from deva_ros.errors import DevaError
+
+if TYPE_CHECKING:  # imported lazily below: `sweep --help` stays light
+    from deva_ros.sweep.chunk import ChunkResult
+    from deva_ros.sweep.engine import Cluster
+    from deva_ros.sweep.spec import Sweep, SweepSpec
+    from deva_ros.sweep.store import ResultsFolder
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -152,7 +158,7 @@ def _spec_given(args: argparse.Namespace) -> bool:
                 or args.seed is not None or args.record_every is not None)  # fmt: skip
 
 
-def _spec(args: argparse.Namespace) -> Any:
+def _spec(args: argparse.Namespace) -> SweepSpec:
     from deva_ros.errors import ConfigError
     from deva_ros.sweep.spec import DEFAULT_RECORD_EVERY, SweepSpec
 
@@ -207,55 +213,9 @@ class _Run:
         }  # fmt: skip
 
 
-def _new_record(sweep: Any, plan: list[list[int]], chunk_size: int) -> dict[str, Any]:
-    from deva_ros.params import to_yaml
-    from deva_ros.sweep.chunk import versions
-    from deva_ros.sweep.columns import METRICS
-    from deva_ros.sweep.store import FORMAT
-
-    return {
-        "format": FORMAT,
-        "command": _command_line(sweep.spec),
-        "spec": sweep.spec.to_json(),
-        "scenario": to_yaml(sweep.base),
-        "members": sweep.size,
-        "axes": [
-            {"column": a.name, "keys": list(a.keys), "values": list(a.values)} for a in sweep.axes
-        ],
-        "spreads": [
-            {
-                "key": s.key,
-                "rel": s.rel,
-                "distribution": s.distribution.value,
-                "nominal": s.nominal,
-            }
-            for s in sweep.spreads
-        ],
-        "derived": [f"{k} = 1 - c0 - c1" for k in sweep.derived],
-        "metrics": {m.name: {"unit": m.unit, "description": m.description} for m in METRICS},
-        "chunk_size": chunk_size,
-        "chunks": plan,
-        "versions": dict(versions()),
-        "runs": [],
-        "status": "running",
-    }
-
-
-def _command_line(spec: Any) -> str:
-    import shlex
-
-    words = ["sweep", "--scenario", spec.scenario]
-    for flag, values in (("--set", spec.sets), ("--grid", spec.grids),
-                         ("--spread", spec.spreads)):  # fmt: skip
-        for v in values:
-            words += [flag, v]
-    if spec.samples:
-        words += ["--monte-carlo", str(spec.samples)]
-    words += ["--seed", str(spec.seed), "--record-every", str(spec.record_every)]
-    return shlex.join(words)
-
-
-def _prepare(args: argparse.Namespace, folder: Any) -> tuple[Any, dict[str, Any] | None]:
+def _prepare(
+    args: argparse.Namespace, folder: ResultsFolder
+) -> tuple[Sweep, dict[str, Any] | None]:
     """(sweep, stored record or None) after every check that needs no cluster."""
     from deva_ros.errors import ConfigError
     from deva_ros.params import load_yaml_text
@@ -303,7 +263,9 @@ def _check_execution(args: argparse.Namespace) -> None:
 class _Chunks:
     """The chunks of one invocation: which to run, and each result as it arrives."""
 
-    def __init__(self, folder: Any, sweep: Any, record: dict[str, Any], run: _Run) -> None:
+    def __init__(
+        self, folder: ResultsFolder, sweep: Sweep, record: dict[str, Any], run: _Run
+    ) -> None:
         from deva_ros.sim.progress import progress_bar
 
         self.folder, self.sweep, self.record, self.run = folder, sweep, record, run
@@ -313,10 +275,9 @@ class _Chunks:
         self.done_members = sweep.size - sum(len(self.plan[i]) for i in self.todo)
         self.show = progress_bar("sweep")
 
-    def on_result(self, index: int, result: Any) -> None:
+    def on_result(self, index: int, result: ChunkResult) -> None:
         """Write the chunk, note its cost and versions, move the progress bar."""
-        from deva_ros.sweep.chunk import versions
-        from deva_ros.sweep.store import chunk_table
+        from deva_ros.sweep.store import chunk_table, versions
 
         self.folder.write_chunk(index, chunk_table(self.sweep, self.plan[index], result.columns))
         self.run.chunks_run += 1
@@ -330,7 +291,7 @@ class _Chunks:
         if self.show is not None:
             self.show(self.done_members / self.sweep.size)
 
-    def execute(self, cluster: Any) -> None:
+    def execute(self, cluster: Cluster) -> None:
         """Run the missing chunks; the record notes how it ended (also when interrupted)."""
         from deva_ros.sweep import engine
 
@@ -366,7 +327,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     from deva_ros.sweep.figures import draw
     from deva_ros.sweep.report import summarise
     from deva_ros.sweep.spec import auto_chunk_size, plan_chunks
-    from deva_ros.sweep.store import CSV, RECORD, TABLE, ResultsFolder
+    from deva_ros.sweep.store import CSV, RECORD, TABLE, ResultsFolder, new_record
 
     _check_execution(args)
     folder = ResultsFolder(args.out)
@@ -379,7 +340,7 @@ def run_sweep(args: argparse.Namespace) -> int:
             if record is None:
                 size = args.chunk_size or auto_chunk_size(
                     sweep.members, cluster.threads, sweep.spec.record_every)  # fmt: skip
-                record = _new_record(sweep, plan_chunks(sweep.members, size), size)
+                record = new_record(sweep, plan_chunks(sweep.members, size), size)
                 folder.write_record(record)
             _Chunks(folder, sweep, record, run).execute(cluster)
     table = folder.assemble(record["chunks"])

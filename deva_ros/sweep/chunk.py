@@ -10,13 +10,9 @@ alone; it is kept as diverged with its error in the ``failure`` column, never dr
 from __future__ import annotations
 
 import dataclasses
-import importlib.metadata
-import os
-import platform
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,11 +22,9 @@ from deva_ros.scenarios import ClosedLoopScenario
 from deva_ros.sim.batch import run_batch
 from deva_ros.sweep.columns import FAILURE
 from deva_ros.sweep.metrics import member_metrics
+from deva_ros.sweep.store import versions
 
 Columns = dict[str, NDArray[np.generic]]
-
-
-VERSIONED = ("deva_ros", "numpy", "scipy", "numba", "dask", "distributed", "pyarrow")
 
 
 @dataclass(frozen=True)
@@ -41,19 +35,6 @@ class ChunkResult:
     columns: Columns
     seconds: float  # wall time of the batch runs and metrics on the worker
     versions: tuple[tuple[str, str], ...]
-
-
-@lru_cache(maxsize=1)
-def versions() -> tuple[tuple[str, str], ...]:
-    """(name, version) of Python, the packages that make the numbers, and DEVA_ROS_JIT."""
-    out = [("python", platform.python_version())]
-    for name in VERSIONED:
-        try:
-            out.append((name, importlib.metadata.version(name)))
-        except importlib.metadata.PackageNotFoundError:
-            out.append((name, "not installed"))
-    out.append(("DEVA_ROS_JIT", os.environ.get("DEVA_ROS_JIT", "")))
-    return tuple(out)
 
 
 def _failed(n: int, message: str) -> Columns:

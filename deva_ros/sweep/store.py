@@ -9,9 +9,13 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
+import platform
+import shlex
 from collections.abc import Iterable, Sequence
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -21,13 +25,15 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
 from deva_ros.errors import ConfigError
+from deva_ros.params import to_yaml
 from deva_ros.sweep.columns import FAILURE, METRICS, SEGMENT_PREFIX
-from deva_ros.sweep.spec import Sweep
+from deva_ros.sweep.spec import Sweep, SweepSpec
 
 RECORD = "sweep.json"
 TABLE = "sweep.parquet"
 CSV = "sweep.csv"
 FORMAT = "deva_ros sweep 1"
+VERSIONED = ("deva_ros", "numpy", "scipy", "numba", "dask", "distributed", "pyarrow")
 
 
 def _write_atomic(path: Path, write: Any) -> None:
@@ -122,3 +128,59 @@ def chunk_table(sweep: Sweep, members: Sequence[int], columns: dict[str, np.ndar
     for name, values in columns.items():
         data[name] = pa.array(values.tolist() if values.dtype == object else values)
     return pa.table(data)
+
+
+@lru_cache(maxsize=1)
+def versions() -> tuple[tuple[str, str], ...]:
+    """(name, version) of Python, the packages that make the numbers, and DEVA_ROS_JIT."""
+    out = [("python", platform.python_version())]
+    for name in VERSIONED:
+        try:
+            out.append((name, importlib.metadata.version(name)))
+        except importlib.metadata.PackageNotFoundError:
+            out.append((name, "not installed"))
+    out.append(("DEVA_ROS_JIT", os.environ.get("DEVA_ROS_JIT", "")))
+    return tuple(out)
+
+
+def new_record(sweep: Sweep, plan: list[list[int]], chunk_size: int) -> dict[str, Any]:
+    """sweep.json of a new sweep (status running, no run yet)."""
+    return {
+        "format": FORMAT,
+        "command": command_line(sweep.spec),
+        "spec": sweep.spec.to_json(),
+        "scenario": to_yaml(sweep.base),
+        "members": sweep.size,
+        "axes": [
+            {"column": a.name, "keys": list(a.keys), "values": list(a.values)} for a in sweep.axes
+        ],
+        "spreads": [
+            {
+                "key": s.key,
+                "rel": s.rel,
+                "distribution": s.distribution.value,
+                "nominal": s.nominal,
+            }
+            for s in sweep.spreads
+        ],
+        "derived": [f"{k} = 1 - c0 - c1" for k in sweep.derived],
+        "metrics": {m.name: {"unit": m.unit, "description": m.description} for m in METRICS},
+        "chunk_size": chunk_size,
+        "chunks": plan,
+        "versions": dict(versions()),
+        "runs": [],
+        "status": "running",
+    }
+
+
+def command_line(spec: SweepSpec) -> str:
+    """The ``sweep`` command that gives this spec."""
+    words = ["sweep", "--scenario", spec.scenario]
+    for flag, values in (("--set", spec.sets), ("--grid", spec.grids),
+                         ("--spread", spec.spreads)):  # fmt: skip
+        for v in values:
+            words += [flag, v]
+    if spec.samples:
+        words += ["--monte-carlo", str(spec.samples)]
+    words += ["--seed", str(spec.seed), "--record-every", str(spec.record_every)]
+    return shlex.join(words)
