@@ -302,7 +302,7 @@ class _Chunks:
                   f"running {len(todo)}", flush=True)  # fmt: skip
         t0 = time.monotonic()
         try:
-            jobs = {i: [self.sweep.member(m) for m in plan[i]] for i in todo}
+            jobs = {i: self.sweep.pick(plan[i]) for i in todo}
             engine.run_chunks(cluster, jobs, self.sweep.spec.record_every, self.on_result)
             status = "complete"
         except KeyboardInterrupt:

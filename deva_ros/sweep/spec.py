@@ -160,6 +160,11 @@ class Sweep:
         """Every member, in table order (built once)."""
         return [self.member(i) for i in range(self.size)]
 
+    def pick(self, indices: Sequence[int]) -> list[ClosedLoopScenario]:
+        """Members ``indices``: from :attr:`members` when those are built, else built now."""
+        built = self.__dict__.get("members")  # the cached_property's value, if computed
+        return [built[i] if built is not None else self.member(i) for i in indices]
+
     def parameters(self, i: int) -> dict[str, Any]:
         """Member i's values of the parameter columns (non-scalar values as text)."""
         over = self.overrides(i)
