@@ -147,9 +147,10 @@ def run_sweep(args: list[str], tmp_path: Path, name: str = "sweep") -> tuple[int
 
 
 @contextmanager
-def dask_cluster(tmp_path: Path, workers: int, *, nanny: bool) -> Iterator[tuple[str, Any]]:
-    """``dask scheduler`` and ``workers`` x ``dask worker`` processes on 127.0.0.1 (ports of
-    their own); yields (address, a Client of the test). Everything is killed at the end."""
+def dask_cluster(tmp_path: Path, workers: int) -> Iterator[tuple[str, Any]]:
+    """``dask scheduler`` and ``workers`` x ``dask worker --no-nanny`` processes on 127.0.0.1
+    (ports of their own; no nanny: a killed worker stays dead); yields (address, a Client of
+    the test). Everything is killed at the end."""
     from distributed import Client
 
     procs: list[subprocess.Popen[bytes]] = []
@@ -176,7 +177,8 @@ def dask_cluster(tmp_path: Path, workers: int, *, nanny: bool) -> Iterator[tuple
         addr = wait_for(address, 60.0, "the scheduler's address")
         for k in range(workers):
             start(["worker", addr, "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1",
-                   *([] if nanny else ["--no-nanny"])], f"worker{k}")  # fmt: skip
+                   "--local-directory", str(tmp_path / f"worker{k}"), "--no-nanny"],
+                  f"worker{k}")  # fmt: skip
         client = Client(addr, timeout="30s")
         client.wait_for_workers(workers, timeout=90)
         yield addr, client
@@ -270,7 +272,7 @@ def test_dask_scheduler_and_workers_with_one_killed_mid_sweep(
     killed (SIGKILL) while it holds a chunk; Dask runs that chunk on the other one and the
     table is the in-process batch's, exactly."""
     out = tmp_path / "out"
-    with dask_cluster(tmp_path, workers=2, nanny=False) as (address, client):
+    with dask_cluster(tmp_path, workers=2) as (address, client):
         pids = client.run(os.getpid)  # {worker address: pid}
         sweep = Sweep([*spec_flags(), "--out", str(out), "--scheduler", address],
                       tmp_path / "sweep.log")  # fmt: skip
