@@ -75,14 +75,15 @@ def _sweep(workers: int) -> tuple[float, dict[str, float]]:
 
 def _overhead() -> dict[str, float]:
     """Per-task cost of the local 2-worker cluster [ms]: no-op tasks, and chunks of one
-    member running one control period (wall x workers - compute, per task)."""
+    member running two control periods (wall x workers - compute, per task)."""
     from distributed import wait
 
     from deva_ros.sweep import engine
     from deva_ros.sweep.chunk import run_chunk
     from deva_ros.sweep.spec import SweepSpec, build
 
-    tiny = build(SweepSpec("fig10", sets=("duration=0.001",), grids=("b.offset=10",)))
+    tiny = build(SweepSpec("fig10", sets=("duration=0.002",), grids=("b.offset=10",),
+                           record_every=1))  # fmt: skip
     member = tiny.members[0]
     out = {}
     with engine.connect(None, 2) as cluster:
@@ -98,7 +99,7 @@ def _overhead() -> dict[str, float]:
         wait(futures, timeout=300)
         wall = time.perf_counter() - t0
         compute = sum(f.result(timeout=60).seconds for f in futures)
-        out["1-period chunk, beyond its compute"] = 1e3 * (wall * cluster.threads - compute) / n
+        out["2-period chunk, beyond its compute"] = 1e3 * (wall * cluster.threads - compute) / n
     return out
 
 
@@ -111,6 +112,7 @@ def main() -> None:
         in_process()
         return
     load = os.getloadavg()[0]
+    overhead = _overhead()
     rows = []
     for _ in range(args.repeat):  # in turn: the machine's drift hits all three alike
         wall_b, out = _timed([sys.executable, str(Path(__file__).resolve()), "--in-process"])
@@ -119,7 +121,7 @@ def main() -> None:
         wall_1, run_1 = _sweep(1)
         rows.append({"batch": wall_b, "inner": inner, "w2": wall_2, "w1": wall_1,
                      "run2": run_2, "run1": run_1})  # fmt: skip
-    overhead = _overhead()
+        print(json.dumps(rows[-1]), flush=True)  # kept in the log if a later round fails
     write_section("sweep", "Sweeps on Dask (fig10 Monte-Carlo, 10 000 members)",
                   _report(rows, overhead, load))  # fmt: skip
 
@@ -154,7 +156,7 @@ def _report(rows: list[dict], overhead: dict[str, float], load: float) -> str:  
     met = "**met**" if med(tp) >= 0.8 else "**not met**"
     met_s = "**met**" if med(scale) >= 0.8 else "**not met**"
     chunk = rows[0]["run2"]["task_seconds"] / max(rows[0]["run2"]["chunks_run"], 1)
-    share = overhead["1-period chunk, beyond its compute"] / 10.0 / chunk  # ms / s -> %
+    share = overhead["2-period chunk, beyond its compute"] / 10.0 / chunk  # ms / s -> %
     return f"""{machine()}; load average {load:.1f} before the first run.
 fig10 with `--set {" --set ".join(SETS)}`, `--monte-carlo {MEMBERS}` `--spread
 {" --spread ".join(SPREADS)}` `--seed {SEED}`: 10 000 members sharing their profiles, so the
