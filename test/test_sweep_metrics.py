@@ -3,6 +3,7 @@ plant's ground truth of the same run; the divergence rule on known cases."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -10,9 +11,11 @@ import pytest
 from numpy.typing import NDArray
 
 from deva_ros.analysis import metrics as am
+from deva_ros.analysis.report import analyse_bag
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.batch import BatchResult
 from deva_ros.sim.closed_loop import ideal_response, run_closed_loop
+from deva_ros.sim.output import write_bag
 from deva_ros.sweep.metrics import member_metrics
 
 
@@ -36,22 +39,24 @@ def _run(name: str, overrides: dict[str, Any] | None = None) -> tuple[Any, Any]:
 
 
 @pytest.mark.parametrize("name", ["fig8", "fig10"])
-def test_metrics_equal_analyze_on_every_sample(name: str) -> None:
-    """record_every = 1: the same samples analyze reads, the same figures."""
-    sc, cols = _run(name)
+def test_metrics_equal_analyze_on_every_sample(name: str, tmp_path: Path) -> None:
+    """record_every = 1: the same samples analyze reads (the run's bag), the same figures."""
+    sc = load_scenario(name, {})
+    result = run_closed_loop(sc)
+    cols = result.columns
     m = {k: v[0] for k, v in member_metrics([sc], _as_batch(sc, cols, 1)).items()}
-    model = am.Model.of(sc.controller)
-    track = am.tracking(cols)
+    write_bag(result, tmp_path / "bag")
+    a = analyse_bag(tmp_path / "bag", None, am.Model.of(sc.controller)).metrics
+    track, ss = a["tracking"], a["steady_state"]
     assert m["rms_error"] == pytest.approx(track["rms"], rel=1e-12)
     assert m["max_error"] == pytest.approx(track["max_abs"], rel=1e-12)
-    ss = am.steady_state(cols, model)
     settled = [s for s in ss["segments"] if s["settled"]]
     assert len(settled) == 6  # fig8/fig10: every force / reference segment settles
     for s in settled:
         assert m[f"ss_error_t{round(s['t_start'], 6):g}"] == pytest.approx(s["error"], abs=1e-12)
-    assert m["ss_worst_rel_error"] == pytest.approx(ss["worst_rel_error"], rel=1e-9)
+    assert m["ss_worst_rel_error"] == pytest.approx(ss["worst_rel_error"], rel=1e-12)
     assert m["ss_worst_rel_error"] < 1e-3  # Eq 28 at rest: e = F_int / S_d
-    stiff, volts = am.stiffness(cols), am.voltages(cols, model)
+    stiff, volts = a["stiffness"], a["voltages"]
     assert m["raised_fraction"] == pytest.approx(stiff["raised_fraction"], rel=1e-12)
     assert m["raised_fraction"] > 0.3  # the 8 mm step raises S_c for the rest of the run
     assert m["S_c_max"] == pytest.approx(stiff["S_c"]["max"], rel=1e-12)

@@ -422,6 +422,25 @@ class Faults:
 # --- steady state per constant segment (Eq 28: S_d e = F_int at rest) ------------------------
 
 
+def constant_segments(signals: Sequence[Array], min_length: int) -> list[tuple[int, int]]:
+    """[start, end) index ranges of a whole run where every signal is finite and constant
+    (relative changes below CHANGE), at least ``min_length`` samples long: SteadyState's
+    segment rule over arrays at once (the sweep's per-member metrics use it)."""
+    n = len(signals[0])
+    change = np.zeros(n, dtype=bool)
+    bad = np.zeros(n, dtype=bool)
+    for x in signals:
+        bad |= ~np.isfinite(x)
+        with np.errstate(invalid="ignore"):
+            change[1:] |= np.abs(np.diff(x)) > CHANGE * np.maximum(1.0, np.abs(x[1:]))
+    change[0] = True
+    change[1:] |= bad[1:] != bad[:-1]
+    starts = np.flatnonzero(change)
+    ends = np.append(starts[1:], n)
+    keep = (ends - starts >= min_length) & ~bad[starts]
+    return [(int(a), int(b)) for a, b in zip(starts[keep], ends[keep], strict=True)]
+
+
 def settle_time(mass: float, b: float, S: float) -> float:
     """Settling time [s] of m e'' + b e' + S e = F_int (Eq 28): SETTLE_TIME_CONSTANTS times
     its slowest time constant (inf when it does not settle)."""
