@@ -57,4 +57,4 @@
     lockstep_window: 50  # lockstep: periods the plant may run ahead of the acknowledging readers (below the lockstep history depth of 1000); >= 1, <= 900
     realtime_schedule: deadline  # realtime: deadline runs each period at absolute deadlines t0 + k T from the spin loop; timer uses an rclpy timer; one of deadline, timer
     executor: events  # rclpy executor: events (rclpy.experimental.EventsExecutor, about a third of the CPU per message) or single (SingleThreadedExecutor); one of events, single
-    realtime_priority: 10  # realtime mode: SCHED_FIFO priority of the node's threads (1-99; needs CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal scheduling. Lockstep ignores it; >= 0, <= 99
+    realtime_priority: 10  # realtime mode (lockstep ignores it): SCHED_FIFO priority of the node's executor thread, its middleware threads one below (1-99; needs CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal scheduling; >= 0, <= 99

@@ -18,4 +18,4 @@
     max_message_bytes: 8388608  # larger messages are not recorded (counted per topic as refused), so a flood of huge messages cannot fill the disk or stall the other topics [B]; >= 1024, <= 2.14748e+09
     queue_bytes: 536870912  # bytes buffered between the subscriptions and the writer thread; when full, new messages are dropped and counted [B]; >= 1.04858e+06, <= 2.14748e+09
     acknowledge: false  # publish reader_ack: ready once the loop's topics of the node's namespace have publishers matched, then the last period whose plant_state and controller_state were received (the plant's acknowledging_readers waits for it; bringup: on)
-    realtime_priority: 5  # realtime mode: SCHED_FIFO priority of the node's threads (1-99; needs CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal scheduling. Lockstep ignores it; >= 0, <= 99
+    realtime_priority: 5  # always (bringup: 5 below the loop's in real time, 0 in lockstep): SCHED_FIFO priority of the node's executor thread, its middleware threads one below (1-99; needs CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal scheduling; >= 0, <= 99

@@ -21,7 +21,7 @@ import math
 import struct
 from typing import NamedTuple
 
-from deva_ros.contract import JOINT_NAME
+from deva_ros.contract import JOINT_NAME, TrajectoryPoint
 
 CDR_LE = b"\x00\x01"  # encapsulation kind: plain CDR, little endian
 MAX_STRING = 256  # bytes of a name or frame_id
@@ -29,9 +29,11 @@ MAX_NAMES = 64  # entries of a JointState's name / position / velocity / effort
 MAX_DIMS = 4  # MultiArrayLayout dimensions
 MAX_POINTS = 1000  # points of a reference trajectory
 MAX_VALUES = {"voltage_command": 16, "impedance": 16}  # Float64MultiArray data lengths
-MAX_BYTES = {
+MAX_VALUES_PER_POINT = 16  # entries of a reference point's positions (... effort) each
+MAX_BYTES = {  # a contract message larger than this is not one (the recorder refuses it too)
     "joint_states": 64 * 1024, "load_cell": 4096, "external_force": 4096,
-    "voltage_command": 4096, "impedance": 4096, "reference": 4 * 1024 * 1024,
+    "voltage_command": 4096, "impedance": 4096, "reference": 256 * 1024,
+    "plant_state": 64 * 1024, "controller_state": 64 * 1024,
 }  # fmt: skip
 
 _U32 = struct.Struct("<I")
@@ -150,18 +152,21 @@ def float_array(topic: str, data: bytes) -> tuple[float, ...]:
     return values
 
 
-def check_trajectory(data: bytes) -> None:
-    """Check a trajectory_msgs/JointTrajectory (reference) against the limits without
-    decoding it (it is then deserialised: a low-rate topic)."""
+def trajectory(data: bytes) -> tuple[float, list[str], list[TrajectoryPoint]]:
+    """(stamp, joint_names, points) of a trajectory_msgs/JointTrajectory (reference), each
+    point (time_from_start [s], positions, velocities, accelerations), within the limits."""
     _check_size("reference", data)
     cur = _Cursor(data)
-    cur.header()
-    for _ in range(cur.count(MAX_NAMES, "joint_names")):
-        cur.skip_string("joint name")
+    t = cur.header()
+    names = [cur.string("joint name") for _ in range(cur.count(MAX_NAMES, "joint_names"))]
+    points = []
     for _ in range(cur.count(MAX_POINTS, "points")):
-        for field in ("positions", "velocities", "accelerations", "effort"):
-            cur.skip_doubles(MAX_NAMES, field)
-        cur._take(8, 4)  # time_from_start
+        positions = cur.doubles(MAX_VALUES_PER_POINT, "positions")
+        velocities = cur.doubles(MAX_VALUES_PER_POINT, "velocities")
+        accelerations = cur.doubles(MAX_VALUES_PER_POINT, "accelerations")
+        cur.skip_doubles(MAX_VALUES_PER_POINT, "effort")
+        points.append((cur.stamp(), positions, velocities, accelerations))  # time_from_start
+    return t, names, points
 
 
 def stamp_of(data: bytes) -> float:

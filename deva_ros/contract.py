@@ -269,24 +269,37 @@ def joint_position(msg: Any) -> float:
     return vector_values(msg, (JOINT_NAME,))[JOINT_NAME]
 
 
+TrajectoryPoint = tuple[float, Sequence[float], Sequence[float], Sequence[float]]
+"""A point as it comes: time_from_start [s], positions, velocities, accelerations."""
+
+
 def trajectory_points(msg: Any, now: float) -> list[tuple[float, float, float, float]]:
     """(t, delta_d, delta_d', delta_d'') of each point of a JointTrajectory for 'deva_output';
     times are header.stamp + time_from_start (a zero stamp means ``now`` [s])."""
+    points = [(p.time_from_start.sec + p.time_from_start.nanosec * 1e-9, p.positions,
+               p.velocities, p.accelerations) for p in msg.points]  # fmt: skip
+    return trajectory_samples(stamp_seconds(msg), list(msg.joint_names), points, now)
+
+
+def trajectory_samples(
+    stamp: float, joint_names: Sequence[str], points: Sequence[TrajectoryPoint], now: float
+) -> list[tuple[float, float, float, float]]:
+    """(t, delta_d, delta_d', delta_d'') of each point for 'deva_output' (the only joint when
+    none is named); t = stamp + time_from_start, a zero stamp meaning ``now`` [s]."""
     try:
-        column = list(msg.joint_names).index(JOINT_NAME) if len(msg.joint_names) else 0
+        column = list(joint_names).index(JOINT_NAME) if len(joint_names) else 0
     except ValueError as err:
         raise ValueError(f"reference: no joint named {JOINT_NAME!r}") from err
-    start = stamp_seconds(msg) or now
+    start = stamp or now
+
+    def at(values: Sequence[float]) -> float:
+        return float(values[column]) if len(values) > column else 0.0
+
     out = []
-    for p in msg.points:
-        if len(p.positions) <= column:
+    for offset, positions, velocities, accelerations in points:
+        if len(positions) <= column:
             raise ValueError("reference: a point has no position")
-
-        def at(values: Sequence[float]) -> float:
-            return float(values[column]) if len(values) > column else 0.0
-
-        offset = p.time_from_start.sec + p.time_from_start.nanosec * 1e-9
-        out.append((start + offset, at(p.positions), at(p.velocities), at(p.accelerations)))
+        out.append((start + offset, at(positions), at(velocities), at(accelerations)))
     if not out:
         raise ValueError("reference: the trajectory has no point")
     return out

@@ -445,12 +445,14 @@ TIME_MODES = ("realtime", "lockstep")
 EXECUTOR_KINDS = ("events", "single")
 
 
-def realtime_priority_param(default: int = 10) -> Any:
+def realtime_priority_param(
+    default: int = 10, when: str = "realtime mode (lockstep ignores it)"
+) -> Any:
     """The ``realtime_priority`` parameter of the real-time nodes."""
     return param(
-        default, "", "realtime mode: SCHED_FIFO priority of the node's threads (1-99; needs "
-        "CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal "
-        "scheduling. Lockstep ignores it", low=0, high=99,
+        default, "", f"{when}: SCHED_FIFO priority of the node's executor thread, its "
+        "middleware threads one below (1-99; needs CAP_SYS_NICE or an rtprio limit, else a "
+        "warning and normal scheduling); 0: normal scheduling", low=0, high=99,
     )  # fmt: skip
 
 
@@ -617,7 +619,9 @@ class RecorderNodeParams(Validated):
         "have publishers matched, then the last period whose plant_state and controller_state "
         "were received (the plant's acknowledging_readers waits for it; bringup: on)",
     )  # fmt: skip
-    realtime_priority: int = realtime_priority_param(5)
+    realtime_priority: int = realtime_priority_param(
+        5, "always (bringup: 5 below the loop's in real time, 0 in lockstep)"
+    )
 
 
 def load_params(cls: type[T], path: str | Path, node_name: str) -> T:

@@ -40,6 +40,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from deva_ros import contract as c
+from deva_ros.cli.bringup import die_with_parent
 from deva_ros.contract import RclpyKit
 from deva_ros.nodes.common import to_qos
 from deva_ros.params import read_yaml
@@ -49,7 +50,8 @@ from deva_ros.sim.closed_loop import run_closed_loop
 REPO = Path(__file__).resolve().parent.parent
 NS = c.NAMESPACE
 KIT = RclpyKit()
-STOP_GRACE = 12.0  # s a process gets after SIGINT before SIGKILL (> its own bounded teardown)
+STOP_GRACE = 60.0  # s a process gets after SIGINT before SIGKILL (bringup's: above a node's
+# own bounded teardown; a node that is not stuck takes well under a second)
 TEARDOWN_LIMIT = 15.0  # s each step of the test node's own DDS teardown may take
 # One ROS domain per test, from DOMAINS. A domain is claimed with a lock file (other runs of
 # this file at the same time skip it) and only if no ROS node is found in it (other test
@@ -163,6 +165,7 @@ class Ros:
             stderr=err,
             stdin=subprocess.DEVNULL,
             start_new_session=True,
+            preexec_fn=die_with_parent,  # (a run ended by hang_guard leaves none behind)
         )
         self.procs[name] = proc
         if watch:
@@ -450,6 +453,17 @@ def compare_to_offline(
         f"{len(wanted)} periods equal to {diff.max():.2e} m; "
         f"|delta| up to {np.abs(ours).max() * 1e3:.3f} mm"
     )
+
+
+def fifo_permitted() -> bool:
+    """Whether this process may use SCHED_FIFO (root, or an rtprio limit): the real-time
+    tests that count periods need the loop's priority."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (PermissionError, OSError):
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
 
 
 def claim_domain() -> tuple[int, Any]:

@@ -25,9 +25,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_harness import fifo_permitted
 
 from deva_ros.analysis.losses import LossReport, loss_report
 from deva_ros.bag.reader import read_topics
+from deva_ros.cli.bringup import die_with_parent
 from deva_ros.scenarios import load_scenario
 from deva_ros.sim.closed_loop import run_closed_loop
 
@@ -45,7 +47,8 @@ LOCKSTEP = {  # fig8, 0.5 s: two F_int steps and the reference step inside
 @contextlib.contextmanager
 def cpu_hogs() -> Iterator[None]:
     """One busy process per core at normal priority for the duration of the block."""
-    hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(os.cpu_count() or 1)]
+    hogs = [subprocess.Popen([sys.executable, "-c", HOG], preexec_fn=die_with_parent)
+            for _ in range(os.cpu_count() or 1)]  # fmt: skip
     try:
         yield
     finally:
@@ -64,15 +67,6 @@ def bringup(out: Path, mode: str, sets: dict[str, object], *extra: str,
     )  # fmt: skip
 
 
-def _fifo_permitted() -> bool:
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except (PermissionError, OSError):
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
-
-
 def _grid_gaps(stamps: np.ndarray) -> int:
     """Periods missing between the first and the last stamp of a 1 kHz topic."""
     return int(np.sum(np.maximum(np.round(np.diff(stamps) / PERIOD) - 1, 0)))
@@ -85,7 +79,7 @@ def _summary(report: LossReport) -> str:
 def test_realtime_under_load_with_fifo_records_every_reliable_message(
     domain: int, tmp_path: Path
 ) -> None:
-    if not _fifo_permitted():
+    if not fifo_permitted():
         pytest.skip("SCHED_FIFO is not permitted here (needs root or an rtprio limit)")
     with cpu_hogs():
         ran = bringup(tmp_path, "realtime", {"duration": 20.0})

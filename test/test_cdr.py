@@ -4,6 +4,7 @@ truncated, or mangled, is a ShapeError (never another exception), without readin
 
 from __future__ import annotations
 
+import contextlib
 import math
 import struct
 import time
@@ -14,8 +15,7 @@ from hypothesis import strategies as st
 
 pytest.importorskip("rclpy")
 
-import contextlib
-
+from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
@@ -70,11 +70,17 @@ def test_float_arrays_of_any_length_and_layout(n: int) -> None:
     assert values == tuple(deserialize_message(serialize_message(msg), Float64MultiArray).data)
 
 
-def test_a_contract_reference_passes_the_trajectory_check() -> None:
-    cdr.check_trajectory(serialize_message(c.reference(KIT, 1.5, 0.002, 0.01, -0.1)))
-    points = [JointTrajectoryPoint(positions=[0.001 * k]) for k in range(cdr.MAX_POINTS)]
-    cdr.check_trajectory(serialize_message(JointTrajectory(joint_names=[c.JOINT_NAME],
-                                                           points=points)))  # fmt: skip
+def test_trajectories_read_as_the_contract_reads_the_deserialised_message() -> None:
+    one = c.reference(KIT, 1.5, 0.002, 0.01, -0.1)
+    many = JointTrajectory(joint_names=["other", c.JOINT_NAME], points=[
+        JointTrajectoryPoint(positions=[9.0, 0.001 * k], velocities=[0.0, 0.1 * k],
+                             time_from_start=Duration(sec=k // 3, nanosec=(k % 3) * 7))
+        for k in range(cdr.MAX_POINTS)])  # fmt: skip
+    for msg in (one, many):
+        data = serialize_message(msg)
+        stamp, names, points = cdr.trajectory(data)
+        back = deserialize_message(data, JointTrajectory)
+        assert c.trajectory_samples(stamp, names, points, 7.0) == c.trajectory_points(back, 7.0)
 
 
 @pytest.mark.parametrize(
@@ -101,7 +107,7 @@ def test_messages_beyond_the_limits_are_refused_with_a_bounded_reason(
 ) -> None:
     data = serialize_message(msg)
     read = {"voltage_command": lambda d: cdr.float_array(topic, d), "joint_states":
-            cdr.joint_states, "reference": cdr.check_trajectory}[topic]  # fmt: skip
+            cdr.joint_states, "reference": cdr.trajectory}[topic]  # fmt: skip
     with pytest.raises(cdr.ShapeError, match=words) as err:
         read(data)
     assert len(str(err.value)) < 120
@@ -126,7 +132,7 @@ def _samples() -> list[bytes]:
 
 
 READERS = [cdr.joint_states, lambda d: cdr.wrench_stamped("load_cell", d),
-           lambda d: cdr.float_array("voltage_command", d), cdr.check_trajectory]  # fmt: skip
+           lambda d: cdr.float_array("voltage_command", d), cdr.trajectory]  # fmt: skip
 
 
 @settings(max_examples=300, deadline=None)

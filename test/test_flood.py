@@ -25,6 +25,7 @@ from ros_harness import (  # noqa: E402
     REPO,
     Ros,
     controller_state,
+    fifo_permitted,
     force_publisher,
     plant_state,
     settled,
@@ -35,6 +36,8 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 from deva_ros import contract as c  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+NEEDS_FIFO = pytest.mark.skipif(not fifo_permitted(), reason="the 1 kHz loop's share of "
+                                "periods needs SCHED_FIFO (root or an rtprio limit)")  # fmt: skip
 RATE = 1000.0  # Hz: the default loop
 FORCE, S_D = 0.05, 50.0  # N, N/m: a steady error of 1 mm shows the commands are applied
 ON_TIME = 0.95  # periods during the flood, at least
@@ -110,6 +113,7 @@ def periods_in(series: Any, window: tuple[float, float]) -> float:
     return float(inside / ((window[1] - window[0]) * RATE))
 
 
+@NEEDS_FIFO
 @pytest.mark.parametrize(("topic", "node"), [("voltage_command", "plant"),
                                              ("joint_states", "controller")])  # fmt: skip
 def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node: str) -> None:

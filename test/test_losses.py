@@ -28,7 +28,14 @@ def _status(name: str, values: dict[str, object]) -> Any:
     )  # fmt: skip
 
 
-def write_run(path: Path, *, lost_in_bag: int, recorder: dict[str, Any] | None) -> None:
+def write_run(
+    path: Path,
+    *,
+    lost_in_bag: int,
+    recorder: dict[str, Any] | None,
+    controller: dict[str, object] | None = None,
+    final: bool = True,
+) -> None:
     """100 periods of plant_state and voltage_command, controller_state without its last
     ``lost_in_bag``; the nodes' final traffic statuses; the recorder's report."""
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as bag:
@@ -52,15 +59,16 @@ def write_run(path: Path, *, lost_in_bag: int, recorder: dict[str, Any] | None) 
                 put("/deva/controller_state", "sensor_msgs/msg/JointState", t,
                     c.named_vector(KIT, t, c.CONTROLLER_STATE_NAMES,
                                    [0.0] * len(c.CONTROLLER_STATE_NAMES)))  # fmt: skip
+        end = {"final": "true"} if final else {}
         array = TYPESTORE.types["diagnostic_msgs/msg/DiagnosticArray"](
             header=c.named_vector(KIT, 0.1, (), ()).header,
             status=[
                 _status("plant: traffic", {"kind": "traffic", "periods_published": 100,
                         "periods_missed": 0, "periods_without_command": 1,
                         "published plant_state": 100, "published joint_states": 100,
-                        "published load_cell": 100}),
+                        "published load_cell": 100, **end}),
                 _status("controller: traffic", {"kind": "traffic", "published voltage_command":
-                        100, "published controller_state": 100}),
+                        100, "published controller_state": 100, **end, **(controller or {})}),
             ],
         )  # fmt: skip
         put(c.DIAGNOSTICS_TOPIC, c.DIAGNOSTICS_TYPE, 0.1, array)
@@ -68,13 +76,26 @@ def write_run(path: Path, *, lost_in_bag: int, recorder: dict[str, Any] | None) 
             bag.set_custom_data(RECORDER_REPORT, json.dumps(recorder))
 
 
-def test_a_complete_run_has_no_finding(tmp_path: Path) -> None:
+def test_counts_set_against_the_bag(tmp_path: Path) -> None:
+    """Complete topics have no finding; a topic published but absent from the bag has."""
     write_run(tmp_path / "bag", lost_in_bag=0, recorder={"topics": {}})
     report = loss_report(tmp_path / "bag")
     by = {x.topic: x for x in report.topics}
     assert (by["plant_state"].published, by["plant_state"].recorded) == (100, 100)
     assert by["joint_states"].missing == 100  # published, not recorded (the bag lacks them)
     assert report.periods == {"published": 100, "missed": 0, "without_command": 1}
+    topics_named = {f.split(" ", 1)[0] for f in report.findings}
+    assert topics_named == {"joint_states", "load_cell"}, report.findings
+
+
+def test_inputs_lost_and_reports_that_are_not_the_last_are_findings(tmp_path: Path) -> None:
+    write_run(tmp_path / "bag", lost_in_bag=0, recorder={"topics": {}},
+              controller={"joint_states lost": 7}, final=False)  # fmt: skip
+    findings = loss_report(tmp_path / "bag").findings
+    assert "the controller did not receive 7 joint_states messages (lost on the way or " \
+        "overwritten in its queue: it was held off a core)" in findings  # fmt: skip
+    assert any(f.startswith("controller, plant: the last counts in the bag are not the exit "
+                            "report") for f in findings), findings  # fmt: skip
 
 
 def test_missing_messages_are_findings_with_the_recorders_reason(tmp_path: Path) -> None:

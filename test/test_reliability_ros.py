@@ -400,9 +400,17 @@ def test_plant_bad_commands_forces_and_burst(ros: Ros) -> None:
     tight = c.float_array(KIT, [100.0, 100.0])
     for _ in range(TIGHT_BURST):  # as fast as this process can: the queue overflows
         cmd.publish(tight)
-    ros.spin_for(1.5)
-    traffic = key_values(statuses(diags, f"{NS}/plant: traffic")[-1])
     total = len(BAD_COMMANDS) + sent["valid"] + sent["bad"] + TIGHT_BURST
+
+    def accounted() -> int:
+        found = statuses(diags, f"{NS}/plant: traffic")
+        values = key_values(found[-1]) if found else {}
+        return int(values.get("voltage_command received", 0)) + int(
+            values.get("voltage_command lost", 0))  # fmt: skip
+
+    ros.spin_until(lambda: accounted() >= total - 10, 60.0, "the plant to account for every "
+                   "command", lambda: f"{accounted()} of {total}")  # fmt: skip
+    traffic = key_values(statuses(diags, f"{NS}/plant: traffic")[-1])
     received, lost = int(traffic["voltage_command received"]), int(traffic["voltage_command lost"])
     assert abs(total - received - lost) <= 10 and traffic["voltage_command late"] == "0", (
         total, traffic)  # fmt: skip

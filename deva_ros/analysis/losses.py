@@ -63,6 +63,8 @@ class LossReport:
     nodes_without_counts: list[str] = field(default_factory=list)
     recorder_failure: str = ""
     known: bool = True  # the bag holds the nodes' or the recorder's counts (not a sim bag)
+    not_final: list[str] = field(default_factory=list)  # nodes whose exit report is missing
+    inputs_lost: dict[str, dict[str, int]] = field(default_factory=dict)  # node -> topic -> n
 
     @property
     def findings(self) -> list[str]:
@@ -81,6 +83,14 @@ class LossReport:
         if published and missed > MISSED_LIMIT * (published + missed):
             out.append(f"overload: the plant missed {missed} of {published + missed} periods "
                        f"({100 * missed / (published + missed):.1f} %)")  # fmt: skip
+        for node, lost in self.inputs_lost.items():
+            for topic, n in lost.items():
+                out.append(f"the {node} did not receive {n} {topic} messages (lost on the way "
+                           "or overwritten in its queue: it was held off a core)")  # fmt: skip
+        if self.not_final:
+            out.append(f"{', '.join(self.not_final)}: the last counts in the bag are not the "
+                       "exit report (killed, or the recorder stopped first): what is missing "
+                       "may be more than shown")  # fmt: skip
         if self.nodes_without_counts:
             out.append(f"no final counts from {', '.join(self.nodes_without_counts)} in the bag "
                        "(killed, or stopped before it could report): losses unknown")  # fmt: skip
@@ -93,7 +103,8 @@ class LossReport:
         topics = {x.topic: {**asdict(x), "missing": x.missing} for x in self.topics}
         for entry in topics.values():
             del entry["topic"]
-        return {"topics": topics, "periods": self.periods, "findings": self.findings}
+        return {"topics": topics, "periods": self.periods, "inputs_lost": self.inputs_lost,
+                "findings": self.findings}  # fmt: skip
 
     def table(self) -> str:
         """Per topic: published, recorded, missing, and the recorder's figures."""
@@ -160,8 +171,19 @@ def build_report(
                if f"periods_{k}" in plant}  # fmt: skip
     silent = sorted({PUBLISHER[x.topic] for x in topics if x.published is None})
     known = bool(traffic) or bool(recorder)
-    return LossReport(topics, periods, silent if known else [],
-                      str(recorder.get("failure", "") or ""), known)  # fmt: skip
+    not_final = sorted(node for node, values in traffic.items() if values.get("final") != "true")
+    inputs_lost = {node: lost for node, values in traffic.items()
+                   if (lost := {k[: -len(" lost")]: int(v) for k, v in values.items()
+                                if k.endswith(" lost") and int(v)})}  # fmt: skip
+    return LossReport(
+        topics,
+        periods,
+        silent if known else [],
+        str(recorder.get("failure", "") or ""),
+        known,
+        not_final,
+        inputs_lost,
+    )
 
 
 def loss_report(path: Path, namespace: str = c.NAMESPACE) -> LossReport:

@@ -41,7 +41,8 @@ from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
 
 START_ORDER = ("recorder", "controller", "reference", "plant")  # the plant (the clock) last
 STOP_ORDER = (("plant",), ("reference", "controller"), ("recorder",))  # the recorder last
-STOP_GRACE = 20.0  # s a node gets to exit after SIGINT (its own teardown is bounded) or killed
+STOP_GRACE = 60.0  # s a node gets to exit after SIGINT, then killed: above its own bounded
+# teardown (a recorder writing a backlog and closing its bag: 40 s, then 5 s per DDS step)
 READERS = 2  # each loop topic's readers: the node at the other end and the recorder
 PRIORITY = 10  # SCHED_FIFO of plant and controller (the recorder: RECORDER_BELOW lower)
 RECORDER_BELOW = 5
@@ -120,8 +121,9 @@ def node_params(
     return texts
 
 
-def _die_with_parent() -> None:
-    """In the child, before exec: SIGTERM when bringup dies (even by SIGKILL)."""
+def die_with_parent() -> None:
+    """In a child, before exec (``preexec_fn``): SIGTERM when its parent dies, even by
+    SIGKILL (Linux PR_SET_PDEATHSIG): no node outlives the process that started it."""
     libc = ctypes.CDLL(None, use_errno=True)
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
@@ -132,7 +134,7 @@ def _spawn(name: str, params: Path, ns: str, extra: Sequence[str], log: Path) ->
     with log.open("w", encoding="utf-8") as stream:
         return subprocess.Popen(
             cmd, stdout=stream, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            start_new_session=True, preexec_fn=_die_with_parent,
+            start_new_session=True, preexec_fn=die_with_parent,
         )  # fmt: skip
 
 

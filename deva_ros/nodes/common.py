@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
@@ -9,7 +10,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -148,6 +149,44 @@ def diagnostic(
         hardware_id=hardware_id,
         values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
     )
+
+
+def traffic_status(
+    node: Node,
+    published: Mapping[str, int],
+    intakes: Mapping[str, Any],
+    *,
+    extra: Mapping[str, object] | None = None,
+    problems: Sequence[str] = (),
+    final: bool = False,
+) -> DiagnosticStatus:
+    """A node's 'NODE: traffic' status (kind traffic, msg_docs): ``published TOPIC`` per
+    output, ``TOPIC received/lost/late/refused`` per input (intake.TopicIntake), ``extra``
+    values; WARN with the ``problems`` and the inputs lost. ``final``: sent at exit, the
+    node's last counts (``final: true``)."""
+    lost = {t: x.gaps.lost for t, x in intakes.items() if x.gaps.lost}
+    said = [*problems, *([f"inputs lost {lost}"] if lost else [])]
+    values: dict[str, object] = {"kind": "traffic", **(extra or {})}
+    values |= {f"published {topic}": n for topic, n in published.items()}
+    for topic, intake in intakes.items():
+        values |= {f"{topic} {k}": v for k, v in intake.values().items()}
+    if final:
+        values["final"] = "true"
+    return diagnostic(f"{node.get_fully_qualified_name()}: traffic", WARN if said else OK,
+                      "; ".join(said) or "ok", values, node.get_namespace())  # fmt: skip
+
+
+EXIT_ACK_WAIT = 5.0  # s the outputs' readers get at exit to acknowledge what they still miss
+DIAG_ACK_WAIT = 1.0  # s for the last /diagnostics
+
+
+def report_at_exit(outputs: Sequence[Any], diagnostics: Any, publish: Callable[[], None]) -> None:
+    """At exit: wait (bounded) until the readers of the reliable ``outputs`` have what was
+    sent, then ``publish()`` the last /diagnostics (the final counts) and wait for it."""
+    for pub in outputs:
+        wait_acked(pub, EXIT_ACK_WAIT)
+    publish()
+    wait_acked(diagnostics, DIAG_ACK_WAIT)
 
 
 def diagnostic_array(node: Node, statuses: Sequence[DiagnosticStatus]) -> DiagnosticArray:
@@ -368,6 +407,9 @@ def shutdown(
     executor, the node and the context, each step under a time limit; a step that hangs ends
     the process with ``status`` (deva_ros.nodes.teardown)."""
     teardown = Teardown(prog, status=status)
+    with contextlib.suppress(ValueError):  # (not the main thread: nothing to ignore)
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C would cut a step
+            signal.signal(sig, signal.SIG_IGN)  # short (the bag's close): the steps are bounded
     try:
         if on_exit is not None:
             teardown.step("close outputs", on_exit, OUTPUTS_LIMIT)

@@ -29,7 +29,6 @@ from collections.abc import Sequence
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
@@ -48,10 +47,11 @@ from deva_ros.nodes.common import (
     StartGate,
     diagnostic,
     diagnostic_array,
+    report_at_exit,
     run_node,
     steady_timer,
     to_qos,
-    wait_acked,
+    traffic_status,
 )
 from deva_ros.nodes.intake import RefusalLog, TopicIntake, subscribe_raw
 from deva_ros.params import ControllerNodeParams
@@ -61,7 +61,6 @@ KIT = c.RclpyKit()
 RUNTIME = ("S_d", "b", "dob_gain", "admissibility", "u_min", "dob_enabled", "enabled")
 INPUTS = ("joint_states", "load_cell", "reference", "impedance")
 SETPOINTS = ("reference", "impedance")
-ACK_WAIT = 1.0  # s the last /diagnostics may take to be acknowledged by its readers
 
 
 class ControllerNode(Node):
@@ -172,12 +171,12 @@ class ControllerNode(Node):
     def _on_reference(self, data: bytes) -> None:
         now = self.get_clock().now().nanoseconds * 1e-9
         try:
-            cdr.check_trajectory(data)
+            stamp, names, raw_points = cdr.trajectory(data)
         except cdr.ShapeError as err:
             self._refuse("reference", f"JointTrajectory of {len(data)} bytes: {err}", "shape")
             return
         try:
-            points = c.trajectory_points(deserialize_message(data, JointTrajectory), now)
+            points = c.trajectory_samples(stamp, names, raw_points, now)
             if self.lockstep and self.cfg.current.lockstep_sync_setpoints:
                 t, delta, vel, acc = points[0]
                 self._references[round(t * 1e9)] = Reference(delta, vel, acc)
@@ -303,7 +302,7 @@ class ControllerNode(Node):
 
     # --- diagnostics -----------------------------------------------------------------------
 
-    def _publish_diagnostics(self) -> None:
+    def _publish_diagnostics(self, final: bool = False) -> None:
         s = self.last_state
         name = f"{self.get_fully_qualified_name()}: control"
         if self._stale:
@@ -328,7 +327,7 @@ class ControllerNode(Node):
         values["kind"] = "control"
         status = diagnostic(name, level, msg, values, self.get_namespace())
         self.refusals.flush()
-        statuses = [status, self._setpoints_status(), self._traffic_status()]
+        statuses = [status, self._setpoints_status(), self._traffic_status(final)]
         self.pub_diag.publish(diagnostic_array(self, statuses))
 
     def _setpoints_status(self) -> DiagnosticStatus:
@@ -339,28 +338,20 @@ class ControllerNode(Node):
                           message, {"kind": "refused", **self.refused},
                           self.get_namespace())  # fmt: skip
 
-    def _traffic_status(self) -> DiagnosticStatus:
+    def _traffic_status(self, final: bool = False) -> DiagnosticStatus:
         """Messages published, inputs received, lost on the way (sequence numbers), refused."""
-        values: dict[str, object] = {"kind": "traffic", "periods": self.steps}
+        extra: dict[str, object] = {"periods": self.steps}
         if self.gate is not None and self.gate.waited is not None:
-            values["start_gate_wait_s"] = f"{self.gate.waited:.3f}"
-        values |= {f"published {topic}": n for topic, n in self.published.items()}
-        for topic, intake in self.intake.items():
-            values |= {f"{topic} {k}": v for k, v in intake.values().items()}
-        lost = {t: x.gaps.lost for t, x in self.intake.items() if x.gaps.lost}
+            extra["start_gate_wait_s"] = f"{self.gate.waited:.3f}"
         refused = {t: sum(x.refused.values()) for t, x in self.intake.items() if x.refused}
-        problems = [f"lost {lost}"] if lost else []
-        if refused:
-            problems.append(f"refused {refused}")
-        return diagnostic(f"{self.get_fully_qualified_name()}: traffic",
-                          WARN if problems else OK, "; ".join(problems) or "ok", values,
-                          self.get_namespace())  # fmt: skip
+        return traffic_status(self, self.published, self.intake, extra=extra, final=final,
+                              problems=[f"refused {refused}"] if refused else [])  # fmt: skip
 
     def finish(self) -> str:
         """At exit: the last /diagnostics (every count, for recorders and bringup), then the
         summary line."""
-        self._publish_diagnostics()
-        wait_acked(self.pub_diag, ACK_WAIT)
+        report_at_exit([self.pub_cmd, self.pub_state], self.pub_diag,
+                       lambda: self._publish_diagnostics(final=True))  # fmt: skip
         lost = {t: x.gaps.lost for t, x in self.intake.items() if x.gaps.lost}
         return (f"{self.steps} periods; published {self.published}; inputs lost "
                 f"{lost or 0}, refused {sum(self.refused.values())} setpoints")  # fmt: skip

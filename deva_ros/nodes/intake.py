@@ -7,8 +7,10 @@ publisher's are increasing): a number one above a stream's last continues it, a 
 skips messages that were lost, and one at or below every stream's last starts a new stream (a
 second publisher, or a restarted one: not a loss). A stream's first number n > 1 means n - 1
 messages were published before this subscriber matched (a late start), counted apart. The
-total (lost + late) is exact for any interleaving of publishers; when several start at once,
-a message may be taken for another's, which can move counts between lost and late.
+total (lost + late) is exact for any interleaving of publishers that stay up; when several
+start at once, a message may be taken for another's, which can move counts between lost and
+late, and a restarted publisher whose numbers reach its old stream's can be taken for it
+(a loss or two may then go uncounted).
 """
 
 from __future__ import annotations
@@ -98,14 +100,29 @@ def subscribe_raw(
     track = not intake.latest_only
 
     def on_message(first: Any, info: dict[str, Any] | None = None) -> None:
-        data, info = first if info is None else (first, info)
+        data, seq = unpack(first, info)
         intake.received += 1
         if track:
-            gaps.add(info.get("publication_sequence_number"))
+            gaps.add(seq)
         on_bytes(data)
 
-    sub = node.create_subscription(msg_class, topic, on_message, qos, raw=True)
-    sub._callback_type = Subscription.CallbackType.WithMessageInfo  # (see the docstring)
+    return raw_with_info(node, msg_class, topic, on_message, qos)
+
+
+def unpack(first: Any, info: dict[str, Any] | None) -> tuple[bytes, int | None]:
+    """(bytes, publication sequence number) of a raw callback's arguments, whichever way the
+    executor passed them (see subscribe_raw)."""
+    data, info = first if info is None else (first, info)
+    return data, info.get("publication_sequence_number")
+
+
+def raw_with_info(
+    node: Node, msg_class: Any, topic: str, callback: Callable[..., None], qos: QoSProfile
+) -> Subscription:
+    """A raw subscription whose ``callback(first, info=None)`` gets the message info (the
+    callback type set explicitly: rclpy would infer "message only" from that signature)."""
+    sub = node.create_subscription(msg_class, topic, callback, qos, raw=True)
+    sub._callback_type = Subscription.CallbackType.WithMessageInfo
     return sub
 
 

@@ -43,10 +43,11 @@ from deva_ros.nodes.common import (
     StartGate,
     diagnostic,
     diagnostic_array,
+    report_at_exit,
     request_stop,
     run_node,
     to_qos,
-    wait_acked,
+    traffic_status,
 )
 from deva_ros.nodes.intake import RefusalLog, TopicIntake, subscribe_raw
 from deva_ros.params import PlantNodeParams
@@ -58,7 +59,6 @@ MAX_CATCH_UP = 0.05  # s of physics one real-time tick may integrate; beyond it 
 COMMAND_DEPTH = 10  # the plant acts on the newest command; older ones overwritten are counted
 INPUTS = ("voltage_command", "external_force")
 OUTPUTS = ("joint_states", "load_cell", "plant_state")  # one message each per period
-ACK_WAIT = 1.0  # s the last /diagnostics may take to be acknowledged by its readers
 
 
 class PlantNode(Node):
@@ -118,7 +118,7 @@ class PlantNode(Node):
             self,
             [(self.pub_joint, n), (self.pub_load, n), (self.pub_state, n - 1)],
             extra=self._inputs_published,
-        ) if (self.lockstep or p.start_gate) else None  # fmt: skip
+        ) if (self.lockstep or p.start_gate or p.acknowledging_readers) else None  # fmt: skip
         if self.lockstep:
             self.pub_clock = self.create_publisher(
                 Clock, "/clock", to_qos(c.COMMAND_QOS, reliable=True)
@@ -219,9 +219,11 @@ class PlantNode(Node):
     # --- real time -------------------------------------------------------------------------
 
     def _restart_clock(self) -> None:
-        """Period 0 is due now: stamps are ROS time = epoch + k T."""
-        self._start, self._k = time.monotonic(), -1
-        self._epoch = self.get_clock().now().nanoseconds * 1e-9
+        """Period 0 is due now, stamped ROS time = epoch + k T. The grid is set half a period
+        back, so that a tick's lateness (a fraction of a period) never shifts which period
+        is due: each tick publishes one period, not two and then none."""
+        self._start, self._k = time.monotonic() - 0.5 * self.period, -1
+        self._epoch = self.get_clock().now().nanoseconds * 1e-9 - 0.5 * self.period
 
     def _tick(self) -> None:
         if self.gate is not None and self.gate.waited is None:
@@ -236,7 +238,8 @@ class PlantNode(Node):
             self.periods["missed"] += behind - limit  # epoch + k T stays the deadline)
             self._k += behind - limit
         while self._k < due:
-            self.plant.step(self.period)
+            if self._k >= 0:  # period k measures the state at t_k: t_0 is the initial one
+                self.plant.step(self.period)
             self._k += 1
             self._publish_measurement(self._epoch + self._k * self.period)
             if self.periods["published"] == self._periods_to_run:
@@ -353,7 +356,7 @@ class PlantNode(Node):
         self._commanded = False
         self._publish_diagnostics_on_change()
 
-    def _statuses(self) -> list[DiagnosticStatus]:
+    def _statuses(self, final: bool = False) -> list[DiagnosticStatus]:
         s = self.plant.state
         hw = self.get_namespace()
         name = self.get_fully_qualified_name()
@@ -372,26 +375,19 @@ class PlantNode(Node):
         level = WARN if self.counts["rejected"] else OK
         out.append(diagnostic(f"{name}: commands", level, self.last_reject or "ok",
                               {"kind": "refused", **self.counts}, hw))  # fmt: skip
-        out.append(self._traffic_status())
+        out.append(self._traffic_status(final))
         return out
 
-    def _traffic_status(self) -> DiagnosticStatus:
+    def _traffic_status(self, final: bool = False) -> DiagnosticStatus:
         """Periods published and missed, messages published, inputs received and lost."""
         missed = self.periods["missed"]
-        lost = sum(x.gaps.lost for x in self.intake.values())
-        problems = [f"{missed} periods missed"] if missed else []
-        if lost:
-            problems.append(f"{lost} input messages lost")
-        values: dict[str, object] = {"kind": "traffic", **{f"periods_{k}": v for k, v in
-                                                           self.periods.items()}}  # fmt: skip
+        extra: dict[str, object] = {f"periods_{k}": v for k, v in self.periods.items()}
         if self.gate is not None and self.gate.waited is not None:
-            values["start_gate_wait_s"] = f"{self.gate.waited:.3f}"
-        values |= {f"published {topic}": self.periods["published"] for topic in OUTPUTS}
-        for topic, intake in self.intake.items():
-            values |= {f"{topic} {k}": v for k, v in intake.values().items()}
-        return diagnostic(f"{self.get_fully_qualified_name()}: traffic",
-                          WARN if problems else OK, "; ".join(problems) or "ok", values,
-                          self.get_namespace())  # fmt: skip
+            extra["start_gate_wait_s"] = f"{self.gate.waited:.3f}"
+        return traffic_status(
+            self, dict.fromkeys(OUTPUTS, self.periods["published"]), self.intake, extra=extra,
+            problems=[f"{missed} periods missed"] if missed else [], final=final,
+        )  # fmt: skip
 
     def _levels(self) -> tuple[int, ...]:
         supplies = tuple(
@@ -399,10 +395,10 @@ class PlantNode(Node):
         )
         return (*supplies, 1 if self.counts["rejected"] else 0)
 
-    def _publish_diagnostics(self) -> None:
+    def _publish_diagnostics(self, final: bool = False) -> None:
         self._last_levels = self._levels()
         self.refusals.flush()
-        self.pub_diag.publish(diagnostic_array(self, self._statuses()))
+        self.pub_diag.publish(diagnostic_array(self, self._statuses(final)))
 
     def _publish_diagnostics_on_change(self) -> None:
         if self._levels() != self._last_levels:
@@ -411,8 +407,7 @@ class PlantNode(Node):
     def finish(self) -> str:
         """At exit: the last /diagnostics (every count, for recorders and bringup), then the
         summary line."""
-        self._publish_diagnostics()
-        wait_acked(self.pub_diag, ACK_WAIT)
+        report_at_exit([self.pub_state], self.pub_diag, lambda: self._publish_diagnostics(True))
         p = self.periods
         lost = {t: x.gaps.lost for t, x in self.intake.items() if x.gaps.lost}
         return (

@@ -45,7 +45,6 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
-from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rosbags.interfaces import (
     Connection,
@@ -74,12 +73,14 @@ from deva_ros.nodes.common import (
     steady_timer,
     to_qos,
 )
-from deva_ros.nodes.intake import RefusalLog, SequenceGaps, TopicIntake
+from deva_ros.nodes.intake import RefusalLog, SequenceGaps, TopicIntake, raw_with_info, unpack
 from deva_ros.params import RecorderNodeParams
 
 _STOP = object()
 REPORT_KEY = "deva_ros.recorder"  # bag metadata custom_data: the final counts (JSON)
 IDLE_SLEEP = 0.002  # s: the writer's poll period when the queue is empty
+WRITER_LIMIT = 35.0  # s the writer may take to write the backlog and close (< OUTPUTS_LIMIT)
+SMALL_MESSAGE = 64 * 1024  # bytes: smaller messages are not held off by queue_bytes
 DRAIN_QUIET, DRAIN_LIMIT = 0.1, 1.0  # s: at exit, spin until this quiet, at most this long
 
 
@@ -204,7 +205,14 @@ class Acknowledger:
             self._send(-1.0)
 
     def received(self, topic: str, data: bytes) -> None:
-        self.last[topic] = cdr.stamp_of(data)
+        """A message of plant_state / controller_state: acknowledged in lockstep (sim time;
+        in real time the plant waits for the ready message only)."""
+        if not self.node._sim_time[0]:
+            return
+        try:
+            self.last[topic] = cdr.stamp_of(data)
+        except cdr.ShapeError:
+            return  # (not a period: whoever sent it, it acknowledges nothing)
         t = min(self.last.values())
         if t > self.acked:
             self.acked = t
@@ -333,37 +341,44 @@ class RecorderNode(Node):
         counts = self.counts.setdefault(topic, TopicCounts())
         clock, sim_time, wall_ns = self.get_clock(), self._sim_time, time.time_ns
         buffer, size, node = self.queue, self.queue_size, self
-        gaps, largest = counts.gaps, self.max_message_bytes
+        gaps, largest = counts.gaps, self._largest(topic)
         ack = self._ack if self._ack and topic in self._ack.last else None
 
         def on_message(first: Any, info: dict[str, Any] | None = None) -> None:
-            data, info = first if info is None else (first, info)  # (see intake.subscribe_raw)
+            data, seq = unpack(first, info)
             counts.received += 1
-            gaps.add(info.get("publication_sequence_number"))
+            gaps.add(seq)
             n = len(data)
             if n > largest:
-                node._refuse(topic, counts, n)
+                node._refuse(topic, counts, n, largest)
                 return
-            if (len(buffer) >= size or node._bytes_in - node._bytes_out + n > node.queue_bytes
-                    or node.failure):  # (after a failure: nothing is written)  # fmt: skip
+            if ack is not None:  # (before a drop: a drop is counted, it must not stall)
+                ack.received(topic, data)
+            # the byte budget holds large messages only: the contract's are never held off by
+            # a flood of big foreign ones (queue_size bounds them)
+            big = n > SMALL_MESSAGE and node._bytes_in - node._bytes_out + n > node.queue_bytes
+            if len(buffer) >= size or big or node.failure:  # (after a failure: none written)
                 counts.dropped += 1
                 return
             # ROS time is the system time unless sim time is active (time_ns: ~30x cheaper)
             buffer.append((topic, clock.now().nanoseconds if sim_time[0] else wall_ns(), data))
             node._bytes_in += n
-            if ack is not None:
-                ack.received(topic, data)
 
-        sub = self.create_subscription(c.message_class(msgtype), topic, on_message, qos, raw=True)
-        sub._callback_type = Subscription.CallbackType.WithMessageInfo  # (intake.subscribe_raw)
-        self._subs[topic] = sub
+        self._subs[topic] = raw_with_info(self, c.message_class(msgtype), topic, on_message, qos)
         self.get_logger().info(f"subscribed {topic} [{msgtype}]")
 
-    def _refuse(self, topic: str, counts: TopicCounts, n: int) -> None:
+    def _largest(self, topic: str) -> int:
+        """The largest message recorded on ``topic``: max_message_bytes, and for a contract
+        topic its contract size (a larger one is not a contract message)."""
+        namespace, _, name = topic.rpartition("/")
+        contract = cdr.MAX_BYTES.get(name) if name in c.TOPICS and namespace else None
+        return min(self.max_message_bytes, contract or self.max_message_bytes)
+
+    def _refuse(self, topic: str, counts: TopicCounts, n: int, largest: int) -> None:
         counts.refused += 1
         intake = self._refused_intake.setdefault(topic, TopicIntake(topic))
-        self.refusals.refuse(intake, "size", f"{n} bytes, more than max_message_bytes = "
-                             f"{self.max_message_bytes}: not recorded")  # fmt: skip
+        why = f"{n} bytes, more than {largest} (max_message_bytes or the topic's contract size)"
+        self.refusals.refuse(intake, "size", why + ": not recorded")
 
     def _on_parameters_set(self, params: list[Parameter]) -> None:
         if any(x.name == "use_sim_time" for x in params):
@@ -410,7 +425,7 @@ class RecorderNode(Node):
         self.bag.write(conn, ns, data)
         self.written += 1
 
-    def finish(self, timeout: float = 30.0) -> str:
+    def finish(self, timeout: float = WRITER_LIMIT) -> str:
         """Take what DDS still holds, write what is queued and close the bag, all before any
         DDS entity is destroyed (a destruction that hangs cannot cost the bag: see
         deva_ros.nodes.teardown); the summary line. Nothing is taken after it (no spinning)."""
@@ -422,6 +437,9 @@ class RecorderNode(Node):
         if self.writer.is_alive():
             self.queue.append(_STOP)
             self.writer.join(timeout)
+        if self.writer.is_alive():  # (the process is about to end: the bag stays unclosed)
+            self.failure = self.failure or f"the writer did not finish within {timeout:g} s"
+            return self.summary() + f"; BAG NOT CLOSED: run `repair {self.bag.path}`"
         return self.summary()
 
     def _drain(self, quiet: float = DRAIN_QUIET, limit: float = DRAIN_LIMIT) -> None:

@@ -26,14 +26,13 @@ from trajectory_msgs.msg import JointTrajectory
 from deva_ros import contract as c
 from deva_ros.errors import ConfigError
 from deva_ros.nodes.common import (
-    OK,
     Parameters,
     StartGate,
-    diagnostic,
     diagnostic_array,
+    report_at_exit,
     run_node,
     to_qos,
-    wait_acked,
+    traffic_status,
 )
 from deva_ros.params import ReferenceNodeParams
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
@@ -122,11 +121,10 @@ class ReferenceNode(Node):
     def finish(self) -> str:
         """At exit: a /diagnostics with the counts (for recorders and bringup); the summary."""
         topics = ["reference", "impedance"] + ["external_force"] * self.params.play_external_force
-        values = {"kind": "traffic", **{f"published {t}": self.published for t in topics}}
-        status = diagnostic(f"{self.get_fully_qualified_name()}: traffic", OK, "ok", values,
-                            self.get_namespace())  # fmt: skip
-        self.pub_diag.publish(diagnostic_array(self, [status]))
-        wait_acked(self.pub_diag, 1.0)
+        status = traffic_status(self, dict.fromkeys(topics, self.published), {}, final=True)
+        array = diagnostic_array(self, [status])
+        report_at_exit([self.pub_ref, self.pub_imp, self.pub_force], self.pub_diag,
+                       lambda: self.pub_diag.publish(array))  # fmt: skip
         return f"published {self.published} samples on {', '.join(topics)}"
 
 
