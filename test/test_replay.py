@@ -41,6 +41,12 @@ def _value(topic: str, msg: Any) -> float:
     return first_value(topic, msg) if topic != "reference" or msg.points else float("nan")
 
 
+def _in_order(got: list[float], values: list[float]) -> bool:
+    """Whether ``got`` is ``values`` with some left out, in order."""
+    it = iter(values)
+    return all(any(v == g or (v != v and g != g) for v in it) for g in got)  # (NaN == NaN)
+
+
 def test_replay_at_rate_1_reproduces_counts_and_order(ros: Ros, sim_bag: Path) -> None:
     received: dict[str, list[float]] = {name: [] for name in c.TOPICS}
     wall: list[float] = []
@@ -72,10 +78,20 @@ def test_replay_at_rate_1_reproduces_counts_and_order(ros: Ros, sim_bag: Path) -
         len(received[name]) < len(values) for name, values in expected.items()
     ):
         ros.spin_for(0.1)
+    said = (ros.logs / "replay.out").read_text()
+    assert f"replay: {sum(map(len, expected.values()))} messages published" in said, said
     for name, values in expected.items():
-        assert received[name] == pytest.approx(values, nan_ok=True), (
-            f"{name}: {len(received[name])} of {len(values)} messages, or out of order"
-        )
+        got, qos = received[name], c.TOPICS[name].qos
+        if qos.reliable and not qos.transient_local:
+            assert got == pytest.approx(values, nan_ok=True), (
+                f"{name}: {len(got)} of {len(values)} messages, or out of order"
+            )
+        else:  # best effort, or a latched setpoint (depth 1: the newest supersedes): a busy
+            # subscriber may miss some; what it gets is in order, the last one included
+            last = got[-1] == values[-1] or (got[-1] != got[-1] and values[-1] != values[-1])
+            assert len(got) >= 0.5 * len(values) and _in_order(got, values) and last, (
+                f"{name}: {len(got)} of {len(values)} messages, or out of order"
+            )
     span = wall[-1] - wall[0]
     # never ahead of the recorded pace; behind it only as far as a loaded machine makes it
     assert 0.9 * SECONDS <= span <= 3.0 * SECONDS, f"played {SECONDS} s of bag in {span:.2f} s"
