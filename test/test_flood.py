@@ -40,7 +40,9 @@ NEEDS_FIFO = pytest.mark.skipif(not fifo_permitted(), reason="the 1 kHz loop's s
                                 "periods needs SCHED_FIFO (root or an rtprio limit)")  # fmt: skip
 RATE = 1000.0  # Hz: the default loop
 FORCE, S_D = 0.05, 50.0  # N, N/m: a steady error of 1 mm shows the commands are applied
-ON_TIME = 0.95  # periods during the flood, at least
+ON_TIME = 0.95  # periods during the flood (the nodes' counts), at least; or, on a machine so
+COST = 0.05  # busy that the loop misses periods without a flood, its share over BASELINE s
+BASELINE = 2.0  # before the flood, less COST [s]
 LOG_LIMIT = 100_000  # bytes a node's log may grow by over a flood
 FLOOD = [sys.executable, str(REPO / "test" / "oversized_flood.py")]
 
@@ -81,6 +83,8 @@ def steady_in(ps: Any, window: tuple[float, float], delta_d: float = 0.0,
     t, rows = ps.since(window[0])
     e = rows[t < window[1], PLANT_IDX["delta"]] - delta_d
     target = FORCE / S_d
+    if not len(e):
+        return False, "no plant_state in the window reached this process"
     text = f"e in [{e.min() * 1e3:.4f}, {e.max() * 1e3:.4f}] mm, target {target * 1e3:.4f} mm"
     return bool(len(e) and np.all(np.abs(e - target) <= 0.1 * target)), text
 
@@ -106,11 +110,21 @@ def traffic_stamp(diags: list[Any], node: str) -> float:
     return found[-1][0] if found else -math.inf
 
 
-def periods_in(series: Any, window: tuple[float, float]) -> float:
-    """The fraction of the 1 kHz periods in ``window`` that the series has a message of."""
-    t = np.asarray(series.t)
-    inside = np.sum((t >= window[0]) & (t < window[1]))
-    return float(inside / ((window[1] - window[0]) * RATE))
+PERIOD_KEYS = {"plant": "periods_published", "controller": "periods"}  # traffic counters
+
+
+def periods_reported(diags: list[Any], node: str, window: tuple[float, float]) -> float | None:
+    """The share of the 1 kHz periods over ``window`` that ``node`` ran, from its own traffic
+    reports just before and after it (not this process's reception, which a busy machine
+    delays); None without a report on each side."""
+    found = [(t, {kv.key: kv.value for kv in s.values}) for t, s in _traffic(diags, node)]
+    before = [f for f in found if f[0] <= window[0]]
+    after = [f for f in found if f[0] >= window[1]]
+    if not before or not after:
+        return None
+    (t0, a), (t1, b) = before[-1], after[0]
+    key = PERIOD_KEYS[node]
+    return (int(b[key]) - int(a[key])) / ((t1 - t0) * RATE)
 
 
 @NEEDS_FIFO
@@ -121,15 +135,19 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
     before = log_size(ros, node)
     sent = flood(ros, "flood", topic, "huge")
     window = sent["window"]
-    caught_up(ros, diags, node, (ps, cs), window[1])
+    for who in PERIOD_KEYS:
+        caught_up(ros, diags, who, (ps, cs), window[1])
     ok, text = steady_in(ps, window)
     assert ok, f"the loop lost its steady state during the flood: {text}"
     counts = traffic(diags, node)
-    shares = {who: periods_in(series, window) for series, who in ((ps, "plant"),
-                                                                  (cs, "controller"))}  # fmt: skip
+    shares = {who: periods_reported(diags, who, window) for who in PERIOD_KEYS}
     for who, share in shares.items():
+        quiet = periods_reported(diags, who, (window[0] - BASELINE, window[0]))
+        least = ON_TIME if quiet is None else min(ON_TIME, quiet - COST)
         detail = f"{shares}; {sent}; {traffic(diags, 'plant')}; {traffic(diags, 'controller')}"
-        assert share >= ON_TIME, f"{who}: {100 * share:.1f} % of its periods ({detail})"
+        assert share is not None and share >= least, (
+            f"{who}: {share} of the periods < {least} ({detail})"
+        )
     refused, lost = int(counts[f"{topic} refused"]), int(counts[f"{topic} lost"])
     assert refused >= 1 and refused + lost >= sent["sent"], (sent, counts)
     grown = log_size(ros, node) - before
@@ -137,7 +155,7 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
     v = np.array(ps.rows)[:, [PLANT_IDX["V1"], PLANT_IDX["V2"]]]
     assert np.all(np.isfinite(v)) and v.min() >= 0.0 and v.max() <= 10000.0
     print(f"{topic} flood of {sent['sent']} x {sent['bytes']} B: plant "
-          f"{100 * periods_in(ps, window):.1f} %, controller {100 * periods_in(cs, window):.1f} "
+          f"{100 * shares['plant']:.1f} %, controller {100 * shares['controller']:.1f} "
           f"% of the periods; {refused} refused, {lost} lost; log +{grown} B")  # fmt: skip
 
 

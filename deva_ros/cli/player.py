@@ -4,11 +4,13 @@ paced loop that publishes a bag's recorded CDR bytes (see deva_ros/cli/replay.py
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections.abc import Sequence
 from typing import Any
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -22,17 +24,24 @@ from deva_ros.contract import message_class
 from deva_ros.errors import BagError
 
 LINGER = 0.5  # s the publishers stay after the last message (reliable retransmissions)
+# history a reliable topic keeps at least: KEEP_LAST drops the oldest sample a slow reader has
+# not acknowledged yet, so a deeper history (writer-side only; it matches the same readers)
+# holds ~10 s of a 1 kHz topic for a busy reader
+RELIABLE_DEPTH = 10_000
+ACK_TIMEOUT = 10.0  # s the reliable publishers wait at the end for their readers' acks
 
 
 def publisher_qos(conn: Connection) -> QoSProfile:
-    """The recorded offered QoS (first profile) as a publisher profile."""
+    """The recorded offered QoS (first profile) as a publisher profile; a reliable volatile
+    topic keeps at least RELIABLE_DEPTH messages (a latched one its recorded depth)."""
     offered = getattr(conn.ext, "offered_qos_profiles", None) or []
     q = offered[0] if offered else None
     reliable = q is None or q.reliability == QosReliability.RELIABLE
     latched = q is not None and q.durability == QosDurability.TRANSIENT_LOCAL
+    depth = q.depth if q is not None and q.depth > 0 else 1000
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=(q.depth if q is not None and q.depth > 0 else 1000),
+        depth=max(depth, RELIABLE_DEPTH) if reliable and not latched else depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
     )
@@ -54,6 +63,7 @@ class Player:
             )
         self.clock = node.create_publisher(Clock, "/clock", 10) if args.clock else None
         self.counts: dict[str, int] = {}
+        self.span = 0.0  # s of wall time from the first message published to the last
 
     def wait_for_subscribers(self, n: int, timeout: float = 30.0) -> None:
         deadline = time.monotonic() + timeout
@@ -80,7 +90,20 @@ class Player:
             self.pubs[conn.id].publish(data)
             self.counts[conn.topic] = self.counts.get(conn.topic, 0) + 1
             n += 1
+        self.span = time.monotonic() - t0
         return n
+
+    def wait_acknowledged(self) -> list[str]:
+        """Wait (ACK_TIMEOUT in all) until the readers acknowledged every reliable message (a
+        reader that missed some asks again; leaving earlier would lose them); the topics
+        whose readers did not."""
+        deadline = time.monotonic() + ACK_TIMEOUT
+        late = []
+        for pub in self.pubs.values():
+            left = max(0.0, deadline - time.monotonic())
+            if not pub.wait_for_all_acked(Duration(seconds=left)):
+                late.append(pub.topic_name)
+        return late
 
 
 def _clock(ns: int) -> Clock:
@@ -103,6 +126,7 @@ def replay(args: argparse.Namespace) -> int:
                 player.wait_for_subscribers(args.wait_subscribers)
             time.sleep(args.delay)
             n = player.play(reader.messages(connections=conns))
+        unacknowledged = player.wait_acknowledged()
         time.sleep(LINGER)
     except READ_ERRORS as err:  # a bag rosbags cannot read: one line, no traceback
         raise BagError(f"{args.bag}: cannot read the bag ({err})") from err
@@ -110,5 +134,11 @@ def replay(args: argparse.Namespace) -> int:
         node.destroy_node()
         rclpy.try_shutdown()
     topics = ", ".join(f"{t} {k}" for t, k in sorted(player.counts.items()))
-    print(f"replay: {n} messages published ({topics})")
+    print(f"replay: {n} messages published in {player.span:.2f} s ({topics})")
+    for topic in unacknowledged:
+        print(
+            f"replay: WARNING: {topic}: its readers did not acknowledge every message within "
+            f"{ACK_TIMEOUT:g} s: they may have lost some",
+            file=sys.stderr,
+        )
     return 0

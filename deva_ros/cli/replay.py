@@ -7,7 +7,10 @@ recording like a live run.
 - Pace: at the recorded pace (log times), ``--rate`` times faster, or as fast as possible. Each
   message is published at its absolute deadline t0 + (log time - first log time) / rate.
 - The CDR bytes are published as recorded (no deserialisation), with the QoS profile the
-  original publishers offered (reliability, durability; history depth 1000 when unknown).
+  original publishers offered (reliability, durability; history depth 1000 when unknown; a
+  reliable volatile topic keeps at least 10 000, so a busy reader is not overrun). At the end
+  it waits (<= 10 s) until the readers acknowledged every reliable message (a reader that
+  missed some asks again) and names the topics whose readers did not, in a WARNING.
 - ``--remap /deva:=/deva2`` renames a topic or a namespace prefix; ``--topics`` picks topics.
 - ``--clock`` publishes /clock (rosgraph_msgs/Clock) with the log time, at most HZ times per
   second of bag time (default 1000), so nodes with use_sim_time follow the recording.
