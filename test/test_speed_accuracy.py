@@ -41,9 +41,12 @@ def test_compiled_kernels_equal_python_kernels() -> None:
     plant = Plant(PlantParams())
     plant.command(6000.0, 2500.0)
     s1, s2 = plant.supplies
-    args = (5, 2e-4, 0.0, (0.0, 0.0, 0.0, 0.0), s1.kernel_state(), s2.kernel_state(), 0.1,
-            (0.3, 0.0), plant._film, plant.kernel_environment(), plant._sup)  # fmt: skip
+    args = (5, 2e-4, 0.0, kernels.PlantX(0.0, 0.0, 0.0, 0.0), s1.kernel_state(),
+            s2.kernel_state(), 0.1, 0.3, 0.0, plant.films.constants,
+            plant.environment.constants, s1.constants)  # fmt: skip
     compiled = kernels.advance(*args)
     python = kernels.advance.py_func(*args)  # type: ignore[attr-defined]
-    assert abs(compiled[2]) > 1e-6  # it moved (1.5 um in 1 ms)
-    np.testing.assert_allclose(compiled, python, rtol=1e-12, atol=1e-13)
+    assert abs(compiled.x.delta) > 1e-6  # it moved (1.5 um in 1 ms)
+    assert compiled.ok and python.ok
+    for a, b in ((compiled.x, python.x), (compiled.s1, python.s1), (compiled.s2, python.s2)):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)

@@ -19,7 +19,7 @@ from deva_ros.control.impedance import ImpedanceLaw, LawOutput
 from deva_ros.control.observer import GAIN_INTERVALS, StateObserver
 from deva_ros.params import ControllerParams
 from deva_ros.physics.films import FilmModel
-from deva_ros.physics.plant import Measurement, PlantState, film_constants
+from deva_ros.physics.plant import Measurement, PlantState
 
 
 @dataclass(frozen=True)
@@ -76,7 +76,7 @@ class Controller:
     def __init__(self, params: ControllerParams) -> None:
         self.params = params
         self.films = FilmModel(params.films)
-        self._film = film_constants(self.films)  # FILM of the kernels
+        self._film = self.films.constants
         self.law = ImpedanceLaw(
             alpha=self.films.alpha,
             d=self.films.d,
@@ -106,11 +106,6 @@ class Controller:
         kept = (self.observer.z, self.command, self._u, self._f_int, self._t_last)
         self.__init__(params)  # type: ignore[misc]
         self.observer.z, self.command, self._u, self._f_int, self._t_last = kept
-
-    @property
-    def kernel_film(self) -> tuple[float, ...]:
-        """FILM of the kernels for the controller's film model."""
-        return self._film
 
     @property
     def applied_inputs(self) -> tuple[float, float]:

@@ -4,24 +4,24 @@
 from __future__ import annotations
 
 from deva_ros.physics.jit import kernel
-from deva_ros.physics.kernels import Tup, f_in, thickness
+from deva_ros.physics.kernels import Film, f_em, f_in, f_ve, thickness
+
+Tup = tuple[float, ...]
 
 
 @kernel
 def model_rhs(
     delta: float, velocity: float, g1: float, g2: float, u1: float, u2: float, f: float,
-    mass: float, film: Tup,
+    mass: float, film: Film,
 ) -> tuple[float, float, float, float]:  # fmt: skip
     """Model right-hand side z' for F_int = f [N] and inputs u [V^2] (Eq 14, 21)."""
-    D, b1, b2, v1, v2, alpha = film[11:17]
     fin = f_in(delta, film)
-    f_em = alpha * (film[0] * (u2 - u1) - delta * (u1 + u2))  # Eq 20
-    accel = (f - (g1 + g2 + D * fin) - f_em) / mass
-    return velocity, accel, -v1 * g1 + b1 * fin, -v2 * g2 + b2 * fin
+    accel = (f - (g1 + g2 + film.D * fin) - f_em(delta, u1, u2, film)) / mass  # Eq 20, 21
+    return velocity, accel, -film.v1 * g1 + film.b1 * fin, -film.v2 * g2 + film.b2 * fin
 
 
 @kernel
-def predict(z: Tup, u1: float, u2: float, f_int: float, h: float, mass: float, film: Tup) -> Tup:
+def predict(z: Tup, u1: float, u2: float, f_int: float, h: float, mass: float, film: Film) -> Tup:
     """RK4 over h [s] of z = [delta, delta', gamma1, gamma2, d] with u [V^2] and F_int [N]
     held (d constant)."""
     d0, w0, g10, g20, dist = z
@@ -119,11 +119,10 @@ def law(
 
 
 @kernel
-def input_caps(delta: float, v_max: float, field_limit: float, film: Tup) -> tuple[float, float]:
+def input_caps(delta: float, v_max: float, field_limit: float, film: Film) -> tuple[float, float]:
     """Largest u_i [V^2]: v_max, and field_limit times the stretched film thickness."""
-    d = film[0]
-    c1 = pmin(v_max, field_limit * thickness(d + delta, film))
-    c2 = pmin(v_max, field_limit * thickness(d - delta, film))
+    c1 = pmin(v_max, field_limit * thickness(film.d + delta, film))
+    c2 = pmin(v_max, field_limit * thickness(film.d - delta, film))
     return c1**2, c2**2
 
 
@@ -137,21 +136,15 @@ def correct(z: Tup, delta_measured: float, gain: Tup) -> Tup:
 
 
 @kernel
-def f_em(delta: float, u1: float, u2: float, film: Tup) -> float:
-    """F_em = alpha d (u2 - u1) - alpha delta (u1 + u2) [N] (Eq 20), u = V^2."""
-    return film[16] * (film[0] * (u2 - u1) - delta * (u1 + u2))
-
-
-@kernel
-def f_ve_hat(g1: float, g2: float, delta: float, film: Tup) -> float:
+def f_ve_hat(g1: float, g2: float, delta: float, film: Film) -> float:
     """F_ve_hat = C gamma_hat + D Fin(delta) [N] (Eq 15)."""
-    return g1 + g2 + film[11] * f_in(delta, film)
+    return f_ve(g1, g2, f_in(delta, film), film)
 
 
 @kernel
 def known_force(
     eq38: bool, delta: float, velocity: float, f_ve: float, f_int: float, u1: float,
-    u2: float, ref: Tup, S_d: float, b: float, mass: float, film: Tup,
+    u2: float, ref: Tup, S_d: float, b: float, mass: float, film: Film,
 ) -> float:  # fmt: skip
     """F_known of the DOB (MODEL.md §6) for inputs u [V^2]; ``eq38``: the paper's Eq 38,
     m delta_d'' - b e' - S_d e + F_int, with ref = (delta_d, delta_d', delta_d'')."""

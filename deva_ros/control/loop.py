@@ -21,9 +21,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros.control.kernels import (
+    Tup,
     correct,
     dob_update,
-    f_em,
     f_ve_hat,
     input_caps,
     known_force,
@@ -32,26 +32,29 @@ from deva_ros.control.kernels import (
     predict,
 )
 from deva_ros.physics.jit import kernel
-from deva_ros.physics.kernels import Tup, advance, env_force, f_in, thickness
+from deva_ros.physics.kernels import (
+    PlantX,
+    SupplyState,
+    advance,
+    env_force,
+    f_em,
+    f_in,
+    supply_command,
+    truth,
+)
 
 EXTRA_COLUMNS = ("external_force", "plant_command1", "plant_command2", "watchdog1", "watchdog2")
 N_COLUMNS = 12 + 15 + 12 + len(EXTRA_COLUMNS)
 
 
 @kernel
-def truth_row(row: NDArray[np.float64], x: Tup, f_int: float, s1: Tup, s2: Tup,
-              film: Tup) -> tuple[float, float]:  # fmt: skip
+def truth_row(row: NDArray[np.float64], x: PlantX, f_int: float, s1: SupplyState,
+              s2: SupplyState, film: Tup) -> tuple[float, float]:  # fmt: skip
     """Write the plant's ground truth (``Plant.state``) into row[27:39]; return (F_ve, F_em)."""
-    delta = x[0]
-    v1, v2 = s1[0], s2[0]
-    fve = f_ve_hat(x[2], x[3], delta, film)  # C gamma + D Fin (Eq 15)
-    fem = f_em(delta, v1 * v1, v2 * v2, film)  # Eq 20
-    e1 = v1 / thickness(film[0] + delta, film)
-    e2 = v2 / thickness(film[0] - delta, film)
-    vals = (delta, x[1], x[2], x[3], fve, fem, f_int, v1, v2, e1, e2, 0.0)
+    vals = truth(x, f_int, s1, s2, film)
     for i in range(12):
         row[27 + i] = vals[i]
-    return fve, fem
+    return vals.F_ve, vals.F_em
 
 
 @kernel
@@ -66,20 +69,20 @@ def run_periods(
     ``out`` per period. Returns the number of periods run: less than len(inputs) where the
     class path must take over.
 
-    plant_c = (m, sub-step h, supply v_max); ctrl_c = (m, T, v_max, field limit, DOB on 1/0,
+    plant_c = (m, sub-step h); ctrl_c = (m, T, v_max, field limit, DOB on 1/0,
     L, exp(-L T), Eq 38 variant 1/0); ``gain``: the observer gain for one period.
     """
-    p_mass, h_sub, sup_vmax = plant_c
+    p_mass, h_sub = plant_c
     c_mass, period, v_max, field_limit, dob_on, dob_gain, dob_phi, eq38 = ctrl_c
-    d_c, alpha_c = cfilm[0], cfilm[16]
+    d_c, alpha_c = cfilm.d, cfilm.alpha
     t, t_last = 0.0, -math.inf
     z = (0.0, 0.0, 0.0, 0.0, 0.0)
     u1, u2, f_int_c, est, p0, known0, started = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
     for k in range(inputs.shape[0]):
         row, inp = out[k], inputs[k]
         rd, rv, ra, S_d, b, f_ext, f_dist = inp[0], inp[1], inp[2], inp[3], inp[4], inp[5], inp[6]
-        f_int = env_force(x[0], x[1], f_ext, env)[0]  # Plant.set_inputs
-        md, mf = x[0], f_int  # ideal sensors
+        f_int = env_force(x.delta, x.velocity, f_ext, env)[0]  # Plant.set_inputs
+        md, mf = x.delta, f_int  # ideal sensors
         fve_true, fem_true = truth_row(row, x, f_int, s1, s2, film)
         # --- Controller.step ---
         if not (math.isfinite(md) and math.isfinite(mf)) or abs(md) >= d_c:
@@ -87,7 +90,7 @@ def run_periods(
         h = t - t_last
         if k == 0:
             fin = f_in(md, cfilm)  # StateObserver.reset: at rest, relaxed films
-            z = (md, 0.0, cfilm[12] * fin / cfilm[14], cfilm[13] * fin / cfilm[15], 0.0)
+            z = (md, 0.0, cfilm.b1 * fin / cfilm.v1, cfilm.b2 * fin / cfilm.v2, 0.0)
         elif abs(h / period - 1.0) < 0.25:  # the gain of one period
             z = correct(predict(z, u1, u2, f_int_c, h, c_mass, cfilm), md, gain)
         else:
@@ -123,23 +126,21 @@ def run_periods(
                                  c_mass, cfilm)  # fmt: skip
             started = True
         # m delta'' = F_int - F_ve_hat - F_em_model(delta, u) + F_dist  (MODEL.md §6)
-        unexplained = f_dist + (fve - fve_true) + (f_em(x[0], up1, up2, cfilm) - fem_true)
+        unexplained = f_dist + (fve - fve_true) + (f_em(x.delta, up1, up2, cfilm) - fem_true)
         head = (t, md, mf, rd, rv, ra, S_d, b, v1c, v2c, f_dist, unexplained,
                 z[0], z[1], z[2], z[3], fve, f_hat, S_d, S, alpha_c * (u1 + u2), sigma, b,
                 md - rd, infeasible, v1c, v2c)  # fmt: skip
         for i in range(27):
             row[i] = head[i]
-        extra = (f_ext, s1[1], s2[1], s1[3], s2[3])
+        extra = (f_ext, s1.target, s2.target, s1.watchdog, s2.watchdog)
         for i in range(5):
             row[39 + i] = extra[i]
         # --- Plant.step: command the supplies (HVSupply.command), then advance ---
-        if s1[4] != 0.0 or s2[4] != 0.0:
+        if s1.trip_field != 0.0 or s2.trip_field != 0.0:
             return k
-        tg1, tg2 = pmin(v1c, sup_vmax), pmin(v2c, sup_vmax)
-        s1, s2 = (s1[0], tg1, t, 0.0, 0.0), (s2[0], tg2, t, 0.0, 0.0)
-        y = advance(n_sub, h_sub, t, x, s1, s2, p_mass, (f_ext, f_dist), film, env, sup)
-        if y[0] == 0.0 or y[8] != 0.0 or y[13] != 0.0:
+        s1, s2 = supply_command(s1, v1c, t, sup), supply_command(s2, v2c, t, sup)
+        y = advance(n_sub, h_sub, t, x, s1, s2, p_mass, f_ext, f_dist, film, env, sup)
+        if not y.ok or y.s1.trip_field != 0.0 or y.s2.trip_field != 0.0:
             return k
-        t, x = y[1], (y[2], y[3], y[4], y[5])
-        s1, s2 = (y[6], tg1, s1[2], y[7], 0.0), (y[11], tg2, s2[2], y[12], 0.0)
+        t, x, s1, s2 = y.t, y.x, y.s1, y.s2
     return inputs.shape[0]

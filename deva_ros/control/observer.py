@@ -29,7 +29,6 @@ from deva_ros.control import kernels
 from deva_ros.params import ControllerParams
 from deva_ros.physics import kernels as physics_kernels
 from deva_ros.physics.films import FilmModel
-from deva_ros.physics.plant import film_constants
 
 MODES = ("luenberger", "kalman", "open_loop", "exact")
 GAIN_INTERVALS = 8  # gains are precomputed for intervals of 1 .. 8 control periods
@@ -117,7 +116,7 @@ class StateObserver:
             self._gains.append(tuple(float(k) for k in gain))
         self.gain = self._gains[0]
         self._hold = films.gamma_hold_coefficients(self.period)
-        self._film = film_constants(films)
+        self._film = films.constants
         self.z: list[float] | None = None  # None until the first measurement
         self._last_delta = 0.0
 

@@ -23,7 +23,7 @@ from deva_ros.errors import ConfigError, SimulationError
 from deva_ros.params import PlantParams, SensorParams
 from deva_ros.physics import kernels
 from deva_ros.physics.films import FilmModel
-from deva_ros.physics.plant import film_constants, sub_steps
+from deva_ros.physics.plant import sub_steps
 
 Arr = NDArray[np.float64]
 
@@ -55,8 +55,10 @@ def thickness(x: Arr, film: tuple[Arr, ...]) -> Arr:
 
 
 def stack_constants(rows: Sequence[tuple[float, ...]]) -> tuple[Arr, ...]:
-    """Per-member constant tuples -> one tuple of (N,) arrays."""
-    return tuple(np.array(column, dtype=float) for column in zip(*rows, strict=True))
+    """Per-member constant tuples -> one tuple (of the same named type) of (N,) arrays."""
+    columns = tuple(np.array(column, dtype=float) for column in zip(*rows, strict=True))
+    kind = type(rows[0])
+    return columns if kind is tuple else kind(*columns)
 
 
 def check_supported(p: PlantParams, period: float) -> None:
@@ -84,7 +86,7 @@ class BatchPlant:
         self.params = list(params)
         self.n = len(params)
         self.films = [FilmModel(p.films) for p in params]
-        self.film = stack_constants([film_constants(f) for f in self.films])
+        self.film = stack_constants([f.constants for f in self.films])
         sup = [p.supply for p in params]
         decay = np.array([2.0 * math.pi * s.bandwidth_hz for s in sup])
         slew = np.array([s.slew_rate for s in sup])

@@ -1,10 +1,12 @@
 """Optional compilation of the pure-float kernels with numba.
 
-The kernels (``deva_ros.physics.kernels``, ``deva_ros.control.kernels``) are plain Python
-functions of floats and tuples of floats. When numba is importable they are compiled on first
-use and cached on disk (``cache=True``: later processes load the machine code instead of
-compiling it); without numba they run as ordinary Python, same algorithm. Set
-``DEVA_ROS_JIT=0`` to force the Python versions (e.g. to compare them).
+The kernels (``deva_ros.physics.kernels``, ``deva_ros.control.kernels``, ``deva_ros.sim.loop``)
+are plain Python functions of floats, named tuples and arrays. When numba is importable they
+are compiled on first use and cached on disk (``cache=True``: later processes load the
+machine code instead of compiling it); without numba they run as ordinary Python, same
+algorithm. Set ``DEVA_ROS_JIT=0`` to force the Python versions (e.g. to compare them).
+Arithmetic follows IEEE (``error_model="numpy"``: a division by zero gives inf or nan, which
+the callers' finiteness checks catch, as they catch an overflow).
 """
 
 from __future__ import annotations
@@ -19,14 +21,26 @@ try:
     if os.environ.get("DEVA_ROS_JIT", "1") == "0":
         raise ImportError("disabled by DEVA_ROS_JIT=0")
     from numba import njit as _njit
+    from numba import prange
 except ImportError:
     _njit = None
+    prange = range
 
 ENABLED = _njit is not None  # kernels are compiled
+__all__ = ["ENABLED", "kernel", "parallel_kernel", "prange"]
 
 
 def kernel(fn: F) -> F:
     """Compile ``fn`` with numba (cached) when available; else return it unchanged."""
     if _njit is None:
         return fn
-    return _njit(cache=True, nogil=True)(fn)  # type: ignore[no-any-return]
+    return _njit(cache=True, nogil=True, error_model="numpy")(fn)  # type: ignore[no-any-return]
+
+
+def parallel_kernel(fn: F) -> F:
+    """As :func:`kernel`, with its ``prange`` loop spread over every core (numba's threading
+    layer); compiled only where it is first called (the ROS nodes never call one)."""
+    if _njit is None:
+        return fn
+    compiled = _njit(cache=True, nogil=True, error_model="numpy", parallel=True)(fn)
+    return compiled  # type: ignore[no-any-return]

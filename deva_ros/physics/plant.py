@@ -83,8 +83,6 @@ class Plant:
         self.environment = Environment(params.environment)
         self.sensors = Sensors(params.sensors)
         self.supplies = (HVSupply(params.supply, "supply1"), HVSupply(params.supply, "supply2"))
-        self._film = film_constants(self.films)
-        self._sup = self.supplies[0].kernel_constants()
         self.reset()
 
     def reset(self) -> None:
@@ -92,7 +90,7 @@ class Plant:
         self.t = 0.0
         self.delta = self.params.initial_delta
         self.velocity = 0.0
-        self.gamma = list(self.films.relaxed_gamma(self.films.f_in(self.delta)))
+        self.gamma = list(self.films.relaxed_gamma(self.films.f_in(self.delta)))  # at rest
         self.f_input = 0.0
         self.f_dist = 0.0
         for supply in self.supplies:
@@ -182,57 +180,33 @@ class Plant:
     @property
     def state(self) -> PlantState:
         """Ground truth now."""
-        films = self.films
-        v1, v2 = (s.voltage for s in self.supplies)
-        fin = films.f_in(self.delta)
+        s1, s2 = self.supplies
+        x = kernels.PlantX(self.delta, self.velocity, self.gamma[0], self.gamma[1])
+        v = kernels.truth(x, self._f_int, s1.kernel_state(), s2.kernel_state(),
+                          self.films.constants)  # fmt: skip
         return PlantState(
-            t=self.t,
-            delta=self.delta,
-            velocity=self.velocity,
-            gamma=(self.gamma[0], self.gamma[1]),
-            voltage=(v1, v2),
-            command=(self.supplies[0].target, self.supplies[1].target),
-            f_int=self._f_int,
-            f_ve=films.f_ve(self.gamma[0], self.gamma[1], fin),
-            f_em=films.f_em(self.delta, v1 * v1, v2 * v2),
-            field=(
-                v1 / films.thickness(films.d + self.delta),
-                v2 / films.thickness(films.d - self.delta),
-            ),
-            watchdog=(self.supplies[0].watchdog_active, self.supplies[1].watchdog_active),
+            t=self.t, delta=v.delta, velocity=v.delta_dot, gamma=(v.gamma1, v.gamma2),
+            voltage=(v.V1, v.V2), command=(s1.target, s2.target), f_int=v.F_int, f_ve=v.F_ve,
+            f_em=v.F_em, field=(v.E1, v.E2), watchdog=(s1.watchdog_active, s2.watchdog_active),
             faults=tuple(s.fault for s in self.supplies if s.fault),
-        )
+        )  # fmt: skip
 
     # --- integrator ------------------------------------------------------------------------
-
-    @property
-    def kernel_film(self) -> tuple[float, ...]:
-        """FILM of the kernels (deva_ros.physics.kernels) for the plant's films."""
-        return self._film
-
-    @property
-    def kernel_supply(self) -> tuple[float, ...]:
-        """SUP of the kernels (both supplies share their parameters)."""
-        return self._sup
-
-    def kernel_environment(self) -> tuple[float, ...]:
-        """ENV of the kernels for the current environment (which a node may replace)."""
-        return self.environment.kernel_constants
 
     def _advance(self, n: int, h: float) -> None:
         """n SDIRK3 sub-steps of h [s] (kernels.advance), then the state is taken back."""
         s1, s2 = self.supplies
         y = kernels.advance(
-            n, h, self.t, (self.delta, self.velocity, self.gamma[0], self.gamma[1]),
-            s1.kernel_state(), s2.kernel_state(), self.params.mass, (self.f_input, self.f_dist),
-            self._film, self.environment.kernel_constants, self._sup,
+            n, h, self.t, kernels.PlantX(self.delta, self.velocity, *self.gamma),
+            s1.kernel_state(), s2.kernel_state(), self.params.mass, self.f_input, self.f_dist,
+            self.films.constants, self.environment.constants, s1.constants,
         )  # fmt: skip
-        self.t, self.delta, self.velocity = y[1], y[2], y[3]
-        self.gamma = [y[4], y[5]]
-        s1.set_kernel_state(y[6], y[7], (y[9], y[10]))
-        s2.set_kernel_state(y[11], y[12], (y[14], y[15]))
+        self.t, self.delta, self.velocity = y.t, y.x.delta, y.x.velocity
+        self.gamma = [y.x.gamma1, y.x.gamma2]
+        s1.set_kernel_state(y.s1)
+        s2.set_kernel_state(y.s2)
         self._f_int = self.environment.force(self.delta, self.velocity, self.f_input)[0]
-        if y[0] == 0.0:
+        if not y.ok:
             raise SimulationError(f"implicit stage did not converge at t = {self.t:.6f} s")
 
 
@@ -240,16 +214,3 @@ def sub_steps(dt: float, physics_rate_hz: float) -> int:
     """Sub-steps of a step of dt [s] at the physics rate: the fewest, at least one, of at
     most 1 / rate each."""
     return max(1, math.ceil(dt * physics_rate_hz - 1e-9))
-
-
-def film_constants(films: FilmModel) -> tuple[float, ...]:
-    """FILM of the kernels (deva_ros.physics.kernels) for a film model."""
-    p = films.params
-    s = p.r_M - p.r_m
-    l2 = p.lambda_p / p.lambda_r
-    (b1, b2), (v1, v2) = films.B, films.v_rates
-    return (
-        films.d, s, s * s, l2, 1.0 / l2, l2 * l2, films._k, p.C1, 2.0 * p.C2, 3.0 * p.C3,
-        6.0 * p.C3, films.D, b1, b2, v1, v2, films.alpha, films.alpha * films.d, p.t0,
-        p.lambda_r**2,
-    )  # fmt: skip

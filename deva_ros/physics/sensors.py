@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from deva_ros.params import SensorParams
-
-
-def quantise(value: float, step: float) -> float:
-    """Round to the nearest multiple of step (step 0 leaves the value as it is)."""
-    return round(value / step) * step if step > 0.0 else value
+from deva_ros.physics import kernels
 
 
 class Sensors:
@@ -17,17 +14,24 @@ class Sensors:
 
     def __init__(self, params: SensorParams) -> None:
         self.params = params
+        self.constants = kernels.sensor_constants(params)
         self.reset()
 
     def reset(self) -> None:
         """Restart the noise sequence from the configured seed."""
         self._rng = np.random.default_rng(self.params.seed)
 
+    def draws(self, n: int) -> NDArray[np.float64]:
+        """The standard-normal draws of the next n measurements, shape (n, 2) (position,
+        force; 0 for a channel without noise): what n calls of :meth:`measure` would use."""
+        out = np.zeros((n, 2))
+        c = self.constants
+        noisy = [i for i, std in enumerate((c.position_noise, c.force_noise)) if std > 0.0]
+        if noisy:  # one stream, position before force within each measurement
+            out[:, noisy] = self._rng.standard_normal(n * len(noisy)).reshape(n, len(noisy))
+        return out
+
     def measure(self, delta: float, force: float) -> tuple[float, float]:
         """(measured position [m], measured load-cell force [N])."""
-        p = self.params
-        if p.position_noise > 0.0:
-            delta += p.position_noise * float(self._rng.standard_normal())
-        if p.force_noise > 0.0:
-            force += p.force_noise * float(self._rng.standard_normal())
-        return quantise(delta, p.position_resolution), quantise(force, p.force_resolution)
+        noise = self.draws(1)[0]
+        return kernels.measure(delta, force, float(noise[0]), float(noise[1]), self.constants)

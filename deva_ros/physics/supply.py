@@ -34,7 +34,7 @@ class HVSupply:
     def __init__(self, params: SupplyParams, name: str = "supply") -> None:
         self.params = params
         self.name = name
-        self._decay = 2.0 * math.pi * params.bandwidth_hz  # 1/s
+        self.constants = kernels.supply_constants(params)
         self.reset()
 
     def reset(self) -> None:
@@ -44,6 +44,7 @@ class HVSupply:
         self.last_command_time = -math.inf  # s
         self.watchdog_active = self.params.watchdog_enabled
         self.fault = ""  # non-empty while tripped (latched)
+        self._trip = (0.0, 0.0)  # field [V/m] and output [V] of the latched trip
 
     @property
     def tripped(self) -> bool:
@@ -58,11 +59,9 @@ class HVSupply:
             return Verdict.NON_FINITE
         if value < 0.0:
             return Verdict.NEGATIVE
-        verdict = Verdict.CLAMPED if value > self.params.v_max else Verdict.ACCEPTED
-        self.target = min(value, self.params.v_max)
-        self.last_command_time = t
-        self.watchdog_active = False
-        return verdict
+        self.set_kernel_state(kernels.supply_command(self.kernel_state(), value, t,
+                                                     self.constants))  # fmt: skip
+        return Verdict.CLAMPED if value > self.params.v_max else Verdict.ACCEPTED
 
     def advance(
         self, h: float, t_end: float, fractions: tuple[float, ...] = ()
@@ -72,13 +71,10 @@ class HVSupply:
         Returns the output [V] at the times t_end - h + f h for each f in ``fractions``
         (exact, for the integrator's stages); the new output is ``self.voltage``.
         """
-        p = self.params
         if self.tripped:
             self.voltage = 0.0
             return tuple(0.0 for _ in fractions)
-        fire = math.inf  # time into the step at which the watchdog fires
-        if p.watchdog_enabled and not self.watchdog_active:
-            fire = max(0.0, self.last_command_time + p.watchdog_timeout - (t_end - h))
+        fire = kernels.watchdog_fire(h, t_end, self.kernel_state(), self.constants)
         out = tuple(self._after(f * h, fire) for f in fractions)
         self.voltage = self._after(h, fire)
         if fire < h:
@@ -86,18 +82,13 @@ class HVSupply:
         return out
 
     def _after(self, tau: float, fire: float) -> float:
-        """Output after tau [s]: the response, then the ramp once the watchdog fires (the
-        plant's kernel)."""
+        """Output after tau [s]: the response, then the ramp once the watchdog fires."""
         return kernels.supply_after(self.voltage, self.target, float(self.watchdog_active), tau,
-                                    fire, self.kernel_constants())  # fmt: skip
+                                    fire, self.constants)  # fmt: skip
 
     def check_breakdown(self, thickness: float) -> bool:
         """Trip (latched, output to 0 V) if V / thickness exceeds the breakdown field."""
-        if self.tripped:
-            return True
-        field = kernels.breakdown(self.voltage, thickness, self.kernel_constants())
-        if field:
-            self.trip(field, self.voltage)
+        self.set_kernel_state(kernels.breakdown(self.kernel_state(), thickness, self.constants))
         return self.tripped
 
     def trip(self, field: float, voltage: float) -> None:
@@ -106,36 +97,23 @@ class HVSupply:
             f"{self.name}: breakdown, field {field / 1e6:.1f} MV/m > "
             f"{self.params.breakdown_field / 1e6:.1f} MV/m at {voltage:.0f} V"
         )
+        self._trip = (field, voltage)
         self.voltage = 0.0
 
-    # --- the plant's kernel (deva_ros.physics.kernels) ------------------------------------
+    # --- the plant's kernel state (deva_ros.physics.kernels) -------------------------------
 
-    def kernel_constants(self) -> tuple[float, ...]:
-        """SUP of the kernels: rates, limits and switches as floats."""
-        p = self.params
-        return (
-            self._decay, p.slew_rate, p.slew_rate / self._decay, float(p.watchdog_enabled),
-            p.watchdog_timeout, min(p.watchdog_ramp_rate, p.slew_rate),
-            float(p.breakdown_check), p.breakdown_field,
-        )  # fmt: skip
+    def kernel_state(self) -> kernels.SupplyState:
+        """The supply's :class:`~deva_ros.physics.kernels.SupplyState`."""
+        return kernels.SupplyState(self.voltage, self.target, self.last_command_time,
+                                   float(self.watchdog_active), *self._trip)  # fmt: skip
 
-    def kernel_state(self) -> tuple[float, float, float, float, float]:
-        """(voltage, target, last command time, watchdog active, tripped) as floats."""
-        return (self.voltage, self.target, self.last_command_time,
-                float(self.watchdog_active), float(self.tripped))  # fmt: skip
-
-    def set_kernel_state(self, voltage: float, watchdog: float, trip: tuple[float, float]) -> None:
-        """Take the kernel's output back: voltage [V], watchdog flag, a new trip's
-        (field [V/m], voltage [V]) or (0, 0)."""
-        self.voltage = voltage
-        self.watchdog_active = watchdog != 0.0
-        if trip[0] > 0.0:
-            self.trip(*trip)
+    def set_kernel_state(self, s: kernels.SupplyState) -> None:
+        """Take a kernel's new state back (a new trip is latched with its fault text)."""
+        self.voltage, self.target, self.last_command_time = s.voltage, s.target, s.last
+        self.watchdog_active = s.watchdog != 0.0
+        if s.trip_field > 0.0 and not self.tripped:
+            self.trip(s.trip_field, s.trip_voltage)
 
     def clear_fault(self) -> None:
         """Clear a latched trip; the output restarts from 0 V and waits for a new command."""
-        self.fault = ""
-        self.target = 0.0
-        self.voltage = 0.0
-        self.last_command_time = -math.inf
-        self.watchdog_active = self.params.watchdog_enabled
+        self.reset()

@@ -32,7 +32,6 @@ from deva_ros.errors import ConfigError, SimulationError
 from deva_ros.params import ControllerParams
 from deva_ros.physics.batch import BatchPlant, f_in, stack_constants, thickness
 from deva_ros.physics.films import FilmModel
-from deva_ros.physics.plant import film_constants
 from deva_ros.scenarios import ClosedLoopScenario
 from deva_ros.sim.closed_loop import scenario_inputs
 
@@ -70,7 +69,7 @@ class BatchController:
             raise ConfigError("batch: all members need the same control_rate_hz")
         self.period = periods.pop()
         self.n = len(params)
-        self.film = stack_constants([film_constants(FilmModel(p.films)) for p in params])
+        self.film = stack_constants([FilmModel(p.films).constants for p in params])
         self.gains = [
             stack_constants([_gains(p)[i] for p in params]) for i in range(GAIN_INTERVALS)
         ]

@@ -24,6 +24,7 @@ from deva_ros.contract import (
 )
 from deva_ros.control import loop as fused
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
+from deva_ros.physics.kernels import PlantX
 from deva_ros.physics.plant import FORCE_LIMIT, Measurement, Plant, PlantState, sub_steps
 from deva_ros.scenarios import ClosedLoopScenario
 
@@ -183,18 +184,18 @@ def run_fused(scenario: ClosedLoopScenario) -> ClosedLoopResult | None:
         return None
     plant, ctrl, cp = loop.plant, loop.controller, scenario.controller
     n_sub = sub_steps(loop.period, plant.params.physics_rate_hz)
-    plant_c = (plant.params.mass, loop.period / n_sub, plant.params.supply.v_max)
+    plant_c = (plant.params.mass, loop.period / n_sub)
     phi = math.exp(-cp.dob_gain * cp.period)  # DisturbanceObserver: exp(-L T)
     ctrl_c = (cp.mass, cp.period, cp.v_max, cp.field_limit, float(cp.dob_enabled), cp.dob_gain,
               phi, float(cp.dob_variant == "paper_eq38"))  # fmt: skip
-    x = (plant.delta, plant.velocity, plant.gamma[0], plant.gamma[1])
+    x = PlantX(plant.delta, plant.velocity, plant.gamma[0], plant.gamma[1])
     s1, s2 = (s.kernel_state() for s in plant.supplies)
     out = np.zeros((loop.steps, fused.N_COLUMNS))
     try:
         done = fused.run_periods(
-            inputs, out, x, s1, s2, n_sub, plant_c, plant.kernel_film, plant.kernel_environment(),
-            plant.kernel_supply, ctrl_c, np.array(ctrl.observer.gains[0]), ctrl.kernel_film,
-            ctrl.law.constants,
+            inputs, out, x, s1, s2, n_sub, plant_c, plant.films.constants,
+            plant.environment.constants, plant.supplies[0].constants, ctrl_c,
+            np.array(ctrl.observer.gains[0]), ctrl.films.constants, ctrl.law.constants,
         )  # fmt: skip
     except ArithmeticError:  # e.g. a division by zero the class path reports as a fault
         return None
