@@ -73,7 +73,7 @@ def main() -> None:
                          ("LSODA rtol 1e-11, atol 1e-14", lsoda_tight))],
     )  # fmt: skip
     body = f"""{machine()}; kernels: {mode}. Target: >= 100x real time and >= 5x the baseline.
-The fused loop (`deva_ros/control/loop.py`) runs the plant and controller kernels of the class
+The fused loop (`deva_ros/sim/loop.py`) runs the plant and controller kernels of the class
 path in one compiled loop (equal results, `test/test_fused_loop.py`); the class path is the
 per-period `ClosedLoop` (Plant, Controller objects, as the ROS nodes run them).
 

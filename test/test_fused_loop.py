@@ -1,16 +1,23 @@
-"""The fused closed-loop kernel (control/loop.py) against the class path (ClosedLoop): the same
-plant and controller computations, so every column agrees to 1e-12 of its scale; options it
-does not cover, and periods it does not handle, fall back to the class path."""
+"""The fused closed-loop kernel (sim/loop.py) against the class path (ClosedLoop): the same
+plant and controller kernels, so every column agrees to 1e-12 of its scale, for every mode,
+with noise, the wall and faults; a period the plant refuses falls back to the class path."""
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
 import pytest
 
-from deva_ros.contract import controller_state_values, plant_state_values
+from deva_ros.contract import (
+    CONTROLLER_STATE_NAMES,
+    PLANT_STATE_NAMES,
+    controller_state_values,
+    plant_state_values,
+)
+from deva_ros.control.kernels import Report
+from deva_ros.errors import ConfigError
+from deva_ros.physics.kernels import Truth
 from deva_ros.scenarios import load_scenario
 from deva_ros.sim.closed_loop import (
     ClosedLoopResult,
@@ -80,23 +87,63 @@ def test_period_rows_rebuild_the_class_path_periods() -> None:
 @pytest.mark.parametrize(
     "overrides",
     [
-        {"plant.sensors.position_noise": 1e-6},  # option not covered: noisy sensors
-        {"controller.observer": "open_loop"},  # option not covered
+        {"plant.sensors.position_noise": 2e-6, "plant.sensors.force_noise": 1e-3,
+         "plant.sensors.position_resolution": 1e-6, "plant.sensors.seed": 7},  # noisy sensors
+        {"plant.sensors.force_noise": 1e-3},  # one noisy channel
+        {"controller.observer": "open_loop"},
+        {"controller.observer": "exact"},
         {"delta_d.offset": 0.02},  # beyond the travel limit: 0 V and a fault each period
         {"plant.supply.breakdown_field": 1e6},  # a supply trips during the run
+        {"plant.environment.contact_enabled": True, "plant.environment.wall_position": 0.003,
+         "plant.environment.wall_damping": 5.0},  # the wall
+        {"controller.control_rate_hz": 10.0},  # the watchdog fires between commands
     ],
-)
-def test_unsupported_cases_fall_back_to_the_class_path(overrides: dict[str, Any]) -> None:
+)  # fmt: skip
+def test_noise_observers_faults_and_the_wall_are_fused_too(overrides: dict[str, Any]) -> None:
+    """Everything the class path does, the fused kernel does: equal to 1e-12 of each scale."""
     sc = short("fig8", overrides)
-    assert run_fused(sc) is None
-    result = run_closed_loop(sc)
-    assert isinstance(result.periods, list)
-    assert_same(result, run_closed_loop(sc, fused_loop=False))
+    fused = run_closed_loop(sc)
+    assert isinstance(fused.periods, PeriodRows)
+    reference = run_closed_loop(sc, fused_loop=False)
+    assert_same(fused, reference)
+    for k in (0, 1, len(reference.periods) // 2, len(reference.periods) - 1):
+        a, b = fused.periods[k], reference.periods[k]
+        assert (a.plant.faults, a.plant.watchdog, a.controller.fault) == (
+            b.plant.faults, b.plant.watchdog, b.controller.fault)  # fmt: skip
 
 
-def test_fallback_keeps_the_safety_behaviour() -> None:
-    """A supply trip stops the fused kernel; the class path reports the latched fault."""
-    sc = dataclasses.replace(short("fig8", {"plant.supply.breakdown_field": 1e6}))
+def test_noise_is_the_class_paths_draws() -> None:
+    """The measurement noise is seeded: the same seed repeats a run, another changes it."""
+    noisy = {"plant.sensors.position_noise": 2e-6}
+    a, b = (run_closed_loop(short("fig8", {**noisy, "plant.sensors.seed": s})) for s in (1, 2))
+    again = run_closed_loop(short("fig8", {**noisy, "plant.sensors.seed": 1}))
+    error = a.columns["delta_measured"] - a.columns["plant_delta"]
+    assert 1.5e-6 < float(np.std(error)) < 2.5e-6
+    np.testing.assert_array_equal(a.columns["delta_measured"], again.columns["delta_measured"])
+    assert np.max(np.abs(a.columns["delta_measured"] - b.columns["delta_measured"])) > 1e-6
+
+
+def test_faults_are_reported_by_the_fused_rows() -> None:
+    """A supply trip and a refused reference: the fused periods carry the class path's
+    fault texts (the latched supply fault, the controller's reason)."""
+    sc = short("fig8", {"plant.supply.breakdown_field": 1e6})
     result = run_closed_loop(sc)
+    assert isinstance(result.periods, PeriodRows)
     assert result.columns["plant_fault"].max() == 1.0
-    assert any(p.plant.faults for p in result.periods)
+    faults = [p.plant.faults for p in result.periods if p.plant.faults]
+    assert faults and faults[-1][0].startswith("supply")
+    refused = run_closed_loop(short("fig8", {"delta_d.offset": 0.02}))
+    assert "outside travel limit" in refused.periods[3].controller.fault
+
+
+def test_a_refused_force_stops_the_fused_kernel_and_the_class_path_reports_it() -> None:
+    sc = short("fig8", {"external_force.offset": 2e4})
+    assert run_fused(sc) is None
+    with pytest.raises(ConfigError, match="external_force"):
+        run_closed_loop(sc)
+
+
+def test_kernel_records_carry_the_contract_names() -> None:
+    """The kernels' report and truth are the controller_state and plant_state vectors."""
+    assert Report._fields == CONTROLLER_STATE_NAMES
+    assert Truth._fields == PLANT_STATE_NAMES

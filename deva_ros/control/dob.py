@@ -17,41 +17,36 @@ dF_dist_hat/dt = L (F_dist - 2 F_dist_hat), so only about half the disturbance i
 
 from __future__ import annotations
 
-import math
-
 from deva_ros.control import kernels
-
-VARIANTS = ("momentum", "paper_eq38")
+from deva_ros.params import DobVariant
 
 
 class DisturbanceObserver:
-    """F_dist_hat [N] from successive momenta p [kg m/s] and known forces [N]."""
+    """F_dist_hat [N] from successive momenta p [kg m/s] and known forces [N] (the kernels'
+    DOB, as ``Controller`` runs it)."""
 
     def __init__(self, *, gain: float, period: float, variant: str = "momentum") -> None:
-        if variant not in VARIANTS:
+        if variant not in DobVariant.choices():
             raise ValueError(f"dob_variant: unknown variant {variant!r}")
-        self.variant = variant
-        self.period = period
-        self._gain = gain
-        self._phi = math.exp(-gain * period)
+        self.constants = kernels.dob_constants(gain, period, DobVariant.of(variant))
         self.reset()
 
     def reset(self) -> None:
         """Forget the past: estimate 0 N, no period started."""
-        self.estimate = 0.0
-        self._start: tuple[float, float] | None = None  # (p, F_known) at the period's start
+        self.state = kernels.DobState(0.0, 0.0, 0.0, False)
+
+    @property
+    def estimate(self) -> float:
+        """F_dist_hat [N]."""
+        return self.state.estimate
 
     def start_period(self, momentum: float, known: float) -> None:
         """Record p and F_known (with the inputs just chosen) at the start of a period."""
-        self._start = (momentum, known)
+        self.state = kernels.dob_start(self.state, momentum, known)
 
     def end_period(self, momentum: float, known: float, h: float | None = None) -> float:
         """Close the period, of length h [s] (default: the nominal one), with p and F_known
         (same inputs) at its end; return F_dist_hat."""
-        if self._start is not None:
-            p0, known0 = self._start
-            h = self.period if h is None else h
-            phi = self._phi if h == self.period else math.exp(-self._gain * h)
-            self.estimate = kernels.dob_update(self.estimate, p0, known0, momentum, known, h, phi)
-            self._start = None
-        return self.estimate
+        h = self.constants.period if h is None else h
+        self.state = kernels.dob_end(self.state, momentum, known, h, self.constants)
+        return self.state.estimate

@@ -9,24 +9,11 @@ so that F_em(delta, u1, u2) = F_em* exactly and the error obeys m e'' + b e' + S
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from deva_ros.control import kernels
+from deva_ros.control.kernels import LawOutput
+from deva_ros.params import Admissibility
 
-MODES = kernels.LAW_MODES
-
-
-@dataclass(frozen=True)
-class LawOutput:
-    """Inputs and the figures the paper plots (SI units; u in V^2)."""
-
-    u1: float
-    u2: float
-    f_em_star: float  # N, desired electric force F_em*
-    S: float  # N/m, stiffness in the law: S_d, or the raised S in 'stiffness' mode
-    S_c: float  # N/m, alpha (u1 + u2) of the emitted inputs (the actuator stiffness)
-    sigma: float  # V^2, max_i(u_min - u_i) of the unraised inputs (Eq 31)
-    infeasible: bool  # no admissible input existed: saturated
+__all__ = ["ImpedanceLaw", "LawOutput"]
 
 
 class ImpedanceLaw:
@@ -35,11 +22,11 @@ class ImpedanceLaw:
     def __init__(
         self, *, alpha: float, d: float, mass: float, u_min: float, u_max: float, mode: str
     ) -> None:
-        if mode not in MODES:
+        if mode not in Admissibility.choices():
             raise ValueError(f"admissibility: unknown mode {mode!r}")
         self.u_max = u_max
-        # LAW of deva_ros.control.kernels (the arithmetic of __call__); 2 alpha d
-        self.constants = (alpha, d, mass, u_min, 2.0 * alpha * d, float(MODES.index(mode)))
+        self.constants = kernels.Law(alpha, d, mass, u_min, 2.0 * alpha * d,
+                                     float(Admissibility.of(mode)))  # fmt: skip
 
     def __call__(
         self,
@@ -58,7 +45,6 @@ class ImpedanceLaw:
         acceleration delta_d'' [m/s^2], F_ve_hat and F_dist_hat [N]; ``u_max`` [V^2] caps each
         input below the global limit (e.g. for the breakdown field)."""
         cap1, cap2 = (self.u_max, self.u_max) if u_max is None else u_max
-        u1, u2, f_star, S, S_c, sigma, infeasible = kernels.law(
+        return kernels.law(
             delta, e, e_dot, accel_d, f_ve_hat, f_dist_hat, S_d, b, cap1, cap2, self.constants
         )
-        return LawOutput(u1, u2, f_star, S, S_c, sigma, infeasible != 0.0)

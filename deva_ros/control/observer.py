@@ -26,12 +26,9 @@ import scipy.linalg
 import scipy.signal
 
 from deva_ros.control import kernels
-from deva_ros.params import ControllerParams
-from deva_ros.physics import kernels as physics_kernels
+from deva_ros.control.kernels import GAIN_INTERVALS
+from deva_ros.params import ControllerParams, ObserverMode
 from deva_ros.physics.films import FilmModel
-
-MODES = ("luenberger", "kalman", "open_loop", "exact")
-GAIN_INTERVALS = 8  # gains are precomputed for intervals of 1 .. 8 control periods
 
 
 def linear_model(films: FilmModel, mass: float, S_c: float) -> tuple[np.ndarray, np.ndarray]:
@@ -88,87 +85,78 @@ def placed_gain(a: np.ndarray, period: float, poles: np.ndarray) -> np.ndarray:
     return placed.gain_matrix.ravel()
 
 
+def observer_gains(films: FilmModel, params: ControllerParams) -> np.ndarray:
+    """Steady-state gains L for measurement intervals of 1 .. GAIN_INTERVALS periods (real-time
+    measurements may arrive late or be lost; the nearest multiple's gain is used): shape
+    (GAIN_INTERVALS, 5), the columns in the order of z (``open_loop``: 0 for gamma)."""
+    mode = ObserverMode.of(params.observer)
+    a, g = linear_model(films, params.mass, params.S_d)
+    q = np.diag([params.force_noise, params.gamma_noise, params.gamma_noise,
+                 params.disturbance_noise]) ** 2  # fmt: skip
+    if mode == ObserverMode.OPEN_LOOP:  # Kalman on [delta, delta', d]; gamma from measurements
+        keep = [0, 1, 4]
+        a, g, q = a[np.ix_(keep, keep)], g[np.ix_(keep, [0, 3])], q[np.ix_([0, 3], [0, 3])]
+    poles = -params.observer_bandwidth * np.linspace(1.0, 2.0, a.shape[0])
+    gains = np.zeros((GAIN_INTERVALS, 5))
+    for n in range(1, GAIN_INTERVALS + 1):
+        if mode == ObserverMode.LUENBERGER:
+            gain = placed_gain(a, n * params.period, poles)
+        else:
+            gain = kalman_gain(a, g, q, params.position_noise**2, n * params.period)
+        gains[n - 1, [0, 1, 4] if mode == ObserverMode.OPEN_LOOP else slice(None)] = gain
+    return gains
+
+
 class StateObserver:
-    """Estimates z = [delta, delta', gamma1, gamma2] once per control period."""
+    """Estimates z = [delta, delta', gamma1, gamma2, d] once per control period (the
+    kernels' observer, as ``Controller`` runs it)."""
 
     def __init__(self, films: FilmModel, params: ControllerParams) -> None:
         self.films = films
         self.mass = params.mass
         self.period = params.period
-        self.mode = params.observer
-        a, g = linear_model(films, params.mass, params.S_d)
-        q = np.diag([params.force_noise, params.gamma_noise, params.gamma_noise,
-                     params.disturbance_noise]) ** 2  # fmt: skip
-        if self.mode == "open_loop":  # Kalman on [delta, delta', d]; gamma from measurements
-            keep = [0, 1, 4]
-            a, g, q = a[np.ix_(keep, keep)], g[np.ix_(keep, [0, 3])], q[np.ix_([0, 3], [0, 3])]
-        # steady-state gains for measurement intervals of 1 .. GAIN_INTERVALS periods (real-time
-        # measurements may arrive late or be lost; the nearest multiple's gain is used)
-        self._gains = []
-        poles = -params.observer_bandwidth * np.linspace(1.0, 2.0, a.shape[0])
-        for n in range(1, GAIN_INTERVALS + 1):
-            if self.mode == "luenberger":
-                gain = placed_gain(a, n * self.period, poles)
-            else:
-                gain = kalman_gain(a, g, q, params.position_noise**2, n * self.period)
-            if self.mode == "open_loop":
-                gain = np.array([gain[0], gain[1], 0.0, 0.0, gain[2]])
-            self._gains.append(tuple(float(k) for k in gain))
-        self.gain = self._gains[0]
-        self._hold = films.gamma_hold_coefficients(self.period)
-        self._film = films.constants
-        self.z: list[float] | None = None  # None until the first measurement
-        self._last_delta = 0.0
+        self.mode = ObserverMode.of(params.observer)
+        self.gains = observer_gains(films, params)
+        self.state = kernels.initial_state(0.0, 0.0).observer
 
     @property
-    def gains(self) -> tuple[tuple[float, ...], ...]:
-        """The gains L for measurement intervals of 1 .. GAIN_INTERVALS periods."""
-        return tuple(self._gains)
+    def z(self) -> list[float] | None:
+        """The estimate, None until the first measurement."""
+        return list(self.state.z) if self.state.valid else None
+
+    @z.setter
+    def z(self, value: list[float] | None) -> None:
+        o = self.state
+        z = o.z if value is None else kernels.Estimate(*value)
+        self.state = kernels.ObserverState(z, value is not None, o.last_delta, o.prior1, o.prior2)
 
     def reset(self, delta: float) -> None:
         """Start at rest at delta with relaxed films (gamma_k = B_k Fin / v_k)."""
-        fin = physics_kernels.f_in(delta, self._film)
-        self.z = [delta, 0.0, *self.films.relaxed_gamma(fin), 0.0]
-        self._last_delta = delta
+        self.state = kernels.observer_reset(delta, self.films.constants)
 
     def correct(self, delta_measured: float, h: float | None = None) -> list[float]:
         """Fold in the measurement taken h [s] (default: one period) after the previous one;
         return the estimate z."""
-        if self.z is None:
-            self.reset(delta_measured)
-            return self.z  # type: ignore[return-value]
-        z = self.z
-        if self.mode == "open_loop":
-            fin0, fin1 = self.films.f_in(self._last_delta), self.films.f_in(delta_measured)
-            hold = self._hold if h is None else self.films.gamma_hold_coefficients(h)
-            for i, (phi, b0, b1) in enumerate(hold):
-                z[2 + i] = self._gamma_prior[i] * phi + b0 * fin0 + b1 * fin1
-        gain = self.gain if h is None else self._gains[
-            min(max(round(h / self.period), 1), GAIN_INTERVALS) - 1]  # fmt: skip
-        self.z = z = list(kernels.correct(tuple(z), delta_measured, gain))
-        self._last_delta = delta_measured
-        return z
+        self.state = kernels.observer_correct(
+            self.state, delta_measured, self.period if h is None else h, self.period,
+            float(self.mode), self.gains, self.films.constants,
+        )  # fmt: skip
+        return list(self.state.z)
 
     def set_exact(self, z: tuple[float, float, float, float]) -> list[float]:
         """Copy in the true state [delta, delta', gamma1, gamma2] (``exact`` mode)."""
         self.z = [*z, 0.0]
-        return self.z
+        return list(self.state.z)
 
     def f_ve_hat(self, delta: float) -> float:
         """F_ve_hat = C gamma_hat + D Fin(delta) [N] (Eq 15) at position delta [m]."""
-        z = self.z
-        assert z is not None
-        return kernels.f_ve_hat(z[2], z[3], delta, self._film)
+        z = self.state.z
+        return kernels.f_ve_hat(z.gamma1, z.gamma2, delta, self.films.constants)
 
     def predict(self, u1: float, u2: float, f_int: float, h: float | None = None) -> None:
         """Advance the estimate by h [s] (default: one period) with inputs u [V^2] and F_int
         [N] held."""
-        z = self.z
-        assert z is not None
-        if self.mode == "open_loop":
-            self._gamma_prior = (z[2], z[3])
-        h = self.period if h is None else h
-        nxt = list(kernels.predict(tuple(z), u1, u2, f_int, h, self.mass, self._film))
-        if self.mode == "open_loop":
-            nxt[2], nxt[3] = z[2], z[3]  # gamma is advanced from measurements in correct()
-        self.z = nxt
+        self.state = kernels.observer_predict(
+            self.state, u1, u2, f_int, self.period if h is None else h, self.mass,
+            float(self.mode), self.films.constants,
+        )  # fmt: skip

@@ -58,7 +58,7 @@ def stack_constants(rows: Sequence[tuple[float, ...]]) -> tuple[Arr, ...]:
     """Per-member constant tuples -> one tuple (of the same named type) of (N,) arrays."""
     columns = tuple(np.array(column, dtype=float) for column in zip(*rows, strict=True))
     kind = type(rows[0])
-    return columns if kind is tuple else kind(*columns)
+    return kind(*columns) if hasattr(kind, "_fields") else columns
 
 
 def check_supported(p: PlantParams, period: float) -> None:

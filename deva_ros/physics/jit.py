@@ -22,12 +22,17 @@ try:
         raise ImportError("disabled by DEVA_ROS_JIT=0")
     from numba import njit as _njit
     from numba import prange
+    from numba.np.unsafe.ndarray import to_fixed_tuple
 except ImportError:
     _njit = None
     prange = range
 
+    def to_fixed_tuple(array, n):  # type: ignore[no-untyped-def]
+        return tuple(array[:n])
+
+
 ENABLED = _njit is not None  # kernels are compiled
-__all__ = ["ENABLED", "kernel", "parallel_kernel", "prange"]
+__all__ = ["ENABLED", "kernel", "parallel_kernel", "prange", "to_fixed_tuple"]
 
 
 def kernel(fn: F) -> F:

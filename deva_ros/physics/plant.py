@@ -26,9 +26,10 @@ from deva_ros.physics import kernels
 from deva_ros.physics.environment import Environment
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.sensors import Sensors
-from deva_ros.physics.supply import HVSupply, Verdict
+from deva_ros.physics.supply import HVSupply, Verdict, trip_text
 
 FORCE_LIMIT = 1e4  # N: an input force beyond this (far beyond any load of a DE film) is refused
+SUPPLY_NAMES = ("supply1", "supply2")
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,24 @@ class PlantState:
     watchdog: tuple[bool, bool]  # watchdog holding each supply at / ramping to 0 V
     faults: tuple[str, ...]  # latched supply faults (empty when healthy)
 
+    @classmethod
+    def of(
+        cls, t: float, v: kernels.Truth, s1: kernels.SupplyState, s2: kernels.SupplyState,
+        breakdown_field: float,
+    ) -> PlantState:  # fmt: skip
+        """The state at t [s] from the kernels' truth and supply states (the supplies'
+        breakdown field [V/m] for the fault texts)."""
+        faults = tuple(
+            trip_text(name, s.trip_field, s.trip_voltage, breakdown_field)
+            for name, s in zip(SUPPLY_NAMES, (s1, s2), strict=True) if s.trip_field > 0.0
+        )  # fmt: skip
+        return cls(
+            t=t, delta=v.delta, velocity=v.delta_dot, gamma=(v.gamma1, v.gamma2),
+            voltage=(v.V1, v.V2), command=(s1.target, s2.target), f_int=v.F_int, f_ve=v.F_ve,
+            f_em=v.F_em, field=(v.E1, v.E2), watchdog=(s1.watchdog != 0.0, s2.watchdog != 0.0),
+            faults=faults,
+        )  # fmt: skip
+
 
 @dataclass(frozen=True)
 class Trajectory:
@@ -82,7 +101,7 @@ class Plant:
         self.films = FilmModel(params.films)
         self.environment = Environment(params.environment)
         self.sensors = Sensors(params.sensors)
-        self.supplies = (HVSupply(params.supply, "supply1"), HVSupply(params.supply, "supply2"))
+        self.supplies = tuple(HVSupply(params.supply, name) for name in SUPPLY_NAMES)
         self.reset()
 
     def reset(self) -> None:
@@ -180,16 +199,14 @@ class Plant:
     @property
     def state(self) -> PlantState:
         """Ground truth now."""
-        s1, s2 = self.supplies
-        x = kernels.PlantX(self.delta, self.velocity, self.gamma[0], self.gamma[1])
-        v = kernels.truth(x, self._f_int, s1.kernel_state(), s2.kernel_state(),
-                          self.films.constants)  # fmt: skip
-        return PlantState(
-            t=self.t, delta=v.delta, velocity=v.delta_dot, gamma=(v.gamma1, v.gamma2),
-            voltage=(v.V1, v.V2), command=(s1.target, s2.target), f_int=v.F_int, f_ve=v.F_ve,
-            f_em=v.F_em, field=(v.E1, v.E2), watchdog=(s1.watchdog_active, s2.watchdog_active),
-            faults=tuple(s.fault for s in self.supplies if s.fault),
-        )  # fmt: skip
+        s1, s2 = (s.kernel_state() for s in self.supplies)
+        v = kernels.truth(self.x, self._f_int, s1, s2, self.films.constants)
+        return PlantState.of(self.t, v, s1, s2, self.params.supply.breakdown_field)
+
+    @property
+    def x(self) -> kernels.PlantX:
+        """The integrator's state (delta, delta', gamma1, gamma2)."""
+        return kernels.PlantX(self.delta, self.velocity, self.gamma[0], self.gamma[1])
 
     # --- integrator ------------------------------------------------------------------------
 
@@ -197,7 +214,7 @@ class Plant:
         """n SDIRK3 sub-steps of h [s] (kernels.advance), then the state is taken back."""
         s1, s2 = self.supplies
         y = kernels.advance(
-            n, h, self.t, kernels.PlantX(self.delta, self.velocity, *self.gamma),
+            n, h, self.t, self.x,
             s1.kernel_state(), s2.kernel_state(), self.params.mass, self.f_input, self.f_dist,
             self.films.constants, self.environment.constants, s1.constants,
         )  # fmt: skip

@@ -28,6 +28,12 @@ class Verdict(enum.Enum):
         return self not in (Verdict.ACCEPTED, Verdict.CLAMPED)
 
 
+def trip_text(name: str, field: float, voltage: float, breakdown_field: float) -> str:
+    """The fault of a supply tripped at ``field`` [V/m] and output ``voltage`` [V]."""
+    return (f"{name}: breakdown, field {field / 1e6:.1f} MV/m > "
+            f"{breakdown_field / 1e6:.1f} MV/m at {voltage:.0f} V")  # fmt: skip
+
+
 class HVSupply:
     """One supply: set commands with :meth:`command`, advance time with :meth:`advance`."""
 
@@ -93,10 +99,7 @@ class HVSupply:
 
     def trip(self, field: float, voltage: float) -> None:
         """Latch a breakdown trip at ``field`` [V/m] and output ``voltage`` [V]; output 0 V."""
-        self.fault = (
-            f"{self.name}: breakdown, field {field / 1e6:.1f} MV/m > "
-            f"{self.params.breakdown_field / 1e6:.1f} MV/m at {voltage:.0f} V"
-        )
+        self.fault = trip_text(self.name, field, voltage, self.params.breakdown_field)
         self._trip = (field, voltage)
         self.voltage = 0.0
 

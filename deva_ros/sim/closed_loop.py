@@ -7,7 +7,6 @@ while the plant integrates to t_{k+1} in fixed sub-steps.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import overload
@@ -16,17 +15,19 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from deva_ros.contract import (
-    CONTROLLER_STATE_NAMES,
-    PLANT_STATE_NAMES,
-    controller_state_values,
-    plant_state_values,
+from deva_ros.contract import controller_state_values, plant_state_values
+from deva_ros.control.controller import (
+    Controller,
+    ControllerState,
+    Impedance,
+    Reference,
+    controller_state,
 )
-from deva_ros.control import loop as fused
-from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
-from deva_ros.physics.kernels import PlantX
-from deva_ros.physics.plant import FORCE_LIMIT, Measurement, Plant, PlantState, sub_steps
+from deva_ros.control.kernels import Report, unexplained_force
+from deva_ros.physics.kernels import SupplyState, Truth
+from deva_ros.physics.plant import Measurement, Plant, PlantState, sub_steps
 from deva_ros.scenarios import ClosedLoopScenario
+from deva_ros.sim import loop as fused
 
 
 @dataclass(frozen=True)
@@ -76,9 +77,8 @@ class ClosedLoop:
         command, state = self.controller.step(measurement, reference, impedance, truth)
         self.plant.step(self.period, command)
         self.k += 1
-        # m delta'' = F_int - F_ve_hat - F_em_model(delta, u) + F_dist  (MODEL.md §6)
-        model_f_em = self.controller.films.f_em(truth.delta, *u_past)
-        unexplained = f_dist + (state.F_ve_hat - truth.f_ve) + (model_f_em - truth.f_em)
+        unexplained = unexplained_force(f_dist, state.F_ve_hat, truth.f_ve, truth.delta, *u_past,
+                                        truth.f_em, self.controller.constants.film)  # fmt: skip
         return Period(
             measurement, reference, impedance, command, state, truth, f_ext, f_dist, unexplained
         )
@@ -93,12 +93,7 @@ class ClosedLoopResult:
     columns: dict[str, NDArray[np.float64]]
 
 
-COLUMN_NAMES = (
-    "t", "delta_measured", "force_measured", "delta_d", "delta_d_dot", "delta_d_ddot",
-    "S_d_command", "b_command", "V1_command", "V2_command", "disturbance", "F_dist",
-    *(f"controller_{name}" for name in CONTROLLER_STATE_NAMES),
-    *(f"plant_{name}" for name in PLANT_STATE_NAMES),
-)  # fmt: skip
+COLUMN_NAMES = fused.TABLE_COLUMNS[: fused.AT_EXTRA]  # loop, controller_*, plant_*
 
 
 def columns_of(periods: list[Period]) -> dict[str, NDArray[np.float64]]:
@@ -120,8 +115,9 @@ def columns_of(periods: list[Period]) -> dict[str, NDArray[np.float64]]:
 class PeriodRows(Sequence[Period]):
     """The periods of a fused run, rebuilt as :class:`Period` objects from its table."""
 
-    def __init__(self, table: NDArray[np.float64]) -> None:
-        self.table = table  # rows of fused.run_periods
+    def __init__(self, table: NDArray[np.float64], breakdown_field: float) -> None:
+        self.table = table  # rows of fused.run_periods (fused.TABLE_COLUMNS)
+        self.breakdown_field = breakdown_field  # V/m, of the plant's supplies (fault texts)
 
     def __len__(self) -> int:
         return len(self.table)
@@ -134,75 +130,73 @@ class PeriodRows(Sequence[Period]):
         if isinstance(k, slice):
             return [self[i] for i in range(*k.indices(len(self)))]
         r = self.table[k].tolist()
-        t = r[0]
-        controller = ControllerState(t, *r[12:24], r[24] != 0.0, r[25], r[26], "")
-        plant = PlantState(
-            t=t, delta=r[27], velocity=r[28], gamma=(r[29], r[30]), voltage=(r[34], r[35]),
-            command=(r[40], r[41]), f_int=r[33], f_ve=r[31], f_em=r[32], field=(r[36], r[37]),
-            watchdog=(r[42] != 0.0, r[43] != 0.0), faults=(),
-        )  # fmt: skip
+        row = fused.LoopRow(*r[: fused.AT_CONTROLLER])
+        report = Report(*r[fused.AT_CONTROLLER : fused.AT_PLANT])
+        truth = Truth(*r[fused.AT_PLANT : fused.AT_EXTRA])
+        s1 = SupplyState(*r[fused.AT_SUPPLY1 : fused.AT_SUPPLY2])
+        s2 = SupplyState(*r[fused.AT_SUPPLY2 :])
+        external_force, fault = r[fused.AT_EXTRA : fused.AT_SUPPLY1]
         return Period(
-            Measurement(t, r[1], r[2]), Reference(r[3], r[4], r[5]), Impedance(r[6], r[7]),
-            (r[8], r[9]), controller, plant, r[39], r[10], r[11],
+            Measurement(row.t, row.delta_measured, row.force_measured),
+            Reference(row.delta_d, row.delta_d_dot, row.delta_d_ddot),
+            Impedance(row.S_d_command, row.b_command), (row.V1_command, row.V2_command),
+            controller_state(row.t, report, int(fault), row.delta_d),
+            PlantState.of(row.t, truth, s1, s2, self.breakdown_field),
+            external_force, row.disturbance, row.F_dist,
         )  # fmt: skip
 
 
-def fused_inputs(scenario: ClosedLoopScenario, steps: int) -> NDArray[np.float64] | None:
-    """Rows (delta_d, delta_d', delta_d'', S_d, b, external force, disturbance) at every
-    t_k = k T, or None when a row needs the class path (a value the controller or the plant
-    refuses, a reference beyond the travel limit)."""
+def input_table(scenario: ClosedLoopScenario, steps: int) -> NDArray[np.float64]:
+    """Rows (fused.Inputs: delta_d, delta_d', delta_d'', S_d, b, external force,
+    disturbance) at every t_k = k T."""
     sc, t = scenario, np.arange(steps) * scenario.controller.period
-    inputs = np.empty((steps, 7))
+    inputs = np.empty((steps, fused.N_INPUTS))
     inputs[:, 0:3] = sc.delta_d.sample_array(t).T
     for i, profile in enumerate((sc.S_d, sc.b, sc.external_force, sc.disturbance)):
         inputs[:, 3 + i] = profile.sample_array(t)[0]
-    ok = (
-        np.isfinite(inputs).all()
-        and inputs[:, 3:5].min() >= 0.0
-        and np.abs(inputs[:, 5:7]).max() <= FORCE_LIMIT
-        and np.abs(inputs[:, 0]).max() <= sc.controller.travel_limit
-    )
-    return inputs if ok else None
+    return inputs
 
 
-def fusable(scenario: ClosedLoopScenario) -> bool:
-    """Whether the fused loop covers the scenario's options (ideal sensors; observers
-    ``kalman`` and ``luenberger``)."""
-    s = scenario.plant.sensors
-    ideal = max(s.position_noise, s.force_noise, s.position_resolution, s.force_resolution)
-    return ideal == 0.0 and scenario.controller.observer in ("kalman", "luenberger")
+def plant_constants(plant: Plant, period: float) -> fused.PlantConstants:
+    """The plant's constants of a control period of ``period`` [s] (as ``Plant.step``)."""
+    n = sub_steps(period, plant.params.physics_rate_hz)
+    return fused.PlantConstants(plant.films.constants, plant.environment.constants,
+                                plant.supplies[0].constants, plant.sensors.constants,
+                                plant.params.mass, period / n, float(n))  # fmt: skip
+
+
+def loop_state(plant: Plant, controller: Controller) -> fused.LoopState:
+    """The fused loop's state of a plant and a controller now."""
+    s1, s2 = (s.kernel_state() for s in plant.supplies)
+    return fused.LoopState(plant.t, plant.x, s1, s2, controller.state)
 
 
 def run_fused(scenario: ClosedLoopScenario) -> ClosedLoopResult | None:
-    """The run by the fused kernel (``control.loop.run_periods``); None when it does not cover
-    the scenario or stopped at a period it does not handle (the class path must run)."""
-    if not fusable(scenario):  # (before building the objects the class path builds again)
-        return None
+    """The run by the fused kernel (``sim.loop.run_periods``); None where it stopped (a force
+    the plant refuses, a stage that did not converge): the class path must run and report."""
     loop = ClosedLoop(scenario)
-    inputs = fused_inputs(scenario, loop.steps)
-    if inputs is None or loop.steps < 1:
+    if loop.steps < 1:
         return None
-    plant, ctrl, cp = loop.plant, loop.controller, scenario.controller
-    n_sub = sub_steps(loop.period, plant.params.physics_rate_hz)
-    plant_c = (plant.params.mass, loop.period / n_sub)
-    phi = math.exp(-cp.dob_gain * cp.period)  # DisturbanceObserver: exp(-L T)
-    ctrl_c = (cp.mass, cp.period, cp.v_max, cp.field_limit, float(cp.dob_enabled), cp.dob_gain,
-              phi, float(cp.dob_variant == "paper_eq38"))  # fmt: skip
-    x = PlantX(plant.delta, plant.velocity, plant.gamma[0], plant.gamma[1])
-    s1, s2 = (s.kernel_state() for s in plant.supplies)
-    out = np.zeros((loop.steps, fused.N_COLUMNS))
+    plant, steps = loop.plant, loop.steps
+    noise = np.zeros((0, 2))
+    if plant.sensors.constants.position_noise or plant.sensors.constants.force_noise:
+        # each period measures twice (ClosedLoop.advance, then Plant.step); the first is used
+        noise = np.ascontiguousarray(plant.sensors.draws(2 * steps)[::2])
+    out = np.zeros((steps, len(fused.TABLE_COLUMNS)))
     try:
-        done = fused.run_periods(
-            inputs, out, x, s1, s2, n_sub, plant_c, plant.films.constants,
-            plant.environment.constants, plant.supplies[0].constants, ctrl_c,
-            np.array(ctrl.observer.gains[0]), ctrl.films.constants, ctrl.law.constants,
+        _, stop = fused.run_periods(
+            out, input_table(scenario, steps), noise, loop_state(plant, loop.controller),
+            plant_constants(plant, loop.period), loop.controller.constants,
+            loop.controller.gains,
         )  # fmt: skip
-    except ArithmeticError:  # e.g. a division by zero the class path reports as a fault
+    except ArithmeticError:  # (Python kernels only) e.g. an overflow the class path reports
         return None
-    if done < loop.steps:
+    if stop != fused.Stop.NONE:
         return None
     columns = {name: out[:, i] for i, name in enumerate(COLUMN_NAMES)}
-    return ClosedLoopResult(scenario, PeriodRows(out), columns)
+    return ClosedLoopResult(
+        scenario, PeriodRows(out, scenario.plant.supply.breakdown_field), columns
+    )
 
 
 def run_class_path(
@@ -229,8 +223,8 @@ def run_closed_loop(
 ) -> ClosedLoopResult:
     """Run the whole scenario; ``progress`` is called with the fraction done.
 
-    The fused kernel runs it when it covers the scenario (same kernels, same order: equal
-    results); else, or with ``fused_loop=False``, the class path does."""
+    The fused kernel runs it (same kernels, same order: equal results); where it stops, or
+    with ``fused_loop=False``, the class path does (and raises the error)."""
     result = run_fused(scenario) if fused_loop else None
     if result is None:
         return run_class_path(scenario, progress)

@@ -1,0 +1,195 @@
+"""The closed loop as compiled kernels: one control period of plant and controller
+(:func:`period`), and the fused driver that runs a whole scenario (:func:`run_periods`).
+
+:func:`period` does what ``sim.closed_loop.ClosedLoop.advance`` does with the objects the ROS
+nodes use (``Plant.set_inputs``, ``measure``, ``state``, ``Controller.step``,
+``Plant.step``), in the same order and with the same kernels, so the results are equal
+(``test/test_fused_loop.py``); the batch driver (``sim.batch``) runs the same period for many
+members at once.
+
+The table the fused driver writes has one row per period (values at t_k), its columns named by
+TABLE_COLUMNS: the loop's (:class:`LoopRow`), the controller's report (``controller_*``), the
+plant's truth (``plant_*``), then EXTRA_COLUMNS (the external force, the controller's
+:class:`~deva_ros.control.kernels.Fault` and both supplies' states, before the period's
+command).
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from deva_ros.control.kernels import (
+    ControllerConstants,
+    ControlState,
+    Gains,
+    Report,
+    control_period,
+    unexplained_force,
+)
+from deva_ros.physics.jit import kernel, to_fixed_tuple
+from deva_ros.physics.kernels import (
+    Env,
+    Film,
+    PlantX,
+    Sensor,
+    Supply,
+    SupplyState,
+    Truth,
+    advance,
+    env_force,
+    measure,
+    supply_command,
+    truth,
+)
+from deva_ros.physics.plant import FORCE_LIMIT
+
+Table = NDArray[np.float64]
+
+
+class Stop(enum.IntEnum):
+    """Why a driver stopped before the end (the class path then reports it)."""
+
+    NONE = 0
+    FORCE = 1  # an input force beyond +-FORCE_LIMIT (Plant.set_inputs refuses it)
+    NOT_CONVERGED = 2  # an implicit stage did not converge (Plant.step raises)
+
+
+class PlantConstants(NamedTuple):
+    """Everything constant in a plant's control period."""
+
+    film: Film
+    env: Env
+    supply: Supply  # (both supplies share their parameters)
+    sensor: Sensor
+    mass: float  # kg
+    h: float  # s, physics sub-step
+    n: float  # sub-steps per control period
+
+
+class LoopState(NamedTuple):
+    """Plant and controller between periods."""
+
+    t: float  # s, the plant's time
+    x: PlantX
+    s1: SupplyState
+    s2: SupplyState
+    control: ControlState
+
+
+class Inputs(NamedTuple):
+    """The scenario's profiles at t_k."""
+
+    delta_d: float  # m
+    delta_d_dot: float  # m/s
+    delta_d_ddot: float  # m/s^2
+    S_d: float  # N/m
+    b: float  # N s/m
+    external_force: float  # N, part of F_int
+    disturbance: float  # N, unmeasured
+
+
+class LoopRow(NamedTuple):
+    """What crossed the loop in a period, besides the controller's and the plant's state."""
+
+    t: float  # s
+    delta_measured: float  # m
+    force_measured: float  # N
+    delta_d: float  # m
+    delta_d_dot: float  # m/s
+    delta_d_ddot: float  # m/s^2
+    S_d_command: float  # N/m
+    b_command: float  # N s/m
+    V1_command: float  # V
+    V2_command: float  # V
+    disturbance: float  # N
+    F_dist: float  # N, what the controller's model does not explain (MODEL.md §6)
+
+
+N_INPUTS = len(Inputs._fields)
+EXTRA_COLUMNS = (
+    "external_force", "controller_fault",
+    *(f"supply{i}_{name}" for i in (1, 2) for name in SupplyState._fields),
+)  # fmt: skip
+TABLE_COLUMNS = (
+    *LoopRow._fields,
+    *(f"controller_{name}" for name in Report._fields),
+    *(f"plant_{name}" for name in Truth._fields),
+    *EXTRA_COLUMNS,
+)  # fmt: skip
+AT_CONTROLLER = len(LoopRow._fields)  # column offsets
+AT_PLANT = AT_CONTROLLER + len(Report._fields)
+AT_EXTRA = AT_PLANT + len(Truth._fields)
+AT_SUPPLY1 = AT_EXTRA + 2
+AT_SUPPLY2 = AT_SUPPLY1 + len(SupplyState._fields)
+
+
+@kernel
+def period(
+    st: LoopState, inp: Inputs, noise: tuple[float, float], pc: PlantConstants,
+    cc: ControllerConstants, gains: Gains,
+) -> tuple[LoopState, LoopRow, Report, Truth, int, bool]:  # fmt: skip
+    """One period: the inputs applied, measured (``noise``: the standard-normal draws of this
+    measurement), the controller's answer held while the plant advances to t_{k+1}. Returns
+    the new state, the period's values (at t_k), the controller's Fault and whether the plant
+    converged."""
+    x, t = st.x, st.t
+    f_int = env_force(x.delta, x.velocity, inp.external_force, pc.env)[0]  # Plant.set_inputs
+    md, mf = measure(x.delta, f_int, noise[0], noise[1], pc.sensor)  # Plant.measure
+    tr = truth(x, f_int, st.s1, st.s2, pc.film)  # Plant.state
+    ref = (inp.delta_d, inp.delta_d_dot, inp.delta_d_ddot)
+    up1, up2 = st.control.u1, st.control.u2  # held during the period ending now
+    cs, rep, fault = control_period(st.control, t, md, mf, ref, inp.S_d, inp.b, True, x, cc,
+                                    gains)  # fmt: skip
+    s1 = supply_command(st.s1, rep.V1, t, pc.supply)  # Plant.step
+    s2 = supply_command(st.s2, rep.V2, t, pc.supply)
+    y = advance(int(pc.n), pc.h, t, x, s1, s2, pc.mass, inp.external_force, inp.disturbance,
+                pc.film, pc.env, pc.supply)  # fmt: skip
+    unexplained = unexplained_force(inp.disturbance, rep.F_ve_hat, tr.F_ve, x.delta, up1, up2,
+                                    tr.F_em, cc.film)  # fmt: skip
+    row = LoopRow(t, md, mf, ref[0], ref[1], ref[2], inp.S_d, inp.b, rep.V1, rep.V2,
+                  inp.disturbance, unexplained)  # fmt: skip
+    return LoopState(y.t, y.x, y.s1, y.s2, cs), row, rep, tr, fault, y.ok
+
+
+@kernel
+def forces_allowed(inp: Inputs) -> bool:
+    """Whether Plant.set_inputs accepts the period's forces (finite, within +-FORCE_LIMIT)."""
+    return abs(inp.external_force) <= FORCE_LIMIT and abs(inp.disturbance) <= FORCE_LIMIT
+
+
+@kernel
+def _put(row: NDArray[np.float64], at: int, values: tuple[float, ...]) -> None:
+    for i in range(len(values)):
+        row[at + i] = values[i]
+
+
+@kernel
+def run_periods(
+    out: Table, inputs: Table, noise: Table, st: LoopState, pc: PlantConstants,
+    cc: ControllerConstants, gains: Gains,
+) -> tuple[int, int]:  # fmt: skip
+    """Run the periods of ``inputs`` (rows: :class:`Inputs`) from ``st``, with ``noise`` the
+    draws of each period's measurement (rows (position, force); no rows: ideal sensors);
+    write one row of ``out`` per period (TABLE_COLUMNS). Returns the periods written and the
+    :class:`Stop` (the period that stopped is written only on NOT_CONVERGED)."""
+    for k in range(inputs.shape[0]):
+        inp = Inputs(*to_fixed_tuple(inputs[k], N_INPUTS))
+        if not forces_allowed(inp):
+            return k, Stop.FORCE
+        draws = (noise[k, 0], noise[k, 1]) if k < noise.shape[0] else (0.0, 0.0)
+        s1, s2 = st.s1, st.s2
+        st, row, rep, tr, fault, ok = period(st, inp, draws, pc, cc, gains)
+        r = out[k]
+        _put(r, 0, row)
+        _put(r, AT_CONTROLLER, rep)
+        _put(r, AT_PLANT, tr)
+        r[AT_EXTRA], r[AT_EXTRA + 1] = inp.external_force, fault
+        _put(r, AT_SUPPLY1, s1)
+        _put(r, AT_SUPPLY2, s2)
+        if not ok:
+            return k + 1, Stop.NOT_CONVERGED
+    return inputs.shape[0], Stop.NONE
