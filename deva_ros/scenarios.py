@@ -6,15 +6,17 @@ kind (dotted ``--set`` overrides reach any of them, e.g. ``plant.films.C1``).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from deva_ros.control.controller import Impedance, Reference
 from deva_ros.errors import ConfigError
 from deva_ros.params import (
     ControllerParams,
@@ -27,6 +29,7 @@ from deva_ros.params import (
     read_yaml,
     with_overrides,
 )
+from deva_ros.physics.jit import kernel
 
 PACKAGE = "deva_ros"
 
@@ -122,53 +125,101 @@ class Profile(Validated):
         if self.ramp_time > 0.0 and gaps and self.ramp_time > min(gaps):
             raise ConfigError("ramp_time: must not exceed the shortest gap between steps")
 
+    @functools.cached_property
+    def packed(self) -> NDArray[np.float64]:
+        """The profile as :func:`profile_sample` reads it: PROFILE_HEAD, the step times, the
+        step values."""
+        head = (
+            self.offset,
+            self.ramp_time,
+            self.sine_amplitude,
+            2.0 * math.pi * self.sine_frequency_hz,
+            self.sine_phase,
+            len(self.step_times),
+        )
+        return np.array([*head, *self.step_times, *self.step_values], dtype=float)
+
     def sample(self, t: float) -> tuple[float, float, float]:
         """(value, first derivative, second derivative) at time t [s]; steps with
         ramp_time = 0 contribute no derivative."""
-        value, first, second = self.offset, 0.0, 0.0
-        previous = 0.0
-        for t_i, v_i in zip(self.step_times, self.step_values, strict=True):
-            if t < t_i:
-                break
-            jump, previous = v_i - previous, v_i
-            x = (t - t_i) / self.ramp_time if self.ramp_time > 0.0 else 1.0
-            if x >= 1.0:
-                value += jump
-                continue
-            value += jump * x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
-            first += jump * 30.0 * x * x * (1.0 - x) ** 2 / self.ramp_time
-            second += jump * 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / self.ramp_time**2
-        if self.sine_amplitude:
-            w = 2.0 * math.pi * self.sine_frequency_hz
-            phase = w * t + self.sine_phase
-            value += self.sine_amplitude * math.sin(phase)
-            first += self.sine_amplitude * w * math.cos(phase)
-            second -= self.sine_amplitude * w * w * math.sin(phase)
-        return value, first, second
+        return profile_sample(self.packed, t)
 
     def sample_array(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """:meth:`sample` at every time of ``t`` [s], vectorised: shape (3, len(t)) for
-        (value, first, second derivative); the same arithmetic, term for term."""
-        t = np.asarray(t, dtype=float)
-        value, first, second = np.full(t.shape, self.offset), np.zeros(t.shape), np.zeros(t.shape)
-        previous = 0.0
-        for t_i, v_i in zip(self.step_times, self.step_values, strict=True):
-            on = t >= t_i  # step_times increase: the times sample() reaches step i
-            jump, previous = v_i - previous, v_i
-            x = (t - t_i) / self.ramp_time if self.ramp_time > 0.0 else np.ones(t.shape)
-            value[on & (x >= 1.0)] += jump
-            ramp = on & (x < 1.0)
-            x = x[ramp]
-            value[ramp] += jump * x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
-            first[ramp] += jump * 30.0 * x * x * (1.0 - x) ** 2 / self.ramp_time
-            second[ramp] += jump * 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / self.ramp_time**2
-        if self.sine_amplitude:
-            w = 2.0 * math.pi * self.sine_frequency_hz
-            phase = w * t + self.sine_phase
-            value += self.sine_amplitude * np.sin(phase)
-            first += self.sine_amplitude * w * np.cos(phase)
-            second -= self.sine_amplitude * w * w * np.sin(phase)
-        return np.stack([value, first, second])
+        """:meth:`sample` at every time of ``t`` [s]: shape (3, len(t)) for (value, first,
+        second derivative)."""
+        return profile_samples(self.packed, np.asarray(t, dtype=float))
+
+
+PROFILE_HEAD = ("offset", "ramp_time", "sine_amplitude", "omega", "sine_phase", "steps")
+
+
+@kernel
+def profile_sample(p: NDArray[np.float64], t: float) -> tuple[float, float, float]:
+    """A packed :class:`Profile` (``Profile.packed``) at t [s]: value, first and second
+    derivative."""
+    offset, ramp, amplitude, omega, phase = p[0], p[1], p[2], p[3], p[4]
+    n, first_step = int(p[5]), len(PROFILE_HEAD)
+    value, first, second = offset, 0.0, 0.0
+    previous = 0.0
+    for i in range(n):
+        t_i, v_i = p[first_step + i], p[first_step + n + i]
+        if t < t_i:
+            break
+        jump, previous = v_i - previous, v_i
+        x = (t - t_i) / ramp if ramp > 0.0 else 1.0
+        if x >= 1.0:
+            value += jump
+            continue
+        value += jump * x**3 * (10.0 - 15.0 * x + 6.0 * x * x)  # min-jerk blend
+        first += jump * 30.0 * x * x * (1.0 - x) ** 2 / ramp
+        second += jump * 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x) / ramp**2
+    if amplitude != 0.0:
+        wt = omega * t + phase
+        value += amplitude * math.sin(wt)
+        first += amplitude * omega * math.cos(wt)
+        second -= amplitude * omega * omega * math.sin(wt)
+    return value, first, second
+
+
+@kernel
+def profile_samples(p: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`profile_sample` at every time of t [s]: shape (3, len(t))."""
+    out = np.empty((3, t.shape[0]))
+    for k in range(t.shape[0]):
+        out[0, k], out[1, k], out[2, k] = profile_sample(p, t[k])
+    return out
+
+
+class Inputs(NamedTuple):
+    """A closed-loop scenario's profiles at one time."""
+
+    delta_d: float  # m
+    delta_d_dot: float  # m/s
+    delta_d_ddot: float  # m/s^2
+    S_d: float  # N/m
+    b: float  # N s/m
+    external_force: float  # N, part of F_int
+    disturbance: float  # N, unmeasured
+
+
+PROFILES = ("delta_d", "S_d", "b", "external_force", "disturbance")  # rows of profile_table
+
+
+@kernel
+def inputs_at(profiles: NDArray[np.float64], t: float) -> Inputs:
+    """The :class:`Inputs` at t [s] of a profile table (``ClosedLoopScenario.profile_table``)."""
+    reference = profile_sample(profiles[0], t)
+    return Inputs(reference[0], reference[1], reference[2], profile_sample(profiles[1], t)[0],
+                  profile_sample(profiles[2], t)[0], profile_sample(profiles[3], t)[0],
+                  profile_sample(profiles[4], t)[0])  # fmt: skip
+
+
+def pack_profiles(profiles: list[Profile], width: int) -> NDArray[np.float64]:
+    """Packed profiles as the rows of one table, zero-padded to ``width`` columns."""
+    table = np.zeros((len(profiles), width))
+    for row, profile in zip(table, profiles, strict=True):
+        row[: len(profile.packed)] = profile.packed
+    return table
 
 
 @dataclass(frozen=True)
@@ -187,6 +238,25 @@ class ClosedLoopScenario(Validated):
     b: Profile = field(default_factory=lambda: Profile(offset=10.0))  # N s/m
     external_force: Profile = field(default_factory=Profile)  # N, part of F_int (measured)
     disturbance: Profile = field(default_factory=Profile)  # N, unmeasured force on the output
+
+    @property
+    def profiles(self) -> list[Profile]:
+        """The profiles in the order of PROFILES."""
+        return [getattr(self, name) for name in PROFILES]
+
+    @functools.cached_property
+    def profile_table(self) -> NDArray[np.float64]:
+        """The packed profiles (rows: PROFILES), as :func:`inputs_at` reads them."""
+        return pack_profiles(self.profiles, max(len(p.packed) for p in self.profiles))
+
+
+def scenario_inputs(
+    scenario: ClosedLoopScenario, t: float
+) -> tuple[Reference, Impedance, float, float]:
+    """Reference, impedance, external force [N] and disturbance [N] of a scenario at t [s]."""
+    i = inputs_at(scenario.profile_table, t)
+    return (Reference(i.delta_d, i.delta_d_dot, i.delta_d_ddot), Impedance(i.S_d, i.b),
+            i.external_force, i.disturbance)  # fmt: skip
 
 
 Scenario = ForcePositionScenario | ClosedLoopScenario

@@ -26,8 +26,10 @@ from deva_ros.control.controller import (
 from deva_ros.control.kernels import Report, unexplained_force
 from deva_ros.physics.kernels import SupplyState, Truth
 from deva_ros.physics.plant import Measurement, Plant, PlantState, sub_steps
-from deva_ros.scenarios import ClosedLoopScenario
+from deva_ros.scenarios import ClosedLoopScenario, scenario_inputs
 from deva_ros.sim import loop as fused
+
+__all__ = ["ClosedLoop", "ClosedLoopResult", "Period", "run_closed_loop", "scenario_inputs"]
 
 
 @dataclass(frozen=True)
@@ -43,16 +45,6 @@ class Period:
     external_force: float  # N, the applied external force (part of F_int) during the period
     disturbance: float  # N, the unmeasured force applied during the period
     f_dist: float  # N, the force the controller's model does not explain at t_k (MODEL.md §6)
-
-
-def scenario_inputs(
-    scenario: ClosedLoopScenario, t: float
-) -> tuple[Reference, Impedance, float, float]:
-    """Reference, impedance, external force [N] and disturbance [N] of a scenario at t [s]."""
-    sc = scenario
-    reference = Reference(*sc.delta_d.sample(t))
-    impedance = Impedance(sc.S_d.sample(t)[0], sc.b.sample(t)[0])
-    return reference, impedance, sc.external_force.sample(t)[0], sc.disturbance.sample(t)[0]
 
 
 class ClosedLoop:
@@ -146,17 +138,6 @@ class PeriodRows(Sequence[Period]):
         )  # fmt: skip
 
 
-def input_table(scenario: ClosedLoopScenario, steps: int) -> NDArray[np.float64]:
-    """Rows (fused.Inputs: delta_d, delta_d', delta_d'', S_d, b, external force,
-    disturbance) at every t_k = k T."""
-    sc, t = scenario, np.arange(steps) * scenario.controller.period
-    inputs = np.empty((steps, fused.N_INPUTS))
-    inputs[:, 0:3] = sc.delta_d.sample_array(t).T
-    for i, profile in enumerate((sc.S_d, sc.b, sc.external_force, sc.disturbance)):
-        inputs[:, 3 + i] = profile.sample_array(t)[0]
-    return inputs
-
-
 def plant_constants(plant: Plant, period: float) -> fused.PlantConstants:
     """The plant's constants of a control period of ``period`` [s] (as ``Plant.step``)."""
     n = sub_steps(period, plant.params.physics_rate_hz)
@@ -185,7 +166,7 @@ def run_fused(scenario: ClosedLoopScenario) -> ClosedLoopResult | None:
     out = np.zeros((steps, len(fused.TABLE_COLUMNS)))
     try:
         _, stop = fused.run_periods(
-            out, input_table(scenario, steps), noise, loop_state(plant, loop.controller),
+            out, scenario.profile_table, noise, loop_state(plant, loop.controller),
             plant_constants(plant, loop.period), loop.controller.constants,
             loop.controller.gains,
         )  # fmt: skip

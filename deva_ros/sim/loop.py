@@ -30,7 +30,7 @@ from deva_ros.control.kernels import (
     control_period,
     unexplained_force,
 )
-from deva_ros.physics.jit import kernel, to_fixed_tuple
+from deva_ros.physics.jit import kernel
 from deva_ros.physics.kernels import (
     Env,
     Film,
@@ -46,6 +46,7 @@ from deva_ros.physics.kernels import (
     truth,
 )
 from deva_ros.physics.plant import FORCE_LIMIT
+from deva_ros.scenarios import Inputs, inputs_at
 
 Table = NDArray[np.float64]
 
@@ -80,18 +81,6 @@ class LoopState(NamedTuple):
     control: ControlState
 
 
-class Inputs(NamedTuple):
-    """The scenario's profiles at t_k."""
-
-    delta_d: float  # m
-    delta_d_dot: float  # m/s
-    delta_d_ddot: float  # m/s^2
-    S_d: float  # N/m
-    b: float  # N s/m
-    external_force: float  # N, part of F_int
-    disturbance: float  # N, unmeasured
-
-
 class LoopRow(NamedTuple):
     """What crossed the loop in a period, besides the controller's and the plant's state."""
 
@@ -109,7 +98,6 @@ class LoopRow(NamedTuple):
     F_dist: float  # N, what the controller's model does not explain (MODEL.md §6)
 
 
-N_INPUTS = len(Inputs._fields)
 EXTRA_COLUMNS = (
     "external_force", "controller_fault",
     *(f"supply{i}_{name}" for i in (1, 2) for name in SupplyState._fields),
@@ -169,15 +157,16 @@ def _put(row: NDArray[np.float64], at: int, values: tuple[float, ...]) -> None:
 
 @kernel
 def run_periods(
-    out: Table, inputs: Table, noise: Table, st: LoopState, pc: PlantConstants,
+    out: Table, profiles: Table, noise: Table, st: LoopState, pc: PlantConstants,
     cc: ControllerConstants, gains: Gains,
 ) -> tuple[int, int]:  # fmt: skip
-    """Run the periods of ``inputs`` (rows: :class:`Inputs`) from ``st``, with ``noise`` the
-    draws of each period's measurement (rows (position, force); no rows: ideal sensors);
-    write one row of ``out`` per period (TABLE_COLUMNS). Returns the periods written and the
-    :class:`Stop` (the period that stopped is written only on NOT_CONVERGED)."""
-    for k in range(inputs.shape[0]):
-        inp = Inputs(*to_fixed_tuple(inputs[k], N_INPUTS))
+    """Run one period per row of ``out`` from ``st``, the inputs from the profile table
+    (``ClosedLoopScenario.profile_table``) at t_k = k T, ``noise`` the draws of each period's
+    measurement (rows (position, force); no rows: ideal sensors); write the period's values
+    into its row (TABLE_COLUMNS). Returns the periods written and the :class:`Stop` (the
+    period that stopped is written only on NOT_CONVERGED)."""
+    for k in range(out.shape[0]):
+        inp = inputs_at(profiles, k * cc.control.period)
         if not forces_allowed(inp):
             return k, Stop.FORCE
         draws = (noise[k, 0], noise[k, 1]) if k < noise.shape[0] else (0.0, 0.0)
@@ -192,4 +181,4 @@ def run_periods(
         _put(r, AT_SUPPLY2, s2)
         if not ok:
             return k + 1, Stop.NOT_CONVERGED
-    return inputs.shape[0], Stop.NONE
+    return out.shape[0], Stop.NONE
