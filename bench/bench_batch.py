@@ -1,38 +1,79 @@
-"""Batch mode (issue 6, item 1): N closed loops of fig10 (Monte-Carlo over the plant films,
-10 % spread) advanced together, vectorised over N; plant-seconds per wall second against one
-scalar run_closed_loop of the same scenario measured in the same run."""
+"""Batch mode (issue 11): N closed loops of fig10 (Monte-Carlo over the plant films, 10 %
+spread) on every core, against the fused scalar loop (``run_closed_loop``, one core) measured
+in the same run: the batch's plant-seconds per wall second over cores x the scalar loop's.
+
+Each figure is the best of REPEAT runs; the scalar loop is measured right before each batch
+size (the machine is shared: the best of both is the least disturbed)."""
 
 from __future__ import annotations
 
+import os
 import time
 
-from common import machine, table, write_section
+import numba
+from common import best_of, machine, table, write_section
 
 from deva_ros.physics import jit
 from deva_ros.scenarios import load_scenario
 from deva_ros.sim.batch import perturbed, run_batch
 from deva_ros.sim.closed_loop import run_closed_loop
 
+REPEAT = 3
+SCALAR_S = 20.0  # s simulated by each scalar run
+SIZES = ((100, 10.0), (1000, 2.0), (10000, 1.0))  # members, s simulated by each
+TARGET = 0.8
+
+
+def scalar_rate() -> float:
+    """Plant-seconds per wall second of the fused scalar loop on fig10."""
+    sc = load_scenario("fig10", {"duration": SCALAR_S})
+    return SCALAR_S / best_of(lambda: run_closed_loop(sc), REPEAT)
+
+
+def batch_rate(n: int, duration: float) -> float:
+    """Plant-seconds per wall second of run_batch over n perturbed fig10 members."""
+    members = perturbed(load_scenario("fig10", {"duration": duration}), n=n, spread=0.1)
+    return n * duration / best_of(lambda: run_batch(members, record_every=100), REPEAT)
+
 
 def main() -> None:
-    scalar_s = 2.0
-    sc = load_scenario("fig10", {"duration": scalar_s})
-    run_closed_loop(load_scenario("fig10", {"duration": 0.01}))  # load / compile the kernels
+    load_start = os.getloadavg()[0]
     t0 = time.perf_counter()
-    run_closed_loop(sc)
-    rt_scalar = scalar_s / (time.perf_counter() - t0)
-    rows = [["scalar run_closed_loop (baseline)", 1, scalar_s, rt_scalar, 1.0]]
-    for n, duration in ((1, 1.0), (100, 1.0), (10000, 0.05)):
-        members = perturbed(load_scenario("fig10", {"duration": duration}), n=n, spread=0.1)
-        t0 = time.perf_counter()
-        run_batch(members, record_every=1000)
-        aggregate = n * duration / (time.perf_counter() - t0)
-        rows.append([f"run_batch, N = {n}", n, duration, aggregate, aggregate / rt_scalar])
+    run_closed_loop(load_scenario("fig10", {"duration": 0.01}))  # load / compile the kernels
+    run_batch(perturbed(load_scenario("fig10", {"duration": 0.01}), n=2, spread=0.1))
+    warm = time.perf_counter() - t0
+    cores = numba.get_num_threads()
+    rows, ratios = [], []
+    for n, duration in SIZES:
+        scalar = scalar_rate()
+        rate = batch_rate(n, duration)
+        ratio = rate / (cores * scalar)
+        ratios.append(ratio)
+        rows.append([f"run_batch, N = {n}", n, duration, rate, scalar, ratio])
+    met = "**met**" if min(ratios) >= TARGET else "**not met**"
     mode = "numba-compiled kernels" if jit.ENABLED else "pure-Python kernels"
-    body = f"""{machine()}; scalar path: {mode}; batch: numpy over N, SDIRK3 at 5 kHz.
-Target: >= 10 000x real time in aggregate at N = 10 000.
+    body = f"""{machine()}; {mode}; {cores} threads (numba threading layer
+`{numba.threading_layer()}`); kernels loaded (or compiled) in {warm:.1f} s before the timing.
+Each member runs the fused loop's period (`deva_ros/sim/loop.py`: SDIRK3 at 5 kHz, 1 kHz
+controller, DOB on) on a core of its own (numba `prange`); the baseline is the fused scalar
+loop (`run_closed_loop`, fig10, {SCALAR_S:g} s) measured right before each size. Best of
+{REPEAT} runs each; record_every = 100.
+Target: batch >= {TARGET} x ({cores} cores x the scalar loop) at every size: {met}
+(load average {load_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the end).
 
-{table(["path", "N", "simulated s each", "plant-s per wall s", "ratio to scalar"], rows)}
+{
+        table(
+            [
+                "path",
+                "N",
+                "simulated s each",
+                "batch plant-s per wall s",
+                "scalar loop plant-s per wall s",
+                "batch / (cores x scalar)",
+            ],
+            rows,
+        )
+    }
 """
     write_section("batch", "Batch mode (fig10 Monte-Carlo)", body)
 

@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from deva_ros.control.dob import DisturbanceObserver
-from deva_ros.params import from_mapping
+from deva_ros.control import kernels
+from deva_ros.params import DobVariant, from_mapping
 from deva_ros.scenarios import ClosedLoopScenario
 from deva_ros.sim.closed_loop import run_closed_loop
 
@@ -19,6 +19,22 @@ FAST_SUPPLY = {"bandwidth_hz": 1e5, "slew_rate": 1e9}  # F_em follows the comman
 
 
 # --- the filter alone -------------------------------------------------------------------------
+
+
+class DisturbanceObserver:
+    """The controller's DOB alone (its kernels dob_start / dob_end)."""
+
+    def __init__(self, *, gain: float, period: float, variant: str = "momentum") -> None:
+        self.constants = kernels.dob_constants(gain, period, DobVariant.of(variant))
+        self.state = kernels.DobState(0.0, 0.0, 0.0, False)
+
+    def start_period(self, momentum: float, known: float) -> None:
+        self.state = kernels.dob_start(self.state, momentum, known)
+
+    def end_period(self, momentum: float, known: float, h: float | None = None) -> float:
+        h = self.constants.period if h is None else h
+        self.state = kernels.dob_end(self.state, momentum, known, h, self.constants)
+        return self.state.estimate
 
 
 @pytest.mark.parametrize("variant", ["momentum", "paper_eq38"])
@@ -46,19 +62,17 @@ def test_step_disturbance_estimate_follows_first_order_response(
         dob.start_period(momentum(t), known(t))
         want = F * -math.expm1(-L * (t - t_s)) if t > t_s else 0.0
         assert est == pytest.approx(want, abs=1e-9)
-    assert dob.estimate == pytest.approx(F * (1.0 - math.exp(-L * 0.15)), abs=1e-9)
+    assert dob.state.estimate == pytest.approx(F * (1.0 - math.exp(-L * 0.15)), abs=1e-9)
 
 
-def test_reset_and_unstarted_period() -> None:
-    """reset() forgets the estimate; closing a period that never started changes nothing."""
+def test_unstarted_period() -> None:
+    """Closing a period that never started (or was closed) changes nothing."""
     dob = DisturbanceObserver(gain=L, period=T)
-    dob.start_period(0.0, 0.0)
-    assert dob.end_period(1e-3, 0.0) > 0.0  # p rose by 1e-3 kg m/s in 1 ms: 1 N unexplained
-    dob.reset()
-    assert dob.estimate == 0.0
     assert dob.end_period(5.0, -3.0) == 0.0
-    with pytest.raises(ValueError, match="dob_variant"):
-        DisturbanceObserver(gain=L, period=T, variant="eq38")
+    dob.start_period(0.0, 0.0)
+    estimate = dob.end_period(1e-3, 0.0)  # p rose by 1e-3 kg m/s in 1 ms: 1 N unexplained
+    assert estimate == pytest.approx(1.0 - math.exp(-L * T), rel=1e-12)
+    assert dob.end_period(5.0, -3.0) == estimate
 
 
 # --- in the closed loop -------------------------------------------------------------------

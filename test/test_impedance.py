@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -10,8 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from deva_ros.control.impedance import ImpedanceLaw, LawOutput
-from deva_ros.params import FilmParams
+from deva_ros.control import kernels
+from deva_ros.control.kernels import LawOutput
+from deva_ros.params import Admissibility, FilmParams
 from deva_ros.physics.films import FilmModel
 
 FILMS = FilmModel(FilmParams())
@@ -21,9 +23,16 @@ METHOD = "Radau"
 FLOOR = 2.0 * ALPHA * D * U_MIN  # 2 alpha d u_min [N]
 
 
-def make_law(mode: str, mass: float = 0.01) -> ImpedanceLaw:
-    """The law with the default film constants and input limits."""
-    return ImpedanceLaw(alpha=ALPHA, d=D, mass=mass, u_min=U_MIN, u_max=U_MAX, mode=mode)
+def make_law(mode: str, mass: float = 0.01) -> Callable[..., LawOutput]:
+    """The law's kernel with the default film constants and input limits, called by keyword:
+    law(delta=, e=, e_dot=, accel_d=, f_ve_hat=, f_dist_hat=, S_d=, b=[, u_max=(cap1, cap2)])."""
+    c = kernels.Law(ALPHA, D, mass, U_MIN, 2.0 * ALPHA * D, float(Admissibility.of(mode)))
+
+    def law(*, u_max: tuple[float, float] = (U_MAX, U_MAX), **kw: float) -> LawOutput:
+        return kernels.law(kw["delta"], kw["e"], kw["e_dot"], kw["accel_d"], kw["f_ve_hat"],
+                           kw["f_dist_hat"], kw["S_d"], kw["b"], *u_max, c)  # fmt: skip
+
+    return law
 
 
 def f_em_eq20(delta: float, u1: float, u2: float) -> float:
@@ -131,7 +140,7 @@ CALL = st.fixed_dictionaries(
 )
 
 
-def call(law: ImpedanceLaw, c: dict[str, float]) -> LawOutput:
+def call(law: Callable[..., LawOutput], c: dict[str, float]) -> LawOutput:
     """The law for one sampled call (e = delta - delta_d)."""
     return law(delta=c["delta"], e=c["delta"] - c["delta_d"], e_dot=c["e_dot"],
                accel_d=c["accel_d"], f_ve_hat=c["f_ve_hat"], f_dist_hat=c["f_dist_hat"],
@@ -302,9 +311,3 @@ def test_inputs_always_within_limits(
     assert U_MIN <= out.u1 <= cap1 and U_MIN <= out.u2 <= cap2
     if free.u1 > cap1 or free.u2 > cap2:
         assert out.infeasible
-
-
-def test_unknown_mode_is_refused() -> None:
-    """A typo in the mode fails at construction."""
-    with pytest.raises(ValueError, match="admissibility"):
-        make_law("co-contraction")

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from deva_ros.control.observer import StateObserver, kalman_gain, linear_model, placed_gain
-from deva_ros.params import ControllerParams, PlantParams, from_mapping
+from deva_ros.control import kernels
+from deva_ros.control.observer import kalman_gain, linear_model, observer_gains, placed_gain
+from deva_ros.params import ControllerParams, ObserverMode, PlantParams, from_mapping
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.plant import Plant
 
@@ -72,6 +73,31 @@ def test_kalman_gain_of_first_order_lag_matches_closed_form() -> None:
 # --- convergence with the model exact -------------------------------------------------------
 
 
+class Observer:
+    """The controller's observer alone (its kernels), estimating z once per period."""
+
+    def __init__(self, params: ControllerParams) -> None:
+        self.films, self.params = FilmModel(params.films), params
+        self.gains = observer_gains(self.films, params)
+        self.state = kernels.initial_state(0.0, 0.0).observer
+
+    def correct(self, delta: float) -> list[float]:
+        p = self.params
+        self.state = kernels.observer_correct(self.state, delta, p.period, p.period,
+                                              float(ObserverMode.of(p.observer)), self.gains,
+                                              self.films.constants)  # fmt: skip
+        return list(self.state.z)
+
+    def predict(self, u1: float, u2: float, f_int: float) -> None:
+        p = self.params
+        self.state = kernels.observer_predict(self.state, u1, u2, f_int, p.period, p.mass,
+                                              float(ObserverMode.of(p.observer)),
+                                              self.films.constants)  # fmt: skip
+
+    def set(self, z: list[float]) -> None:
+        self.state = self.state._replace(z=kernels.Estimate(*z))
+
+
 def holding_inputs(films: FilmModel, delta: float, S_c: float = 50.0) -> tuple[float, float]:
     """u = V^2 with F_em = -Fin(delta) and alpha (u1 + u2) = S_c: rest at delta."""
     k = 2.0 * films.alpha * films.d
@@ -84,14 +110,14 @@ def run_held(observer: str, seconds: float = 1.0) -> tuple[np.ndarray, np.ndarra
     correct(). Returns (gamma error at the end, true gamma, velocity error at the end)."""
     plant = Plant(from_mapping(PlantParams, {"initial_delta": HOLD, "supply": FAST_SUPPLY}))
     params = ControllerParams(observer=observer)
-    obs = StateObserver(FilmModel(params.films), params)
+    obs = Observer(params)
     u = holding_inputs(obs.films, HOLD)
     volts = (math.sqrt(u[0]), math.sqrt(u[1]))
     meas = plant.measure()
     z = obs.correct(meas.delta)
     s = plant.state
     truth = (s.delta, s.velocity, *s.gamma)
-    obs.z = [x + dx for x, dx in zip(truth, WRONG, strict=True)] + [0.0]
+    obs.set([x + dx for x, dx in zip(truth, WRONG, strict=True)] + [0.0])
     for _ in range(round(seconds / params.period)):
         obs.predict(*u, meas.force)
         meas = plant.step(params.period, volts)
@@ -143,7 +169,7 @@ def velocity_errors(**controller: float | str) -> tuple[np.ndarray, np.ndarray]:
     error) of the velocity over the last 1.5 s [m/s]."""
     plant = Plant(from_mapping(PlantParams, {"sensors": {"position_noise": NOISE, "seed": 3}}))
     params = from_mapping(ControllerParams, controller)
-    obs = StateObserver(FilmModel(params.films), params)
+    obs = Observer(params)
     T = params.period
     meas = plant.measure()
     errors, fd = [], []

@@ -10,9 +10,15 @@ import pytest
 
 from deva_ros.errors import ConfigError
 from deva_ros.params import (
+    Admissibility,
+    ControllerParams,
+    DobVariant,
     FilmParams,
+    Mode,
+    ObserverMode,
     PlantParams,
     from_mapping,
+    iter_specs,
     load_plant_params,
     parse_override,
     read_yaml,
@@ -192,3 +198,19 @@ def test_yaml_file_exponent_without_dot_is_a_number(tmp_path: Path) -> None:
     path = tmp_path / "plant.yaml"
     path.write_text("films:\n  C1: 3e4\n", encoding="utf-8")
     assert load_plant_params(path).films.C1 == 30000.0
+
+
+@pytest.mark.parametrize(
+    ("key", "modes"),
+    [("admissibility", Admissibility), ("observer", ObserverMode), ("dob_variant", DobVariant)],
+)
+def test_modes_are_the_enums_names(key: str, modes: type[Mode]) -> None:
+    """A mode parameter takes exactly its Enum's member names (lower case); a typo is refused
+    naming the key; each value maps to its member."""
+    spec = {k: s for k, _, s in iter_specs(ControllerParams())}[key]
+    assert spec.choices == tuple(m.name.lower() for m in modes)
+    for value in spec.choices:
+        assert modes.of(getattr(from_mapping(ControllerParams, {key: value}), key)).name == (
+            value.upper())  # fmt: skip
+    with pytest.raises(ConfigError, match=key):
+        from_mapping(ControllerParams, {key: spec.choices[0].replace("_", "-") + "x"})

@@ -10,6 +10,7 @@ Invalid inputs never produce an invalid output: see :meth:`Controller.step`.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -42,24 +43,14 @@ class Impedance:
     b: float
 
 
-FAULT_TEXT = {
-    Fault.NONE: "",
-    Fault.IMPEDANCE: "impedance refused: S_d and b must be finite and >= 0",
-    Fault.TIME: "measurement time not increasing",
-    Fault.MEASUREMENT: "non-finite measurement",
-    Fault.REFERENCE: "non-finite reference",
-    Fault.BEYOND_FILMS: "measured delta beyond the films",
-    Fault.DIVERGED: "estimate diverged: restarted, 0 V",
-    Fault.DISABLED: "disabled",
-    Fault.TRAVEL: "reference {delta:.4g} m outside travel limit",
-    Fault.LAW: "law output not finite: 0 V",
-}
 NO_TRUTH = PlantX(math.nan, math.nan, math.nan, math.nan)
 
 
-def fault_text(fault: int, reference_delta: float) -> str:
-    """``ControllerState.fault`` of a :class:`Fault` (with the refused reference [m])."""
-    return FAULT_TEXT[Fault(fault)].format(delta=reference_delta)
+@functools.lru_cache(maxsize=64)
+def controller_kernel(p: ControllerParams) -> tuple[kernels.ControllerConstants, kernels.Gains]:
+    """The kernels' constants and observer gains of a parameter set (one Riccati solve per
+    distinct set; the gains are shared, never written)."""
+    return kernels.controller_constants(p), observer_gains(FilmModel(p.films), p)
 
 
 class Controller:
@@ -69,8 +60,7 @@ class Controller:
     def __init__(self, params: ControllerParams) -> None:
         self.params = params
         self.films = FilmModel(params.films)
-        self.constants = kernels.controller_constants(params)
-        self.gains = observer_gains(self.films, params)
+        self.constants, self.gains = controller_kernel(params)
         self.reset()
 
     def reset(self) -> None:
@@ -142,4 +132,5 @@ def controller_state(
     """The report of the period at t [s] as a :class:`ControllerState`."""
     values = report._asdict()
     values["infeasible"] = report.infeasible != 0.0
-    return ControllerState(t=t, fault=fault_text(fault, reference_delta), **values)
+    text = Fault(fault).text.format(delta=reference_delta)  # (with the refused reference)
+    return ControllerState(t=t, fault=text, **values)

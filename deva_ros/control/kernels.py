@@ -41,18 +41,26 @@ Gains = NDArray[np.float64]
 
 
 class Fault(enum.IntEnum):
-    """Why a period's input was refused or ignored (``ControllerState.fault`` gives the text)."""
+    """Why a period's input was refused or ignored; ``text`` is ``ControllerState.fault``."""
 
-    NONE = 0
-    IMPEDANCE = 1  # S_d or b not finite or negative: the last valid impedance is kept
-    TIME = 2  # the measurement time is not increasing: the last output is kept
-    MEASUREMENT = 3  # a non-finite measurement: the last output is kept, estimates coast
-    REFERENCE = 4  # a non-finite reference: likewise
-    BEYOND_FILMS = 5  # |measured delta| >= d: 0 V, estimates restart
-    DIVERGED = 6  # the estimate is not finite: 0 V, restart
-    DISABLED = 7  # not enabled: 0 V
-    TRAVEL = 8  # |delta_d| beyond the travel limit: 0 V
-    LAW = 9  # the law's output is not finite: 0 V, restart
+    text: str
+
+    def __new__(cls, value: int, text: str) -> Fault:
+        member = int.__new__(cls, value)
+        member._value_ = value
+        member.text = text
+        return member
+
+    NONE = 0, ""
+    IMPEDANCE = 1, "impedance refused: S_d and b must be finite and >= 0"  # last valid kept
+    TIME = 2, "measurement time not increasing"  # the last output is kept
+    MEASUREMENT = 3, "non-finite measurement"  # the last output is kept, estimates coast
+    REFERENCE = 4, "non-finite reference"  # likewise
+    BEYOND_FILMS = 5, "measured delta beyond the films"  # 0 V, estimates restart
+    DIVERGED = 6, "estimate diverged: restarted, 0 V"
+    DISABLED = 7, "disabled"  # 0 V
+    TRAVEL = 8, "reference {delta:.4g} m outside travel limit"  # 0 V
+    LAW = 9, "law output not finite: 0 V"  # 0 V, estimates restart
 
 
 class Law(NamedTuple):
@@ -195,6 +203,7 @@ STATE_FIELDS = tuple(f.name for f in fields(ControllerState) if f.name not in ("
 Report = NamedTuple("Report", [(name, float) for name in STATE_FIELDS])  # type: ignore[misc]
 
 
+@kernel
 def initial_state(S_d: float, b: float) -> ControlState:
     """No estimate, no DOB period, 0 V, impedance (S_d, b)."""
     z = Estimate(0.0, 0.0, 0.0, 0.0, 0.0)
@@ -298,6 +307,11 @@ def f_ve_hat(g1: float, g2: float, delta: float, film: Film) -> float:
 
 
 # --- impedance law with admissibility (Eq 25-32, MODEL.md §5) -------------------------------
+# Desired electric force (Eq 25, plus the disturbance estimate of §6):
+#     F_em* = -F_ve_hat - m delta_d'' + b e' + S e + F_dist_hat.
+# Split into inputs u_i = V_i^2 with a common-mode level S_c = alpha (u1 + u2):
+#     u1 = [S_c (d - delta) - F_em*] / (2 alpha d),  u2 = [S_c (d + delta) + F_em*] / (2 alpha d),
+# so that F_em(delta, u1, u2) = F_em* exactly and the error obeys m e'' + b e' + S e = F_int.
 
 
 @kernel
@@ -377,6 +391,19 @@ def input_caps(delta: float, control: Control, film: Film) -> tuple[float, float
 
 
 # --- disturbance observer (Eq 33-39, MODEL.md §6) --------------------------------------------
+# On the generalised momentum p = m delta'. Continuous form (binding):
+#     p_hat' = F_known + F_dist_hat,  F_dist_hat = -L (p_hat - p),
+# with F_known = F_int - F_ve_hat - F_em(delta_hat, u_applied), so that
+# dF_dist_hat/dt = L (F_dist - F_dist_hat), i.e. F_dist_hat = L / (s + L) F_dist (Eq 36-37).
+# Sampled every T, the filter is discretised exactly for the period-average of its input
+# F_dist ~ (p_k - p_{k-1}) / T - mean(F_known):
+#     F_dist_hat_k = phi F_dist_hat_{k-1} + (1 - phi) [(p_k - p_{k-1}) / T - mean(F_known)],
+# phi = exp(-L T). Its half-sample phase lead cancels the half-sample delay of the average, so
+# the sampled estimate follows L / (s + L) closely up to and beyond s = jL. The DOB's state
+# is DobState, its constants Dob; dob_start / dob_end are all the period uses of it.
+# The paper_eq38 variant uses Eq 38 verbatim, F_known = m delta_d'' - b e' - S_d e + F_int.
+# While F_dist_hat is also fed back in Eq 25 that counts the compensation twice:
+# dF_dist_hat/dt = L (F_dist - 2 F_dist_hat), so only about half the disturbance is removed.
 
 
 @kernel

@@ -1,4 +1,6 @@
-"""State observer for [delta, delta', gamma1, gamma2] (paper Eq 22-24, MODEL.md §5).
+"""State observer for [delta, delta', gamma1, gamma2] (paper Eq 22-24, MODEL.md §5): the
+gains designed here; the prediction and correction are ``control.kernels.observer_predict``
+and ``observer_correct``.
 
 Model (the controller's own, possibly mismatched):
     delta'' = (F_int - F_ve(delta, gamma) - F_em(delta, u)) / m,  gamma' = A gamma + B Fin(delta).
@@ -25,7 +27,6 @@ import numpy as np
 import scipy.linalg
 import scipy.signal
 
-from deva_ros.control import kernels
 from deva_ros.control.kernels import GAIN_INTERVALS
 from deva_ros.params import ControllerParams, ObserverMode
 from deva_ros.physics.films import FilmModel
@@ -105,58 +106,3 @@ def observer_gains(films: FilmModel, params: ControllerParams) -> np.ndarray:
             gain = kalman_gain(a, g, q, params.position_noise**2, n * params.period)
         gains[n - 1, [0, 1, 4] if mode == ObserverMode.OPEN_LOOP else slice(None)] = gain
     return gains
-
-
-class StateObserver:
-    """Estimates z = [delta, delta', gamma1, gamma2, d] once per control period (the
-    kernels' observer, as ``Controller`` runs it)."""
-
-    def __init__(self, films: FilmModel, params: ControllerParams) -> None:
-        self.films = films
-        self.mass = params.mass
-        self.period = params.period
-        self.mode = ObserverMode.of(params.observer)
-        self.gains = observer_gains(films, params)
-        self.state = kernels.initial_state(0.0, 0.0).observer
-
-    @property
-    def z(self) -> list[float] | None:
-        """The estimate, None until the first measurement."""
-        return list(self.state.z) if self.state.valid else None
-
-    @z.setter
-    def z(self, value: list[float] | None) -> None:
-        o = self.state
-        z = o.z if value is None else kernels.Estimate(*value)
-        self.state = kernels.ObserverState(z, value is not None, o.last_delta, o.prior1, o.prior2)
-
-    def reset(self, delta: float) -> None:
-        """Start at rest at delta with relaxed films (gamma_k = B_k Fin / v_k)."""
-        self.state = kernels.observer_reset(delta, self.films.constants)
-
-    def correct(self, delta_measured: float, h: float | None = None) -> list[float]:
-        """Fold in the measurement taken h [s] (default: one period) after the previous one;
-        return the estimate z."""
-        self.state = kernels.observer_correct(
-            self.state, delta_measured, self.period if h is None else h, self.period,
-            float(self.mode), self.gains, self.films.constants,
-        )  # fmt: skip
-        return list(self.state.z)
-
-    def set_exact(self, z: tuple[float, float, float, float]) -> list[float]:
-        """Copy in the true state [delta, delta', gamma1, gamma2] (``exact`` mode)."""
-        self.z = [*z, 0.0]
-        return list(self.state.z)
-
-    def f_ve_hat(self, delta: float) -> float:
-        """F_ve_hat = C gamma_hat + D Fin(delta) [N] (Eq 15) at position delta [m]."""
-        z = self.state.z
-        return kernels.f_ve_hat(z.gamma1, z.gamma2, delta, self.films.constants)
-
-    def predict(self, u1: float, u2: float, f_int: float, h: float | None = None) -> None:
-        """Advance the estimate by h [s] (default: one period) with inputs u [V^2] and F_int
-        [N] held."""
-        self.state = kernels.observer_predict(
-            self.state, u1, u2, f_int, self.period if h is None else h, self.mass,
-            float(self.mode), self.films.constants,
-        )  # fmt: skip

@@ -13,6 +13,7 @@ supply's). Results: :class:`Advanced`, :class:`Truth`.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -79,6 +80,7 @@ class Env(NamedTuple):
     damping: float  # N s/m
 
 
+@functools.lru_cache(maxsize=256)
 def env_constants(p: EnvironmentParams) -> Env:
     """The kernels' :class:`Env` of a parameter set."""
     sign = 1.0 if p.wall_side == "positive" else -1.0
@@ -100,6 +102,7 @@ class Supply(NamedTuple):
     v_max: float  # V, output limit
 
 
+@functools.lru_cache(maxsize=256)
 def supply_constants(p: SupplyParams) -> Supply:
     """The kernels' :class:`Supply` of a parameter set."""
     decay = 2.0 * math.pi * p.bandwidth_hz
@@ -128,6 +131,7 @@ class Sensor(NamedTuple):
     force_resolution: float  # N
 
 
+@functools.lru_cache(maxsize=256)
 def sensor_constants(p: SensorParams) -> Sensor:
     """The kernels' :class:`Sensor` of a parameter set."""
     return Sensor(p.position_noise, p.force_noise, p.position_resolution, p.force_resolution)
@@ -450,11 +454,6 @@ def sdirk_step(
 
 
 @kernel
-def _with_output(s: SupplyState, voltage: float, watchdog: float) -> SupplyState:
-    return SupplyState(voltage, s.target, s.last, watchdog, s.trip_field, s.trip_voltage)
-
-
-@kernel
 def advance(
     n: int, h: float, t0: float, x: PlantX, s1: SupplyState, s2: SupplyState, mass: float,
     f_input: float, f_dist: float, film: Film, env: Env, sup: Supply,
@@ -466,7 +465,8 @@ def advance(
         t_end = t0 + i * h
         a1, b1, c1, w1 = supply_stages(h, t_end, s1, sup)
         a2, b2, c2, w2 = supply_stages(h, t_end, s2, sup)
-        s1, s2 = _with_output(s1, c1, w1), _with_output(s2, c2, w2)
+        s1 = SupplyState(c1, s1.target, s1.last, w1, s1.trip_field, s1.trip_voltage)
+        s2 = SupplyState(c2, s2.target, s2.last, w2, s2.trip_field, s2.trip_voltage)
         y, ok = sdirk_step(x, h, (a1, b1, c1), (a2, b2, c2), mass, f_input, f_dist, film, env)
         if not ok:
             break

@@ -1,212 +1,57 @@
-"""Batch mode: N closed loops (plant + controller) advanced together, vectorised over N.
+"""Batch mode: N closed loops (plant + controller) at once, on every core.
 
-The members share the timing and the profiles of one scenario (duration, control and physics
-rates, reference, impedance and force profiles) and may differ in every plant and controller
-model parameter: a parameter sweep, or a Monte-Carlo study over model uncertainty::
+The members share the timing of one scenario (duration and control rate) and may differ in
+every plant and controller parameter and in their profiles' parameters: a parameter sweep, or
+a Monte-Carlo study over model uncertainty::
 
     members = perturbed(load_scenario("fig10"), n=1000, spread=0.1, seed=1)
     result = run_batch(members, record_every=10)
     result.delta  # (periods / 10, 1000) m, the true output of each member at t_k
 
-Each period does what :class:`deva_ros.sim.closed_loop.ClosedLoop` does with one Plant and one
-Controller (measure, observer predict + correct, DOB, impedance law with the co-contraction
-raise, zero-order hold), on arrays of shape (N,); ``test/test_batch.py`` checks that the result
-equals N scalar runs. Supported controller settings: observer ``kalman`` or ``luenberger``,
-admissibility ``co_contraction``, DOB off or ``momentum``; plants as in
-:mod:`deva_ros.physics.batch`. Others raise ConfigError (use ``run_closed_loop``).
+Each member runs the fused loop's period (``sim.loop.period``) from the same constants, so
+member i equals ``run_closed_loop(members[i])`` (``test/test_batch.py``), for every
+admissibility mode, observer and DOB variant, with the contact wall, noisy sensors (each
+member's own seeded stream) and faults. The members are spread over the cores by numba's
+``prange`` (its threading layer: tbb, omp or workqueue, whichever is installed;
+``NUMBA_NUM_THREADS`` caps the threads).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from deva_ros.control.controller import MAX_GAP
-from deva_ros.control.observer import GAIN_INTERVALS, StateObserver
+from deva_ros.control.controller import controller_kernel
+from deva_ros.control.kernels import Control, ControllerConstants, Dob, Law
 from deva_ros.errors import ConfigError, SimulationError
-from deva_ros.params import ControllerParams
-from deva_ros.physics.batch import BatchPlant, f_in, stack_constants, thickness
-from deva_ros.physics.films import FilmModel
-from deva_ros.scenarios import ClosedLoopScenario
-from deva_ros.sim.closed_loop import scenario_inputs
+from deva_ros.physics.jit import kernel, parallel_kernel, prange, to_fixed_tuple
+from deva_ros.physics.kernels import Env, Film, Sensor, Supply
+from deva_ros.physics.plant import FORCE_LIMIT
+from deva_ros.scenarios import ClosedLoopScenario, pack_profiles
+from deva_ros.sim import loop
+from deva_ros.sim.closed_loop import measurement_noise, plant_constants
 
 Arr = NDArray[np.float64]
-SHARED = ("duration", "delta_d", "S_d", "b", "external_force", "disturbance")
-
-
-@lru_cache(maxsize=64)
-def _gains(params: ControllerParams) -> tuple[tuple[float, ...], ...]:
-    """Observer gains for 1 .. GAIN_INTERVALS periods (one Riccati solve per distinct set)."""
-    return StateObserver(FilmModel(params.films), params).gains
-
-
-def _check_controller(p: ControllerParams) -> None:
-    if p.observer not in ("kalman", "luenberger"):
-        raise ConfigError(f"batch: observer {p.observer!r} is not supported")
-    if p.admissibility != "co_contraction":
-        raise ConfigError(f"batch: admissibility {p.admissibility!r} is not supported")
-    if p.dob_enabled and p.dob_variant != "momentum":
-        raise ConfigError(f"batch: dob_variant {p.dob_variant!r} is not supported")
-
-
-def _column(values: Sequence[float]) -> Arr:
-    return np.array(values, dtype=float)
-
-
-class BatchController:
-    """N controllers (MODEL.md §5-6) on arrays of shape (N,); one common period T."""
-
-    def __init__(self, params: Sequence[ControllerParams]) -> None:
-        for p in params:
-            _check_controller(p)
-        periods = {p.period for p in params}
-        if len(periods) != 1:
-            raise ConfigError("batch: all members need the same control_rate_hz")
-        self.period = periods.pop()
-        self.n = len(params)
-        self.film = stack_constants([FilmModel(p.films).constants for p in params])
-        self.gains = [
-            stack_constants([_gains(p)[i] for p in params]) for i in range(GAIN_INTERVALS)
-        ]
-        self.mass = _column([p.mass for p in params])
-        self.u_min = _column([p.u_min for p in params])
-        self.v_max = _column([p.v_max for p in params])
-        self.field_limit = _column([p.field_limit for p in params])
-        self.travel_limit = _column([p.travel_limit for p in params])
-        self.dob = _column([p.dob_enabled for p in params]) != 0.0
-        self.dob_gain = _column([p.dob_gain for p in params])
-        self.dob_phi = np.exp(-self.dob_gain * self.period)
-        self.reset()
-
-    def reset(self) -> None:
-        """No estimate yet; 0 V."""
-        n = self.n
-        self.z: list[Arr] | None = None  # [delta, delta', gamma1, gamma2, d]
-        self.u1, self.u2 = np.zeros(n), np.zeros(n)
-        self.f_int = np.zeros(n)
-        self.f_dist_hat = np.zeros(n)
-        self._dob_start: tuple[Arr, Arr] | None = None
-        self._t_last: float | None = None
-
-    def step(
-        self, t: float, delta: Arr, force: Arr, ref: tuple[float, float, float], S_d: float,
-        b: float,
-    ) -> tuple[Arr, Arr, Arr, Arr]:  # fmt: skip
-        """One period at time t [s] with the measurements delta [m], force [N]: returns the
-        voltages V1, V2 [V], S_c = alpha (u1 + u2) [N/m] and the infeasible flags."""
-        h = None if self._t_last is None else t - self._t_last
-        self._t_last = t
-        if h is not None and h > MAX_GAP * self.period:
-            h, self.z, self._dob_start = None, None, None
-        self._estimate(delta, h)
-        z = self.z
-        assert z is not None
-        if not all(np.all(np.isfinite(c)) for c in z):
-            raise SimulationError(f"batch: an estimate diverged at t = {t:.6f} s (run it scalar)")
-        self.f_int = force
-        film = self.film
-        f_ve_hat = z[2] + z[3] + film[11] * f_in(delta, film)
-        velocity = z[1]
-        if self._dob_start is not None:
-            self._end_dob_period(velocity, self._known(delta, f_ve_hat), h)
-        u1, u2, infeasible = self._law(delta, velocity, f_ve_hat, ref, S_d, b)
-        v1 = np.minimum(np.sqrt(u1), self.v_max)
-        v2 = np.minimum(np.sqrt(u2), self.v_max)
-        self.u1, self.u2 = v1**2, v2**2
-        self._dob_start = (self.mass * velocity, self._known(delta, f_ve_hat))
-        return v1, v2, film[16] * (self.u1 + self.u2), infeasible
-
-    # --- internals -------------------------------------------------------------------------
-
-    def _estimate(self, delta: Arr, h: float | None) -> None:
-        """Observer: RK4 prediction over h with the inputs held, then the gain (Eq 22-24)."""
-        if self.z is None:
-            fin = f_in(delta, self.film)
-            b1, b2, v1, v2 = self.film[12:16]
-            self.z = [delta, np.zeros(self.n), b1 * fin / v1, b2 * fin / v2, np.zeros(self.n)]
-            return
-        step = self.period if h is None else h
-        self._predict(step)
-        gain = self.gains[0] if h is None else self.gains[
-            min(max(round(h / self.period), 1), GAIN_INTERVALS) - 1]  # fmt: skip
-        innovation = delta - self.z[0]
-        self.z = [zi + k * innovation for zi, k in zip(self.z, gain, strict=True)]
-
-    def _rhs(self, d: Arr, w: Arr, g1: Arr, g2: Arr, f: Arr) -> tuple[Arr, Arr, Arr, Arr]:
-        """The model's z' (control.kernels.model_rhs) for F_int + d = f [N]."""
-        film, u1, u2 = self.film, self.u1, self.u2
-        D, b1, b2, v1, v2, alpha = film[11:17]
-        fin = f_in(d, film)
-        f_em = alpha * (film[0] * (u2 - u1) - d * (u1 + u2))
-        accel = (f - (g1 + g2 + D * fin) - f_em) / self.mass
-        return w, accel, -v1 * g1 + b1 * fin, -v2 * g2 + b2 * fin
-
-    def _predict(self, h: float) -> None:
-        d0, w0, g10, g20, dist = self.z  # type: ignore[misc]
-        f = self.f_int + dist
-        a1, b1, c1, e1 = self._rhs(d0, w0, g10, g20, f)
-        hh = 0.5 * h
-        a2, b2, c2, e2 = self._rhs(d0 + hh * a1, w0 + hh * b1, g10 + hh * c1, g20 + hh * e1, f)
-        a3, b3, c3, e3 = self._rhs(d0 + hh * a2, w0 + hh * b2, g10 + hh * c2, g20 + hh * e2, f)
-        a4, b4, c4, e4 = self._rhs(d0 + h * a3, w0 + h * b3, g10 + h * c3, g20 + h * e3, f)
-        s = h / 6.0
-        self.z = [
-            d0 + s * (a1 + 2.0 * (a2 + a3) + a4),
-            w0 + s * (b1 + 2.0 * (b2 + b3) + b4),
-            g10 + s * (c1 + 2.0 * (c2 + c3) + c4),
-            g20 + s * (e1 + 2.0 * (e2 + e3) + e4),
-            dist,
-        ]
-
-    def _known(self, delta: Arr, f_ve_hat: Arr) -> Arr:
-        """F_known = F_int - F_ve_hat - F_em(delta, u) of the DOB (MODEL.md §6)."""
-        film = self.film
-        f_em = film[16] * (film[0] * (self.u2 - self.u1) - delta * (self.u1 + self.u2))
-        return self.f_int - f_ve_hat - f_em
-
-    def _end_dob_period(self, velocity: Arr, known: Arr, h: float | None) -> None:
-        """dob.DisturbanceObserver.end_period for the members with the DOB on."""
-        p0, known0 = self._dob_start  # type: ignore[misc]
-        h = self.period if h is None else h
-        phi = self.dob_phi if h == self.period else np.exp(-self.dob_gain * h)
-        observed = (self.mass * velocity - p0) / h - 0.5 * (known + known0)
-        self.f_dist_hat = np.where(self.dob, phi * self.f_dist_hat + (1.0 - phi) * observed, 0.0)
-
-    def _law(
-        self, delta: Arr, velocity: Arr, f_ve_hat: Arr, ref: tuple[float, float, float],
-        S_d: float, b: float,
-    ) -> tuple[Arr, Arr, Arr]:  # fmt: skip
-        """impedance.ImpedanceLaw in co_contraction mode, with the input caps and the travel
-        limit of Controller.step: (u1, u2) [V^2] and the infeasible flags."""
-        film = self.film
-        d, alpha = film[0], film[16]
-        k = 2.0 * alpha * d
-        e, e_dot = delta - ref[0], velocity - ref[1]
-        f0 = -f_ve_hat - self.mass * ref[2] + b * e_dot + self.f_dist_hat
-        f_star = f0 + S_d * e
-        u1, u2 = (S_d * (d - delta) - f_star) / k, (S_d * (d + delta) + f_star) / k
-        sigma = np.maximum(self.u_min - u1, self.u_min - u2)  # Eq 31
-        feasible = np.abs(delta) < d
-        raise_ = feasible & (sigma > 0.0)
-        floor = k * self.u_min
-        with np.errstate(divide="ignore", invalid="ignore"):
-            S_c = np.maximum(np.maximum(S_d, (floor + f_star) / (d - delta)),
-                             (floor - f_star) / (d + delta))  # fmt: skip
-        S_c = np.where(raise_, S_c, S_d)
-        u1 = np.where(raise_, (S_c * (d - delta) - f_star) / k, u1)
-        u2 = np.where(raise_, (S_c * (d + delta) + f_star) / k, u2)
-        cap1 = np.minimum(self.v_max, self.field_limit * thickness(d + delta, film)) ** 2
-        cap2 = np.minimum(self.v_max, self.field_limit * thickness(d - delta, film)) ** 2
-        feasible &= (u1 <= cap1) & (u2 <= cap2)
-        u1 = np.minimum(np.maximum(u1, self.u_min), cap1)
-        u2 = np.minimum(np.maximum(u2, self.u_min), cap2)
-        off = abs(ref[0]) > self.travel_limit  # refused reference: 0 V (reported infeasible)
-        return np.where(off, 0.0, u1), np.where(off, 0.0, u2), off | ~feasible
+T = TypeVar("T")
+R = TypeVar("R")
+RECORDED = ("delta", "velocity", "V1", "V2", "S_c", "F_dist_hat", "infeasible")
+NOISE_BUDGET = 1 << 23  # draws held at once (64 MiB): members run in chunks below it
+N_FILM, N_ENV, N_SUPPLY, N_SENSOR = (len(t._fields) for t in (Film, Env, Supply, Sensor))
+N_LAW, N_CONTROL, N_DOB = (len(t._fields) for t in (Law, Control, Dob))
+# where each part starts in a row of flat(PlantConstants), flat(ControllerConstants)
+AT_ENV = N_FILM
+AT_SUPPLY = AT_ENV + N_ENV
+AT_SENSOR = AT_SUPPLY + N_SUPPLY
+AT_MASS = AT_SENSOR + N_SENSOR
+AT_LAW = N_FILM
+AT_CONTROL = AT_LAW + N_LAW
+AT_DOB = AT_CONTROL + N_CONTROL
 
 
 @dataclass(frozen=True)
@@ -225,41 +70,138 @@ class BatchResult:
     infeasible: Arr  # bool
 
 
-def _check_members(members: Sequence[ClosedLoopScenario]) -> None:
+def flat(constants: tuple[object, ...]) -> list[float]:
+    """The floats of a named tuple of constants and flat named tuples, in order."""
+    out: list[float] = []
+    for v in constants:
+        if isinstance(v, tuple):
+            out.extend(v)
+        else:
+            out.append(v)  # type: ignore[arg-type]
+    return out
+
+
+@kernel
+def plant_of(r: Arr) -> loop.PlantConstants:
+    """A member's row of ``flat(PlantConstants)`` back as the named tuple."""
+    return loop.PlantConstants(
+        Film(*to_fixed_tuple(r[:AT_ENV], N_FILM)),
+        Env(*to_fixed_tuple(r[AT_ENV:AT_SUPPLY], N_ENV)),
+        Supply(*to_fixed_tuple(r[AT_SUPPLY:AT_SENSOR], N_SUPPLY)),
+        Sensor(*to_fixed_tuple(r[AT_SENSOR:AT_MASS], N_SENSOR)),
+        r[AT_MASS], r[AT_MASS + 1], r[AT_MASS + 2],
+    )  # fmt: skip
+
+
+@kernel
+def controller_of(r: Arr) -> ControllerConstants:
+    """A member's row of ``flat(ControllerConstants)`` back as the named tuple."""
+    return ControllerConstants(
+        Film(*to_fixed_tuple(r[:AT_LAW], N_FILM)),
+        Law(*to_fixed_tuple(r[AT_LAW:AT_CONTROL], N_LAW)),
+        Control(*to_fixed_tuple(r[AT_CONTROL:AT_DOB], N_CONTROL)),
+        Dob(*to_fixed_tuple(r[AT_DOB:], N_DOB)),
+    )  # fmt: skip
+
+
+@parallel_kernel
+def run_members(
+    steps: int, every: int, plants: Arr, controllers: Arr, starts: Arr, gains: Arr,
+    profiles: Arr, noise: Arr, out: Arr, stops: NDArray[np.int64],
+) -> None:  # fmt: skip
+    """Member i (row i of the constants, its gains (GAIN_INTERVALS, 5), its profile table
+    and its draws) runs ``steps`` periods from rest; every ``every``-th writes RECORDED into
+    out[:, k // every, i]. stops[i] = (Stop, period) where one stopped."""
+    for i in prange(plants.shape[0]):
+        pc, cc = plant_of(plants[i]), controller_of(controllers[i])
+        st = loop.initial_state(starts[i, 0], starts[i, 1], starts[i, 2], pc)
+        for k in range(steps):
+            st, _inp, _row, rep, tr, _fault, stop = loop.period(st, k, profiles[i], noise[i],
+                                                                pc, cc, gains[i])  # fmt: skip
+            if stop == loop.Stop.FORCE.value:
+                stops[i, 0], stops[i, 1] = stop, k
+                break
+            if k % every == 0:
+                j = k // every
+                out[0, j, i], out[1, j, i], out[2, j, i] = tr.delta, tr.delta_dot, rep.V1
+                out[3, j, i], out[4, j, i], out[5, j, i] = rep.V2, rep.S_c, rep.F_dist_hat
+                out[6, j, i] = rep.infeasible
+            if stop != loop.Stop.NONE.value:
+                stops[i, 0], stops[i, 1] = stop, k
+                break
+
+
+def _check_members(members: Sequence[ClosedLoopScenario]) -> float:
+    """The common control period [s]; ConfigError where the members differ in timing."""
     if not members:
         raise ConfigError("batch: at least one member")
-    first = members[0]
-    for name in SHARED:
-        if any(getattr(m, name) != getattr(first, name) for m in members):
-            raise ConfigError(f"batch: all members need the same {name}")
+    for name, value in (
+        ("duration", lambda m: m.duration),
+        ("controller.control_rate_hz", lambda m: m.controller.control_rate_hz),
+    ):
+        if len({value(m) for m in members}) > 1:
+            raise ConfigError(f"batch: all members need the same {name} (one time axis)")
+    return members[0].controller.period
+
+
+def _per_distinct(objects: Sequence[T], build: Callable[[T], R]) -> list[R]:
+    """build(o) for each object, computed once per distinct object (by identity: members
+    made by ``perturbed`` or ``dataclasses.replace`` share what they do not change)."""
+    done: dict[int, R] = {}
+    for o in objects:
+        if id(o) not in done:
+            done[id(o)] = build(o)
+    return [done[id(o)] for o in objects]
+
+
+def _profile_tables(members: Sequence[ClosedLoopScenario]) -> Arr:
+    """The members' profile tables, shape (N, 5, width)."""
+    keys = [tuple(map(id, m.profiles)) for m in members]
+    distinct = {k: m.profiles for k, m in zip(keys, members, strict=True)}
+    width = max(len(p.packed) for profiles in distinct.values() for p in profiles)
+    tables = {k: pack_profiles(profiles, width) for k, profiles in distinct.items()}
+    return np.stack([tables[k] for k in keys])
 
 
 def run_batch(members: Sequence[ClosedLoopScenario], *, record_every: int = 1) -> BatchResult:
     """Run N closed loops together (see the module docstring); record every
-    ``record_every``-th period (memory: 8 bytes x 7 x N per recorded period)."""
-    _check_members(members)
-    controller = BatchController([m.controller for m in members])
-    plant = BatchPlant([m.plant for m in members], controller.period)
-    steps = round(members[0].duration / controller.period)
-    rows: list[list[Arr]] = []
-    times = []
-    for k in range(steps):
-        t = k * controller.period
-        reference, impedance, f_ext, f_dist = scenario_inputs(members[0], t)
-        plant.f_input = np.full(plant.n, f_ext)
-        plant.f_dist = np.full(plant.n, f_dist)
-        delta, velocity = plant.delta, plant.velocity
-        v1, v2, S_c, infeasible = controller.step(
-            plant.t, delta, plant.f_int, (reference.delta, reference.velocity,
-            reference.acceleration), impedance.S_d, impedance.b,
-        )  # fmt: skip
-        if k % record_every == 0:
-            times.append(t)
-            rows.append([delta, velocity, v1, v2, S_c, controller.f_dist_hat, infeasible])
-        plant.command(v1, v2)
-        plant.step(controller.period)
-    cols = [np.array(c) for c in zip(*rows, strict=True)] if rows else [np.empty((0, 0))] * 7
-    return BatchResult(np.array(times), *cols[:6], cols[6].astype(bool))
+    ``record_every``-th period (memory: 8 bytes x 7 x N per recorded period). Raises as the
+    class path would where a member's plant refuses a force or does not converge."""
+    period = _check_members(members)
+    if record_every < 1:
+        raise ConfigError(f"batch: record_every must be >= 1, got {record_every}")
+    steps = round(members[0].duration / period)
+    n = len(members)
+    plants = np.array([flat(plant_constants(m.plant, period)) for m in members])
+    controller = [m.controller for m in members]
+    controllers = np.array(_per_distinct(controller, lambda p: flat(controller_kernel(p)[0])))
+    gains = np.stack(_per_distinct(controller, lambda p: controller_kernel(p)[1]))
+    starts = np.array([(m.plant.initial_delta, m.controller.S_d, m.controller.b)
+                       for m in members])  # fmt: skip
+    profiles = _profile_tables(members)
+    stops = np.zeros((n, 2), dtype=np.int64)
+    noisy = any(m.plant.sensors.position_noise or m.plant.sensors.force_noise for m in members)
+    chunk = max(1, min(n, NOISE_BUDGET // (2 * steps))) if noisy else n
+    parts = []
+    for lo in range(0, n, chunk):
+        hi = min(n, lo + chunk)
+        noise = np.zeros((hi - lo, steps if noisy else 0, 2))
+        for i in range(lo, hi):
+            draws = measurement_noise(members[i].plant.sensors, steps)
+            noise[i - lo, : len(draws)] = draws
+        parts.append(np.zeros((len(RECORDED), math.ceil(steps / record_every), hi - lo)))
+        run_members(steps, record_every, plants[lo:hi], controllers[lo:hi], starts[lo:hi],
+                    gains[lo:hi], profiles[lo:hi], noise, parts[-1], stops[lo:hi])  # fmt: skip
+    out = np.concatenate(parts, axis=2) if len(parts) > 1 else parts[0]
+    for i in np.flatnonzero(stops[:, 0]):  # the class path's errors (Plant.set_inputs, .step)
+        t = stops[i, 1] * period
+        if stops[i, 0] == loop.Stop.FORCE:
+            raise ConfigError(f"batch member {i}: external_force or disturbance must be finite "
+                              f"and within +-{FORCE_LIMIT:g} N, at t = {t:.6f} s")  # fmt: skip
+        raise SimulationError(f"batch member {i}: implicit stage did not converge in the "
+                              f"period from t = {t:.6f} s")  # fmt: skip
+    t = np.arange(0, steps, record_every) * period
+    return BatchResult(t, *out[:6], out[6] != 0.0)
 
 
 def perturbed(
@@ -267,7 +209,8 @@ def perturbed(
 ) -> list[ClosedLoopScenario]:
     """n copies of ``scenario`` whose *plant* films differ from the controller's model:
     C1, c1 (c2 = 1 - c0 - c1 follows), v1, v2 and chi (so alpha) scaled by independent
-    uniform factors in [1 - spread, 1 + spread] (Monte-Carlo over model uncertainty)."""
+    uniform factors in [1 - spread, 1 + spread] (Monte-Carlo over model uncertainty); each
+    member's sensors get a seed of their own (its noise, when the sensors are noisy)."""
     rng = np.random.default_rng(seed)
     out = []
     base = scenario.plant.films
@@ -278,6 +221,7 @@ def perturbed(
             base, C1=base.C1 * f[0], c1=c1, c2=1.0 - base.c0 - c1, v1=base.v1 * f[2],
             v2=base.v2 * f[3], chi=base.chi * f[4],
         )  # fmt: skip
-        plant = dataclasses.replace(scenario.plant, films=films)
+        sensors = dataclasses.replace(scenario.plant.sensors, seed=int(rng.integers(2**31)))
+        plant = dataclasses.replace(scenario.plant, films=films, sensors=sensors)
         out.append(dataclasses.replace(scenario, plant=plant))
     return out

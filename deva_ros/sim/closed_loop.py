@@ -21,11 +21,24 @@ from deva_ros.control.controller import (
     ControllerState,
     Impedance,
     Reference,
+    controller_kernel,
     controller_state,
 )
-from deva_ros.control.kernels import Report, unexplained_force
-from deva_ros.physics.kernels import SupplyState, Truth
+from deva_ros.control.kernels import (
+    Report,
+    unexplained_force,
+)
+from deva_ros.params import PlantParams, SensorParams
+from deva_ros.physics.kernels import (
+    SupplyState,
+    Truth,
+    env_constants,
+    film_constants,
+    sensor_constants,
+    supply_constants,
+)
 from deva_ros.physics.plant import Measurement, Plant, PlantState, sub_steps
+from deva_ros.physics.sensors import Sensors
 from deva_ros.scenarios import ClosedLoopScenario, scenario_inputs
 from deva_ros.sim import loop as fused
 
@@ -138,46 +151,44 @@ class PeriodRows(Sequence[Period]):
         )  # fmt: skip
 
 
-def plant_constants(plant: Plant, period: float) -> fused.PlantConstants:
-    """The plant's constants of a control period of ``period`` [s] (as ``Plant.step``)."""
-    n = sub_steps(period, plant.params.physics_rate_hz)
-    return fused.PlantConstants(plant.films.constants, plant.environment.constants,
-                                plant.supplies[0].constants, plant.sensors.constants,
-                                plant.params.mass, period / n, float(n))  # fmt: skip
+def plant_constants(p: PlantParams, period: float) -> fused.PlantConstants:
+    """The kernels' constants of a plant for control periods of ``period`` [s] (sub-steps
+    as ``Plant.step``)."""
+    n = sub_steps(period, p.physics_rate_hz)
+    return fused.PlantConstants(film_constants(p.films), env_constants(p.environment),
+                                supply_constants(p.supply), sensor_constants(p.sensors),
+                                p.mass, period / n, float(n))  # fmt: skip
 
 
-def loop_state(plant: Plant, controller: Controller) -> fused.LoopState:
-    """The fused loop's state of a plant and a controller now."""
-    s1, s2 = (s.kernel_state() for s in plant.supplies)
-    return fused.LoopState(plant.t, plant.x, s1, s2, controller.state)
+def measurement_noise(p: SensorParams, steps: int) -> NDArray[np.float64]:
+    """The draws of the measurement of each of ``steps`` periods, shape (steps, 2): the
+    sensors' seeded stream (each period measures twice, in ClosedLoop.advance and in
+    Plant.step, and uses the first); shape (0, 2) for ideal sensors."""
+    if not (p.position_noise or p.force_noise):
+        return np.zeros((0, 2))
+    return np.ascontiguousarray(Sensors(p).draws(2 * steps)[::2])
 
 
 def run_fused(scenario: ClosedLoopScenario) -> ClosedLoopResult | None:
     """The run by the fused kernel (``sim.loop.run_periods``); None where it stopped (a force
     the plant refuses, a stage that did not converge): the class path must run and report."""
-    loop = ClosedLoop(scenario)
-    if loop.steps < 1:
+    sc, period = scenario, scenario.controller.period
+    steps = round(sc.duration / period)
+    if steps < 1:
         return None
-    plant, steps = loop.plant, loop.steps
-    noise = np.zeros((0, 2))
-    if plant.sensors.constants.position_noise or plant.sensors.constants.force_noise:
-        # each period measures twice (ClosedLoop.advance, then Plant.step); the first is used
-        noise = np.ascontiguousarray(plant.sensors.draws(2 * steps)[::2])
+    pc = plant_constants(sc.plant, period)
+    cc, gains = controller_kernel(sc.controller)
+    start = fused.initial_state(sc.plant.initial_delta, sc.controller.S_d, sc.controller.b, pc)
     out = np.zeros((steps, len(fused.TABLE_COLUMNS)))
+    noise = measurement_noise(sc.plant.sensors, steps)
     try:
-        _, stop = fused.run_periods(
-            out, scenario.profile_table, noise, loop_state(plant, loop.controller),
-            plant_constants(plant, loop.period), loop.controller.constants,
-            loop.controller.gains,
-        )  # fmt: skip
+        _, stop = fused.run_periods(out, sc.profile_table, noise, start, pc, cc, gains)
     except ArithmeticError:  # (Python kernels only) e.g. an overflow the class path reports
         return None
     if stop != fused.Stop.NONE:
         return None
     columns = {name: out[:, i] for i, name in enumerate(COLUMN_NAMES)}
-    return ClosedLoopResult(
-        scenario, PeriodRows(out, scenario.plant.supply.breakdown_field), columns
-    )
+    return ClosedLoopResult(sc, PeriodRows(out, sc.plant.supply.breakdown_field), columns)
 
 
 def run_class_path(

@@ -17,6 +17,7 @@ command).
 from __future__ import annotations
 
 import enum
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -30,6 +31,7 @@ from deva_ros.control.kernels import (
     control_period,
     unexplained_force,
 )
+from deva_ros.control.kernels import initial_state as controller_initial_state
 from deva_ros.physics.jit import kernel
 from deva_ros.physics.kernels import (
     Env,
@@ -40,6 +42,7 @@ from deva_ros.physics.kernels import (
     SupplyState,
     Truth,
     advance,
+    at_rest,
     env_force,
     measure,
     supply_command,
@@ -116,17 +119,34 @@ AT_SUPPLY2 = AT_SUPPLY1 + len(SupplyState._fields)
 
 
 @kernel
+def initial_state(initial_delta: float, S_d: float, b: float, pc: PlantConstants) -> LoopState:
+    """At rest at initial_delta [m] with relaxed films, supplies off, a fresh controller with
+    the impedance (S_d, b), t = 0 (``Plant.reset``, ``Controller.reset``)."""
+    off = SupplyState(0.0, 0.0, -math.inf, pc.supply.watchdog, 0.0, 0.0)
+    return LoopState(0.0, at_rest(initial_delta, pc.film), off, off,
+                     controller_initial_state(S_d, b))  # fmt: skip
+
+
+@kernel
 def period(
-    st: LoopState, inp: Inputs, noise: tuple[float, float], pc: PlantConstants,
+    st: LoopState, k: int, profiles: Table, noise: Table, pc: PlantConstants,
     cc: ControllerConstants, gains: Gains,
-) -> tuple[LoopState, LoopRow, Report, Truth, int, bool]:  # fmt: skip
-    """One period: the inputs applied, measured (``noise``: the standard-normal draws of this
-    measurement), the controller's answer held while the plant advances to t_{k+1}. Returns
-    the new state, the period's values (at t_k), the controller's Fault and whether the plant
-    converged."""
+) -> tuple[LoopState, Inputs, LoopRow, Report, Truth, int, int]:  # fmt: skip
+    """Period k: the profiles' inputs at t_k = k T applied, measured (``noise``: the
+    standard-normal draws of each period's measurement, rows (position, force); no rows:
+    ideal sensors), the controller's answer held while the plant advances to t_{k+1}.
+
+    Returns the new state, the inputs and the period's values (at t_k), the controller's
+    Fault and the :class:`Stop` (FORCE: the period must not be used; NOT_CONVERGED: the
+    state is that of the last sub-step completed).
+    """
+    inp = inputs_at(profiles, k * cc.control.period)
+    allowed = abs(inp.external_force) <= FORCE_LIMIT and abs(inp.disturbance) <= FORCE_LIMIT
+    stop = Stop.NONE.value if allowed else Stop.FORCE.value  # as Plant.set_inputs
+    draws = (noise[k, 0], noise[k, 1]) if k < noise.shape[0] else (0.0, 0.0)
     x, t = st.x, st.t
     f_int = env_force(x.delta, x.velocity, inp.external_force, pc.env)[0]  # Plant.set_inputs
-    md, mf = measure(x.delta, f_int, noise[0], noise[1], pc.sensor)  # Plant.measure
+    md, mf = measure(x.delta, f_int, draws[0], draws[1], pc.sensor)  # Plant.measure
     tr = truth(x, f_int, st.s1, st.s2, pc.film)  # Plant.state
     ref = (inp.delta_d, inp.delta_d_dot, inp.delta_d_ddot)
     up1, up2 = st.control.u1, st.control.u2  # held during the period ending now
@@ -136,17 +156,13 @@ def period(
     s2 = supply_command(st.s2, rep.V2, t, pc.supply)
     y = advance(int(pc.n), pc.h, t, x, s1, s2, pc.mass, inp.external_force, inp.disturbance,
                 pc.film, pc.env, pc.supply)  # fmt: skip
+    if not y.ok and stop == Stop.NONE.value:
+        stop = Stop.NOT_CONVERGED.value
     unexplained = unexplained_force(inp.disturbance, rep.F_ve_hat, tr.F_ve, x.delta, up1, up2,
                                     tr.F_em, cc.film)  # fmt: skip
     row = LoopRow(t, md, mf, ref[0], ref[1], ref[2], inp.S_d, inp.b, rep.V1, rep.V2,
                   inp.disturbance, unexplained)  # fmt: skip
-    return LoopState(y.t, y.x, y.s1, y.s2, cs), row, rep, tr, fault, y.ok
-
-
-@kernel
-def forces_allowed(inp: Inputs) -> bool:
-    """Whether Plant.set_inputs accepts the period's forces (finite, within +-FORCE_LIMIT)."""
-    return abs(inp.external_force) <= FORCE_LIMIT and abs(inp.disturbance) <= FORCE_LIMIT
+    return LoopState(y.t, y.x, y.s1, y.s2, cs), inp, row, rep, tr, fault, stop
 
 
 @kernel
@@ -160,18 +176,13 @@ def run_periods(
     out: Table, profiles: Table, noise: Table, st: LoopState, pc: PlantConstants,
     cc: ControllerConstants, gains: Gains,
 ) -> tuple[int, int]:  # fmt: skip
-    """Run one period per row of ``out`` from ``st``, the inputs from the profile table
-    (``ClosedLoopScenario.profile_table``) at t_k = k T, ``noise`` the draws of each period's
-    measurement (rows (position, force); no rows: ideal sensors); write the period's values
-    into its row (TABLE_COLUMNS). Returns the periods written and the :class:`Stop` (the
-    period that stopped is written only on NOT_CONVERGED)."""
+    """The fused loop: one :func:`period` per row of ``out`` from ``st``, its values written
+    into the row (TABLE_COLUMNS). Returns the periods written and the :class:`Stop`."""
     for k in range(out.shape[0]):
-        inp = inputs_at(profiles, k * cc.control.period)
-        if not forces_allowed(inp):
-            return k, Stop.FORCE
-        draws = (noise[k, 0], noise[k, 1]) if k < noise.shape[0] else (0.0, 0.0)
         s1, s2 = st.s1, st.s2
-        st, row, rep, tr, fault, ok = period(st, inp, draws, pc, cc, gains)
+        st, inp, row, rep, tr, fault, stop = period(st, k, profiles, noise, pc, cc, gains)
+        if stop == Stop.FORCE.value:
+            return k, stop
         r = out[k]
         _put(r, 0, row)
         _put(r, AT_CONTROLLER, rep)
@@ -179,6 +190,6 @@ def run_periods(
         r[AT_EXTRA], r[AT_EXTRA + 1] = inp.external_force, fault
         _put(r, AT_SUPPLY1, s1)
         _put(r, AT_SUPPLY2, s2)
-        if not ok:
-            return k + 1, Stop.NOT_CONVERGED
-    return out.shape[0], Stop.NONE
+        if stop != Stop.NONE.value:
+            return k + 1, stop
+    return out.shape[0], Stop.NONE.value
