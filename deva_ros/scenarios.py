@@ -29,7 +29,7 @@ from deva_ros.params import (
     read_yaml,
     with_overrides,
 )
-from deva_ros.physics.jit import kernel
+from deva_ros.physics.jit import direct, kernel
 
 PACKAGE = "deva_ros"
 
@@ -250,11 +250,14 @@ class ClosedLoopScenario(Validated):
         return pack_profiles(self.profiles, max(len(p.packed) for p in self.profiles))
 
 
+_inputs_at = direct(inputs_at)  # the per-period call of the class path and the reference node
+
+
 def scenario_inputs(
     scenario: ClosedLoopScenario, t: float
 ) -> tuple[Reference, Impedance, float, float]:
     """Reference, impedance, external force [N] and disturbance [N] of a scenario at t [s]."""
-    i = inputs_at(scenario.profile_table, t)
+    i = _inputs_at(scenario.profile_table, float(t))
     return (Reference(i.delta_d, i.delta_d_dot, i.delta_d_ddot), Impedance(i.S_d, i.b),
             i.external_force, i.disturbance)  # fmt: skip
 

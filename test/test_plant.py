@@ -23,6 +23,18 @@ def make_plant(**data: Any) -> Plant:
     return Plant(from_mapping(PlantParams, data))
 
 
+def run(
+    plant: Plant, dt: float, commands: np.ndarray, force: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step k of dt [s] with commands[k] [V] and force[k] [N]: (t, delta, velocity) after
+    each step."""
+    rows = []
+    for k in range(len(commands)):
+        plant.step(dt, (commands[k, 0], commands[k, 1]), force[k])
+        rows.append((plant.t, plant.delta, plant.velocity))
+    return tuple(np.array(rows).T)  # type: ignore[return-value]
+
+
 def smoothstep(s: float) -> float:
     """C2 ramp from 0 (s <= 0) to 1 (s >= 1)."""
     s = min(max(s, 0.0), 1.0)
@@ -61,7 +73,7 @@ def test_halving_the_physics_step_changes_delta_below_1um() -> None:
     )  # fmt: skip
     force = 0.2 * np.sin(2 * np.pi * 1.3 * t)
     runs = [
-        make_plant(mass=0.01, physics_rate_hz=rate).run(dt, commands, force).delta
+        run(make_plant(mass=0.01, physics_rate_hz=rate), dt, commands, force)[1]
         for rate in (5000.0, 10000.0)
     ]
     assert np.max(np.abs(runs[0])) > 2e-3  # a real motion of millimetres
@@ -140,8 +152,7 @@ def test_heavy_load_oscillation_frequency_and_decay() -> None:
 
     plant = make_plant(mass=m, physics_rate_hz=1000.0)
     dt, n = 1e-3, 8000
-    traj = plant.run(dt, np.zeros((n, 2)), np.full(n, f_step))
-    t, v = traj.t, traj.velocity
+    t, delta, v = run(plant, dt, np.zeros((n, 2)), np.full(n, f_step))
     up = np.where((v[:-1] < 0.0) & (v[1:] >= 0.0))[0]
     crossings = t[up] - v[up] * dt / (v[up + 1] - v[up])
     first = np.diff(crossings[:6])  # first five cycles
@@ -163,11 +174,11 @@ def test_heavy_load_oscillation_frequency_and_decay() -> None:
 
     lin = solve_ivp(rhs, (0.0, t[-1]), [0.0] * 4, t_eval=t, method="DOP853", rtol=1e-10,
                     atol=1e-14).y[0]  # fmt: skip
-    amplitude = np.max(np.abs(traj.delta))
-    assert np.max(np.abs(traj.delta - lin)) < 2e-3 * amplitude
+    amplitude = np.max(np.abs(delta))
+    assert np.max(np.abs(delta - lin)) < 2e-3 * amplitude
     delta_static = brentq(lambda x: fin_ref(x) - f_step, -0.01, 0.01, xtol=1e-15)
     last = t > t[-1] - 2 * math.pi / omega_d
-    assert np.max(np.abs(traj.delta[last] - delta_static)) < 0.05 * delta_static
+    assert np.max(np.abs(delta[last] - delta_static)) < 0.05 * delta_static
     assert np.max(np.abs(v[last])) < 0.05 * np.max(np.abs(v))
 
 
@@ -321,26 +332,3 @@ def test_breakdown_of_supply1_is_reported_and_cleared() -> None:
     s = plant.state
     assert s.faults == ()
     assert s.voltage == (pytest.approx(2000.0, rel=1e-9), pytest.approx(3000.0, rel=1e-9))
-
-
-# --- (h) batch run -----------------------------------------------------------------------
-
-
-def test_run_equals_step_by_step() -> None:
-    """Plant.run rows equal the state of an identical plant stepped by hand (exactly)."""
-    data = {"mass": 0.05, "sensors": {"position_noise": 1e-6, "force_noise": 0.01, "seed": 3}}
-    n, dt = 200, 1e-3
-    t = dt * np.arange(n)
-    commands = np.column_stack([4000.0 * np.sin(9 * t) ** 2, 2000.0 + 0.0 * t])
-    force = 0.3 * np.cos(4 * t)
-    traj = make_plant(**data).run(dt, commands, force)
-    plant = make_plant(**data)
-    for k in range(n):
-        meas = plant.step(dt, (commands[k, 0], commands[k, 1]), force[k])
-        s = plant.state
-        row = (traj.t[k], traj.delta[k], traj.velocity[k], tuple(traj.gamma[k]),
-               tuple(traj.voltage[k]), traj.f_int[k], traj.f_ve[k], traj.f_em[k],
-               traj.measured_delta[k], traj.measured_force[k])  # fmt: skip
-        assert row == (s.t, s.delta, s.velocity, s.gamma, s.voltage, s.f_int, s.f_ve, s.f_em,
-                       meas.delta, meas.force)  # fmt: skip
-    assert np.ptp(traj.delta) > 1e-4

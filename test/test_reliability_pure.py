@@ -82,7 +82,7 @@ def test_tripped_supply_ignores_commands_and_outputs_0_v() -> None:
     s = HVSupply(SupplyParams(v_max=V_MAX))
     s.command(V_MAX, 0.0)
     s.advance(0.1, 0.1)
-    s.trip(1e9, s.voltage)
+    assert s.check_breakdown(1e-12)  # V / t far above the breakdown field
     for value in (V_MAX, 0.0, math.nan, -1.0):
         assert s.command(value, 0.2) is Verdict.TRIPPED and Verdict.TRIPPED.rejected
         s.advance(0.01, 0.21)

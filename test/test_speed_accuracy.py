@@ -41,8 +41,8 @@ def test_compiled_kernels_equal_python_kernels() -> None:
     plant = Plant(PlantParams())
     plant.command(6000.0, 2500.0)
     s1, s2 = plant.supplies
-    args = (5, 2e-4, 0.0, kernels.PlantX(0.0, 0.0, 0.0, 0.0), s1.kernel_state(),
-            s2.kernel_state(), 0.1, 0.3, 0.0, plant.films.constants,
+    args = (5, 2e-4, 0.0, kernels.PlantX(0.0, 0.0, 0.0, 0.0), s1.state,
+            s2.state, 0.1, 0.3, 0.0, plant.films.constants,
             plant.environment.constants, s1.constants)  # fmt: skip
     compiled = kernels.advance(*args)
     python = kernels.advance.py_func(*args)  # type: ignore[attr-defined]

@@ -19,6 +19,7 @@ from deva_ros.control.kernels import MAX_GAP, STATE_FIELDS, ControllerState, Fau
 from deva_ros.control.observer import observer_gains
 from deva_ros.params import ControllerParams, ObserverMode
 from deva_ros.physics.films import FilmModel
+from deva_ros.physics.jit import direct
 from deva_ros.physics.kernels import PlantX
 from deva_ros.physics.plant import Measurement, PlantState
 
@@ -44,6 +45,8 @@ class Impedance:
 
 
 NO_TRUTH = PlantX(math.nan, math.nan, math.nan, math.nan)
+_control_period = direct(kernels.control_period)  # the per-period call
+INFEASIBLE = kernels.Report._fields.index("infeasible")
 
 
 @functools.lru_cache(maxsize=64)
@@ -113,13 +116,14 @@ class Controller:
         """
         if truth is None and ObserverMode.of(self.params.observer) == ObserverMode.EXACT:
             raise ValueError("observer 'exact' needs the plant's ground truth")
-        x = NO_TRUTH if truth is None else PlantX(truth.delta, truth.velocity, *truth.gamma)
-        imp = self.impedance if impedance is None else impedance
-        ref = (reference.delta, reference.velocity, reference.acceleration)
-        args = (measurement.delta, measurement.force, ref, imp.S_d, imp.b, enabled, x,
-                self.constants, self.gains)  # fmt: skip
+        x = NO_TRUTH if truth is None else PlantX(*map(float, (truth.delta, truth.velocity,
+                                                                *truth.gamma)))  # fmt: skip
+        imp = impedance or Impedance(self.state.S_d, self.state.b)
+        ref = (float(reference.delta), float(reference.velocity), float(reference.acceleration))
+        args = (float(measurement.delta), float(measurement.force), ref, float(imp.S_d),
+                float(imp.b), bool(enabled), x, self.constants, self.gains)  # fmt: skip
         try:
-            self.state, report, fault = kernels.control_period(self.state, measurement.t, *args)
+            self.state, report, fault = _control_period(self.state, float(measurement.t), *args)
         except ArithmeticError:  # (Python kernels only) a diverging estimate overflowed
             stop = kernels.safe_stop(self.state, reference.delta, Fault.DIVERGED, self.constants)
             self.state, report, fault = stop
@@ -130,7 +134,7 @@ def controller_state(
     t: float, report: kernels.Report, fault: int, reference_delta: float
 ) -> ControllerState:
     """The report of the period at t [s] as a :class:`ControllerState`."""
-    values = report._asdict()
-    values["infeasible"] = report.infeasible != 0.0
+    values = list(report)
+    values[INFEASIBLE] = values[INFEASIBLE] != 0.0
     text = Fault(fault).text.format(delta=reference_delta)  # (with the refused reference)
-    return ControllerState(t=t, fault=text, **values)
+    return ControllerState(t, *values, text)

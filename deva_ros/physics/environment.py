@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from deva_ros.params import EnvironmentParams
 from deva_ros.physics import kernels
+from deva_ros.physics.jit import direct
+
+_env_force = direct(kernels.env_force)
 
 
 class Environment:
@@ -19,5 +22,5 @@ class Environment:
         ``f_input`` is the externally applied force of this instant (e.g. from a topic), added
         to the configured constant one; positive F_int pushes delta positive (Eq 21).
         """
-        f, k, c = kernels.env_force(delta, velocity, f_input, self.constants)
+        f, k, c = _env_force(float(delta), float(velocity), float(f_input), self.constants)
         return f, k, c

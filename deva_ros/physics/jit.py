@@ -32,7 +32,7 @@ except ImportError:
 
 
 ENABLED = _njit is not None  # kernels are compiled
-__all__ = ["ENABLED", "kernel", "parallel_kernel", "prange", "to_fixed_tuple"]
+__all__ = ["ENABLED", "direct", "kernel", "parallel_kernel", "prange", "to_fixed_tuple"]
 
 
 def kernel(fn: F) -> F:
@@ -49,3 +49,24 @@ def parallel_kernel(fn: F) -> F:
         return fn
     compiled = _njit(cache=True, nogil=True, error_model="numpy", parallel=True)(fn)
     return compiled  # type: ignore[no-any-return]
+
+
+def direct(fn: F) -> F:
+    """A kernel for one hot Python call site whose argument types never change (the classes'
+    per-period calls): the first call compiles or loads it as usual, later calls go straight
+    to that compiled version, skipping numba's type dispatch (which costs about 1 us per field
+    of a named tuple on every call)."""
+    if _njit is None:
+        return fn
+    entry = None
+
+    def call(*args):  # type: ignore[no-untyped-def]
+        nonlocal entry
+        if entry is not None:
+            return entry(*args)
+        result = fn(*args)
+        compiled = fn.overloads.get(tuple(fn.typeof_pyval(a) for a in args))  # type: ignore[attr-defined]
+        entry = fn if compiled is None else compiled.entry_point
+        return result
+
+    return call  # type: ignore[return-value]

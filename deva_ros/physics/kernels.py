@@ -155,6 +155,7 @@ class Advanced(NamedTuple):
     x: PlantX
     s1: SupplyState
     s2: SupplyState
+    f_int: float  # N, F_int at the end (with the input force held)
 
 
 class Truth(NamedTuple):
@@ -417,37 +418,24 @@ def solve_stage(
 
 
 @kernel
-def _slope(x0: PlantX, x: PlantX, hg: float) -> PlantX:
-    """The stage derivative (x - x0) / hg."""
-    return PlantX((x.delta - x0.delta) / hg, (x.velocity - x0.velocity) / hg,
-                  (x.gamma1 - x0.gamma1) / hg, (x.gamma2 - x0.gamma2) / hg)  # fmt: skip
-
-
-@kernel
-def _combine(x0: PlantX, a: float, k1: PlantX, b: float, k2: PlantX) -> PlantX:
-    """x0 + a k1 + b k2."""
-    return PlantX(x0.delta + a * k1.delta + b * k2.delta,
-                  x0.velocity + a * k1.velocity + b * k2.velocity,
-                  x0.gamma1 + a * k1.gamma1 + b * k2.gamma1,
-                  x0.gamma2 + a * k1.gamma2 + b * k2.gamma2)  # fmt: skip
-
-
-@kernel
 def sdirk_step(
     x0: PlantX, h: float, va: tuple[float, float, float], vb: tuple[float, float, float],
     mass: float, f_input: float, f_dist: float, film: Film, env: Env,
 ) -> tuple[PlantX, bool]:  # fmt: skip
     """One SDIRK3 step of length h [s] with the supply outputs va, vb [V] at the stage
     times; returns (x, converged)."""
-    hg = h * G
-    X, ok1 = solve_stage(x0, hg, va[0] * va[0], vb[0] * vb[0], x0.delta, mass, f_input,
-                         f_dist, film, env)  # fmt: skip
-    k1 = _slope(x0, X, hg)
-    r = _combine(x0, h * A21, k1, 0.0, k1)
+    hg, (d0, w0, g10, g20) = h * G, x0
+    X, ok1 = solve_stage(x0, hg, va[0] * va[0], vb[0] * vb[0], d0, mass, f_input, f_dist,
+                         film, env)  # fmt: skip
+    k1 = ((X[0] - d0) / hg, (X[1] - w0) / hg, (X[2] - g10) / hg, (X[3] - g20) / hg)
+    a = h * A21
+    r = PlantX(d0 + a * k1[0], w0 + a * k1[1], g10 + a * k1[2], g20 + a * k1[3])
     Y, ok2 = solve_stage(r, hg, va[1] * va[1], vb[1] * vb[1], X.delta, mass, f_input, f_dist,
                          film, env)  # fmt: skip
-    k2 = _slope(r, Y, hg)
-    r = _combine(x0, h * A31, k1, h * A32, k2)
+    k2 = ((Y[0] - r[0]) / hg, (Y[1] - r[1]) / hg, (Y[2] - r[2]) / hg, (Y[3] - r[3]) / hg)
+    a, b = h * A31, h * A32
+    r = PlantX(d0 + a * k1[0] + b * k2[0], w0 + a * k1[1] + b * k2[1],
+               g10 + a * k1[2] + b * k2[2], g20 + a * k1[3] + b * k2[3])  # fmt: skip
     Z, ok3 = solve_stage(r, hg, va[2] * va[2], vb[2] * vb[2], Y.delta, mass, f_input, f_dist,
                          film, env)  # fmt: skip
     return Z, ok1 and ok2 and ok3
@@ -473,7 +461,7 @@ def advance(
         x, t = y, t_end
         s1 = breakdown(s1, thickness(film.d + x.delta, film), sup)
         s2 = breakdown(s2, thickness(film.d - x.delta, film), sup)
-    return Advanced(ok, t, x, s1, s2)
+    return Advanced(ok, t, x, s1, s2, env_force(x.delta, x.velocity, f_input, env)[0])
 
 
 @kernel

@@ -17,19 +17,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-from numpy.typing import NDArray
-
 from deva_ros.errors import ConfigError, SimulationError
 from deva_ros.params import PlantParams
 from deva_ros.physics import kernels
 from deva_ros.physics.environment import Environment
 from deva_ros.physics.films import FilmModel
+from deva_ros.physics.jit import direct
 from deva_ros.physics.sensors import Sensors
 from deva_ros.physics.supply import HVSupply, Verdict, trip_text
 
 FORCE_LIMIT = 1e4  # N: an input force beyond this (far beyond any load of a DE film) is refused
 SUPPLY_NAMES = ("supply1", "supply2")
+_advance, _truth = direct(kernels.advance), direct(kernels.truth)  # the per-period calls
 
 
 @dataclass(frozen=True)
@@ -77,22 +76,6 @@ class PlantState:
         )  # fmt: skip
 
 
-@dataclass(frozen=True)
-class Trajectory:
-    """A run of :meth:`Plant.run`: one row per control period, after the step (SI units)."""
-
-    t: NDArray[np.float64]
-    delta: NDArray[np.float64]
-    velocity: NDArray[np.float64]
-    gamma: NDArray[np.float64]  # (n, 2)
-    voltage: NDArray[np.float64]  # (n, 2)
-    f_int: NDArray[np.float64]
-    f_ve: NDArray[np.float64]
-    f_em: NDArray[np.float64]
-    measured_delta: NDArray[np.float64]
-    measured_force: NDArray[np.float64]
-
-
 class Plant:
     """The simulated actuator. ``command`` sets the supplies, ``step`` advances time."""
 
@@ -136,10 +119,10 @@ class Plant:
                 raise ConfigError(f"{name}: must be finite and within +-{FORCE_LIMIT:g} N, "
                                   f"got {value!r}")  # fmt: skip
         if external_force is not None:
-            self.f_input = external_force
+            self.f_input = float(external_force)
             self._f_int = self.environment.force(self.delta, self.velocity, external_force)[0]
         if disturbance is not None:
-            self.f_dist = disturbance
+            self.f_dist = float(disturbance)
 
     def clear_faults(self) -> None:
         """Clear latched supply trips."""
@@ -171,36 +154,11 @@ class Plant:
         delta, force = self.sensors.measure(self.delta, self._f_int)
         return Measurement(self.t, delta, force)
 
-    def run(
-        self,
-        dt: float,
-        commands: NDArray[np.float64],
-        external_force: NDArray[np.float64] | None = None,
-        disturbance: NDArray[np.float64] | None = None,
-    ) -> Trajectory:
-        """Batch form: apply commands[k] (shape (n, 2), V) for step k of length dt [s]."""
-        commands = np.asarray(commands, dtype=float)
-        n = len(commands)
-        f_ext = np.zeros(n) if external_force is None else np.asarray(external_force, float)
-        f_dist = np.zeros(n) if disturbance is None else np.asarray(disturbance, float)
-        rows = np.empty((n, 10))
-        meas = np.empty((n, 2))
-        for k in range(n):
-            m = self.step(dt, (commands[k, 0], commands[k, 1]), f_ext[k], f_dist[k])
-            s = self.state
-            rows[k] = (s.t, s.delta, s.velocity, *s.gamma, *s.voltage, s.f_int, s.f_ve, s.f_em)
-            meas[k] = (m.delta, m.force)
-        return Trajectory(
-            t=rows[:, 0], delta=rows[:, 1], velocity=rows[:, 2], gamma=rows[:, 3:5],
-            voltage=rows[:, 5:7], f_int=rows[:, 7], f_ve=rows[:, 8], f_em=rows[:, 9],
-            measured_delta=meas[:, 0], measured_force=meas[:, 1],
-        )  # fmt: skip
-
     @property
     def state(self) -> PlantState:
         """Ground truth now."""
-        s1, s2 = (s.kernel_state() for s in self.supplies)
-        v = kernels.truth(self.x, self._f_int, s1, s2, self.films.constants)
+        s1, s2 = (s.state for s in self.supplies)
+        v = _truth(self.x, self._f_int, s1, s2, self.films.constants)
         return PlantState.of(self.t, v, s1, s2, self.params.supply.breakdown_field)
 
     @property
@@ -213,16 +171,14 @@ class Plant:
     def _advance(self, n: int, h: float) -> None:
         """n SDIRK3 sub-steps of h [s] (kernels.advance), then the state is taken back."""
         s1, s2 = self.supplies
-        y = kernels.advance(
+        y = _advance(
             n, h, self.t, self.x,
-            s1.kernel_state(), s2.kernel_state(), self.params.mass, self.f_input, self.f_dist,
+            s1.state, s2.state, self.params.mass, self.f_input, self.f_dist,
             self.films.constants, self.environment.constants, s1.constants,
         )  # fmt: skip
         self.t, self.delta, self.velocity = y.t, y.x.delta, y.x.velocity
         self.gamma = [y.x.gamma1, y.x.gamma2]
-        s1.set_kernel_state(y.s1)
-        s2.set_kernel_state(y.s2)
-        self._f_int = self.environment.force(self.delta, self.velocity, self.f_input)[0]
+        s1.state, s2.state, self._f_int = y.s1, y.s2, y.f_int
         if not y.ok:
             raise SimulationError(f"implicit stage did not converge at t = {self.t:.6f} s")
 

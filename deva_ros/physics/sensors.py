@@ -7,6 +7,9 @@ from numpy.typing import NDArray
 
 from deva_ros.params import SensorParams
 from deva_ros.physics import kernels
+from deva_ros.physics.jit import direct
+
+_measure = direct(kernels.measure)
 
 
 class Sensors:
@@ -15,6 +18,7 @@ class Sensors:
     def __init__(self, params: SensorParams) -> None:
         self.params = params
         self.constants = kernels.sensor_constants(params)
+        self._noisy = params.position_noise > 0.0 or params.force_noise > 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -33,5 +37,5 @@ class Sensors:
 
     def measure(self, delta: float, force: float) -> tuple[float, float]:
         """(measured position [m], measured load-cell force [N])."""
-        noise = self.draws(1)[0]
-        return kernels.measure(delta, force, float(noise[0]), float(noise[1]), self.constants)
+        noise = self.draws(1)[0].tolist() if self._noisy else (0.0, 0.0)
+        return _measure(float(delta), float(force), noise[0], noise[1], self.constants)

@@ -11,6 +11,9 @@ import math
 
 from deva_ros.params import SupplyParams
 from deva_ros.physics import kernels
+from deva_ros.physics.jit import direct
+
+_supply_command = direct(kernels.supply_command)
 
 
 class Verdict(enum.Enum):
@@ -35,7 +38,8 @@ def trip_text(name: str, field: float, voltage: float, breakdown_field: float) -
 
 
 class HVSupply:
-    """One supply: set commands with :meth:`command`, advance time with :meth:`advance`."""
+    """One supply: set commands with :meth:`command`, advance time with :meth:`advance`; its
+    state is the kernels' :class:`~deva_ros.physics.kernels.SupplyState`."""
 
     def __init__(self, params: SupplyParams, name: str = "supply") -> None:
         self.params = params
@@ -45,17 +49,45 @@ class HVSupply:
 
     def reset(self) -> None:
         """Output 0 V, no command yet (so the watchdog holds 0 V), no fault."""
-        self.voltage = 0.0  # V, actual output
-        self.target = 0.0  # V, last valid command after clamping
-        self.last_command_time = -math.inf  # s
-        self.watchdog_active = self.params.watchdog_enabled
-        self.fault = ""  # non-empty while tripped (latched)
-        self._trip = (0.0, 0.0)  # field [V/m] and output [V] of the latched trip
+        self.state = kernels.SupplyState(0.0, 0.0, -math.inf, self.constants.watchdog, 0.0, 0.0)
+
+    clear_fault = reset  # a cleared trip restarts from 0 V and waits for a new command
+
+    @property
+    def voltage(self) -> float:
+        """V, the output."""
+        return self.state.voltage
+
+    @voltage.setter
+    def voltage(self, value: float) -> None:
+        self.state = self.state._replace(voltage=value)
+
+    @property
+    def target(self) -> float:
+        """V, the last valid command after clamping."""
+        return self.state.target
+
+    @property
+    def last_command_time(self) -> float:
+        """s, when it came (-inf: none yet)."""
+        return self.state.last
+
+    @property
+    def watchdog_active(self) -> bool:
+        """The watchdog holds the output at, or ramps it to, 0 V."""
+        return self.state.watchdog != 0.0
 
     @property
     def tripped(self) -> bool:
         """True while a breakdown fault is latched."""
-        return bool(self.fault)
+        return self.state.trip_field > 0.0
+
+    @property
+    def fault(self) -> str:
+        """The latched breakdown fault ('' while healthy)."""
+        s = self.state
+        return trip_text(self.name, s.trip_field, s.trip_voltage, self.params.breakdown_field) if (
+            self.tripped) else ""  # fmt: skip
 
     def command(self, value: float, t: float) -> Verdict:
         """Set the commanded output [V] received at time t [s]; invalid values are refused."""
@@ -65,8 +97,7 @@ class HVSupply:
             return Verdict.NON_FINITE
         if value < 0.0:
             return Verdict.NEGATIVE
-        self.set_kernel_state(kernels.supply_command(self.kernel_state(), value, t,
-                                                     self.constants))  # fmt: skip
+        self.state = _supply_command(self.state, float(value), float(t), self.constants)
         return Verdict.CLAMPED if value > self.params.v_max else Verdict.ACCEPTED
 
     def advance(
@@ -77,46 +108,17 @@ class HVSupply:
         Returns the output [V] at the times t_end - h + f h for each f in ``fractions``
         (exact, for the integrator's stages); the new output is ``self.voltage``.
         """
+        s, c = self.state, self.constants
         if self.tripped:
-            self.voltage = 0.0
             return tuple(0.0 for _ in fractions)
-        fire = kernels.watchdog_fire(h, t_end, self.kernel_state(), self.constants)
-        out = tuple(self._after(f * h, fire) for f in fractions)
-        self.voltage = self._after(h, fire)
-        if fire < h:
-            self.watchdog_active = True
+        fire = kernels.watchdog_fire(h, t_end, s, c)
+        out = tuple(kernels.supply_after(s.voltage, s.target, s.watchdog, f * h, fire, c)
+                    for f in fractions)  # fmt: skip
+        voltage = kernels.supply_after(s.voltage, s.target, s.watchdog, h, fire, c)
+        self.state = s._replace(voltage=voltage, watchdog=1.0 if fire < h else s.watchdog)
         return out
-
-    def _after(self, tau: float, fire: float) -> float:
-        """Output after tau [s]: the response, then the ramp once the watchdog fires."""
-        return kernels.supply_after(self.voltage, self.target, float(self.watchdog_active), tau,
-                                    fire, self.constants)  # fmt: skip
 
     def check_breakdown(self, thickness: float) -> bool:
         """Trip (latched, output to 0 V) if V / thickness exceeds the breakdown field."""
-        self.set_kernel_state(kernels.breakdown(self.kernel_state(), thickness, self.constants))
+        self.state = kernels.breakdown(self.state, thickness, self.constants)
         return self.tripped
-
-    def trip(self, field: float, voltage: float) -> None:
-        """Latch a breakdown trip at ``field`` [V/m] and output ``voltage`` [V]; output 0 V."""
-        self.fault = trip_text(self.name, field, voltage, self.params.breakdown_field)
-        self._trip = (field, voltage)
-        self.voltage = 0.0
-
-    # --- the plant's kernel state (deva_ros.physics.kernels) -------------------------------
-
-    def kernel_state(self) -> kernels.SupplyState:
-        """The supply's :class:`~deva_ros.physics.kernels.SupplyState`."""
-        return kernels.SupplyState(self.voltage, self.target, self.last_command_time,
-                                   float(self.watchdog_active), *self._trip)  # fmt: skip
-
-    def set_kernel_state(self, s: kernels.SupplyState) -> None:
-        """Take a kernel's new state back (a new trip is latched with its fault text)."""
-        self.voltage, self.target, self.last_command_time = s.voltage, s.target, s.last
-        self.watchdog_active = s.watchdog != 0.0
-        if s.trip_field > 0.0 and not self.tripped:
-            self.trip(s.trip_field, s.trip_voltage)
-
-    def clear_fault(self) -> None:
-        """Clear a latched trip; the output restarts from 0 V and waits for a new command."""
-        self.reset()
