@@ -11,8 +11,10 @@ the callers' finiteness checks catch, as they catch an overflow).
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from typing import TypeVar
 
 F = TypeVar("F", bound=Callable[..., object])
@@ -32,7 +34,7 @@ except ImportError:
 
 
 ENABLED = _njit is not None  # kernels are compiled
-__all__ = ["ENABLED", "direct", "kernel", "parallel_kernel", "prange", "to_fixed_tuple"]
+__all__ = ["ENABLED", "direct", "kernel", "parallel_kernel", "prange", "shared", "to_fixed_tuple"]
 
 
 def kernel(fn: F) -> F:
@@ -49,6 +51,18 @@ def parallel_kernel(fn: F) -> F:
         return fn
     compiled = _njit(cache=True, nogil=True, error_model="numpy", parallel=True)(fn)
     return compiled  # type: ignore[no-any-return]
+
+
+def shared(n: int) -> AbstractContextManager[object]:
+    """Around a parallel kernel's call: its ``prange`` over n items is handed out in chunks of
+    at most n / (8 threads), each taken by the next idle thread (numba's default splits the
+    range into one fixed part per thread: a thread slowed by other work would hold the
+    others up)."""
+    if _njit is None:
+        return contextlib.nullcontext()
+    import numba
+
+    return numba.parallel_chunksize(max(1, n // (8 * numba.get_num_threads())))
 
 
 def direct(fn: F) -> F:

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from deva_ros.control.controller import controller_kernel
 from deva_ros.control.kernels import Control, ControllerConstants, Dob, Law
 from deva_ros.errors import ConfigError, SimulationError
-from deva_ros.physics.jit import kernel, parallel_kernel, prange, to_fixed_tuple
+from deva_ros.physics.jit import kernel, parallel_kernel, prange, shared, to_fixed_tuple
 from deva_ros.physics.kernels import Env, Film, Sensor, Supply
 from deva_ros.physics.plant import FORCE_LIMIT
 from deva_ros.scenarios import ClosedLoopScenario, pack_profiles
@@ -190,8 +190,9 @@ def run_batch(members: Sequence[ClosedLoopScenario], *, record_every: int = 1) -
             draws = measurement_noise(members[i].plant.sensors, steps)
             noise[i - lo, : len(draws)] = draws
         parts.append(np.zeros((len(RECORDED), math.ceil(steps / record_every), hi - lo)))
-        run_members(steps, record_every, plants[lo:hi], controllers[lo:hi], starts[lo:hi],
-                    gains[lo:hi], profiles[lo:hi], noise, parts[-1], stops[lo:hi])  # fmt: skip
+        with shared(hi - lo):
+            run_members(steps, record_every, plants[lo:hi], controllers[lo:hi], starts[lo:hi],
+                        gains[lo:hi], profiles[lo:hi], noise, parts[-1], stops[lo:hi])  # fmt: skip
     out = np.concatenate(parts, axis=2) if len(parts) > 1 else parts[0]
     for i in np.flatnonzero(stops[:, 0]):  # the class path's errors (Plant.set_inputs, .step)
         t = stops[i, 1] * period
