@@ -2,9 +2,9 @@
 
 Functions of floats, named tuples and arrays (compiled by numba when installed, see
 ``deva_ros.physics.jit``). :func:`control_period` is one whole control period
-(``Controller.step``, with its safe reactions); ``Controller``, ``StateObserver``,
-``ImpedanceLaw`` and ``DisturbanceObserver`` hold state and call these kernels, and so do the
-fused and the batch loops (``deva_ros.sim.loop``).
+(``Controller.step``, with its safe reactions); ``Controller`` holds the state and calls it,
+and so do the fused and the batch loops (``deva_ros.sim.loop``). The observer's gains are
+designed in ``control.observer``.
 
 Constants: :class:`ControllerConstants` (the controller's :class:`Film` model, :class:`Law`,
 :class:`Control`, :class:`Dob`) and the observer gains, an array (GAIN_INTERVALS, 5) (row
