@@ -30,10 +30,18 @@ def scalar_rate() -> float:
     return SCALAR_S / best_of(lambda: run_closed_loop(sc), REPEAT)
 
 
-def batch_rate(n: int, duration: float) -> float:
-    """Plant-seconds per wall second of run_batch over n perturbed fig10 members."""
+def batch_rate(n: int, duration: float) -> tuple[float, float]:
+    """Plant-seconds per wall second of run_batch over n perturbed fig10 members, and the
+    cores it had in that run (its CPU seconds per wall second: below the threads when the
+    machine's other work took some), best of REPEAT runs."""
     members = perturbed(load_scenario("fig10", {"duration": duration}), n=n, spread=0.1)
-    return n * duration / best_of(lambda: run_batch(members, record_every=100), REPEAT)
+    runs = []
+    for _ in range(REPEAT):
+        wall, cpu = time.perf_counter(), time.process_time()
+        run_batch(members, record_every=100)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        runs.append((n * duration / wall, cpu / wall))
+    return max(runs)
 
 
 def main() -> None:
@@ -46,10 +54,10 @@ def main() -> None:
     rows, ratios = [], []
     for n, duration in SIZES:
         scalar = scalar_rate()
-        rate = batch_rate(n, duration)
+        rate, had = batch_rate(n, duration)
         ratio = rate / (cores * scalar)
         ratios.append(ratio)
-        rows.append([f"run_batch, N = {n}", n, duration, rate, scalar, ratio])
+        rows.append([f"run_batch, N = {n}", n, duration, rate, had, scalar, ratio])
     met = "**met**" if min(ratios) >= TARGET else "**not met**"
     mode = "numba-compiled kernels" if jit.ENABLED else "pure-Python kernels"
     body = f"""{machine()}; {mode}; {cores} threads (numba threading layer

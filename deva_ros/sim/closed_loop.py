@@ -24,10 +24,7 @@ from deva_ros.control.controller import (
     controller_kernel,
     controller_state,
 )
-from deva_ros.control.kernels import (
-    Report,
-    unexplained_force,
-)
+from deva_ros.control.kernels import Report, unexplained_force
 from deva_ros.params import PlantParams, SensorParams
 from deva_ros.physics.kernels import (
     SupplyState,
@@ -39,10 +36,8 @@ from deva_ros.physics.kernels import (
 )
 from deva_ros.physics.plant import Measurement, Plant, PlantState, sub_steps
 from deva_ros.physics.sensors import Sensors
-from deva_ros.scenarios import ClosedLoopScenario, scenario_inputs
+from deva_ros.scenarios import ClosedLoopScenario, scenario_inputs  # (the reference node's)
 from deva_ros.sim import loop as fused
-
-__all__ = ["ClosedLoop", "ClosedLoopResult", "Period", "run_closed_loop", "scenario_inputs"]
 
 
 @dataclass(frozen=True)
