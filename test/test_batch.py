@@ -99,7 +99,8 @@ def test_members_differ_in_any_parameter_and_profile() -> None:
     members = [
         base,
         load_scenario("fig10", {**SHORT, "S_d.offset": 35.0, "b.offset": 14.0}),
-        load_scenario("fig10", {**SHORT, "controller.dob_gain": 60.0, "plant.mass": 0.2}),
+        load_scenario("fig10", {**SHORT, "controller.dob_gain": 60.0, "plant.mass": 0.2,
+                                "plant.physics_rate_hz": 8000.0}),
         load_scenario("fig10", {**SHORT, "controller.observer": "open_loop",
                                 "controller.admissibility": "stiffness",
                                 "delta_d.step_values": [0.006], "delta_d.ramp_time": 0.1}),
