@@ -26,6 +26,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import hang_guard
 import numpy as np
 import pytest
 import rclpy
@@ -39,6 +40,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from deva_ros import contract as c
+from deva_ros.cli.bringup import die_with_parent
 from deva_ros.contract import RclpyKit
 from deva_ros.nodes.common import to_qos
 from deva_ros.params import read_yaml
@@ -48,7 +50,9 @@ from deva_ros.sim.closed_loop import run_closed_loop
 REPO = Path(__file__).resolve().parent.parent
 NS = c.NAMESPACE
 KIT = RclpyKit()
-STOP_GRACE = 5.0  # s a process gets after SIGINT before SIGKILL
+STOP_GRACE = 60.0  # s a process gets after SIGINT before SIGKILL (bringup's: above a node's
+# own bounded teardown; a node that is not stuck takes well under a second)
+TEARDOWN_LIMIT = 15.0  # s each step of the test node's own DDS teardown may take
 # One ROS domain per test, from DOMAINS. A domain is claimed with a lock file (other runs of
 # this file at the same time skip it) and only if no ROS node is found in it (other test
 # suites, leftover processes): cross-talk would make nodes of two tests drive each other.
@@ -161,6 +165,7 @@ class Ros:
             stderr=err,
             stdin=subprocess.DEVNULL,
             start_new_session=True,
+            preexec_fn=die_with_parent,  # (a run ended by hang_guard leaves none behind)
         )
         self.procs[name] = proc
         if watch:
@@ -221,14 +226,22 @@ class Ros:
         return codes
 
     def close(self) -> None:
+        """Destroy the test node first, while the processes it talks to are alive (a
+        participant killed meanwhile, whose lease expires during the destruction, is what
+        deadlocks Fast DDS: deva_ros.nodes.teardown), each step bounded (hang_guard); then
+        stop the processes."""
         try:
-            self.stop()
+            for step, call in (("executor shutdown", self.executor.shutdown),
+                               ("destroy the test node", self.node.destroy_node),
+                               ("context shutdown", self.ctx.try_shutdown)):  # fmt: skip
+                with hang_guard.within(TEARDOWN_LIMIT, f"Ros.close: {step}"):
+                    call()
         finally:
-            for f in self._files:
-                f.close()
-            self.executor.shutdown()
-            self.node.destroy_node()
-            self.ctx.try_shutdown()
+            try:
+                self.stop()
+            finally:
+                for f in self._files:
+                    f.close()
 
     # observing
 
@@ -440,6 +453,17 @@ def compare_to_offline(
         f"{len(wanted)} periods equal to {diff.max():.2e} m; "
         f"|delta| up to {np.abs(ours).max() * 1e3:.3f} mm"
     )
+
+
+def fifo_permitted() -> bool:
+    """Whether this process may use SCHED_FIFO (root, or an rtprio limit): the real-time
+    tests that count periods need the loop's priority."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (PermissionError, OSError):
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
 
 
 def claim_domain() -> tuple[int, Any]:

@@ -6,17 +6,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from deva_ros.errors import BagError, DevaError
-from deva_ros.params import parse_override
-from deva_ros.scenarios import (
-    ClosedLoopScenario,
-    ForcePositionScenario,
-    load_scenario,
-    scenario_names,
-    scenario_path,
-)
-from deva_ros.sim.progress import progress_bar
+
+if TYPE_CHECKING:
+    from deva_ros.scenarios import ClosedLoopScenario, ForcePositionScenario
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -41,6 +36,8 @@ def _parser() -> argparse.ArgumentParser:
         "or plant.films.C1=3e4 (repeatable; validated like the file)",
     )
     parser.add_argument("--list", action="store_true", help="list the shipped scenarios")
+    parser.add_argument("--no-csv", action="store_true", help="closed loop: skip NAME.csv")
+    parser.add_argument("--no-plots", action="store_true", help="closed loop: skip NAME.png")
     return parser
 
 
@@ -61,16 +58,21 @@ def run_force_position_case(scenario: ForcePositionScenario, out: Path, name: st
     return f"{table}\nwrote {out / name}.csv and {name}.png"
 
 
-def run_closed_loop_case(scenario: ClosedLoopScenario, out: Path, name: str) -> str:
+def run_closed_loop_case(
+    scenario: ClosedLoopScenario, out: Path, name: str, *, csv: bool = True, png: bool = True
+) -> str:
     """Run a closed-loop scenario into ``out`` (bag, CSV, PNG); return a summary."""
     from deva_ros.sim.closed_loop import run_closed_loop, summary
+    from deva_ros.sim.loop import run_periods
     from deva_ros.sim.output import write_outputs
+    from deva_ros.sim.progress import note_compiling, progress_bar
 
     bag = out / f"{name}_bag"
     if bag.exists():
         raise BagError(f"{bag}: already exists; remove it or choose another --out")
+    note_compiling(run_periods, "sim")
     result = run_closed_loop(scenario, progress_bar(f"sim {name}"))
-    paths = write_outputs(result, out, name)
+    paths = write_outputs(result, out, name, csv=csv, png=png)
     return summary(result) + "\nwrote " + ", ".join(str(p) for p in paths)
 
 
@@ -78,6 +80,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sim``; user mistakes give one line on stderr and exit status 2."""
     parser = _parser()
     args = parser.parse_args(argv)
+    from deva_ros.params import parse_override  # (after parsing: --help stays quick)
+    from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_names, scenario_path
+
     if args.list:
         print("\n".join(scenario_names()))
         return 0
@@ -88,7 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         name = scenario_path(args.scenario).stem
         args.out.mkdir(parents=True, exist_ok=True)
         if isinstance(scenario, ClosedLoopScenario):
-            report = run_closed_loop_case(scenario, args.out, name)
+            report = run_closed_loop_case(
+                scenario, args.out, name, csv=not args.no_csv, png=not args.no_plots
+            )
         else:
             report = run_force_position_case(scenario, args.out, name)
     except (DevaError, OSError) as err:

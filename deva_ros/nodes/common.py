@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
 import os
 import signal
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -20,6 +23,8 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
@@ -34,6 +39,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from deva_ros.contract import QosSpec
 from deva_ros.errors import ConfigError
+from deva_ros.nodes.teardown import Teardown
 from deva_ros.params import Spec, iter_specs, with_overrides
 
 T = TypeVar("T")
@@ -46,12 +52,14 @@ EXECUTORS: dict[str, Callable[[], Executor]] = {
 }
 
 
-def to_qos(spec: QosSpec, *, reliable: bool | None = None) -> QoSProfile:
-    """rclpy QoS of a contract profile; ``reliable`` overrides the reliability (lockstep)."""
+def to_qos(spec: QosSpec, *, reliable: bool | None = None, depth: int | None = None) -> QoSProfile:
+    """rclpy QoS of a contract profile; ``reliable`` overrides the reliability (lockstep),
+    ``depth`` the history depth (a reader's own: the contract's is the publishers')."""
     is_reliable = spec.reliable if reliable is None else reliable
+    depth = spec.depth if depth is None else depth
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
-        depth=max(spec.depth, 1000) if reliable else spec.depth,  # lockstep: room to catch up
+        depth=max(depth, 1000) if reliable else depth,  # lockstep: room to catch up
         reliability=ReliabilityPolicy.RELIABLE if is_reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.TRANSIENT_LOCAL
         if spec.transient_local
@@ -143,11 +151,95 @@ def diagnostic(
     )
 
 
+def traffic_status(
+    node: Node,
+    published: Mapping[str, int],
+    intakes: Mapping[str, Any],
+    *,
+    extra: Mapping[str, object] | None = None,
+    problems: Sequence[str] = (),
+    final: bool = False,
+) -> DiagnosticStatus:
+    """A node's 'NODE: traffic' status (kind traffic, msg_docs): ``published TOPIC`` per
+    output, ``TOPIC received/lost/late/refused`` per input (intake.TopicIntake), ``extra``
+    values; WARN with the ``problems`` and the inputs lost. ``final``: sent at exit, the
+    node's last counts (``final: true``)."""
+    lost = {t: x.gaps.lost for t, x in intakes.items() if x.gaps.lost}
+    said = [*problems, *([f"inputs lost {lost}"] if lost else [])]
+    values: dict[str, object] = {"kind": "traffic", **(extra or {})}
+    values |= {f"published {topic}": n for topic, n in published.items()}
+    for topic, intake in intakes.items():
+        values |= {f"{topic} {k}": v for k, v in intake.values().items()}
+    if final:
+        values["final"] = "true"
+    return diagnostic(f"{node.get_fully_qualified_name()}: traffic", WARN if said else OK,
+                      "; ".join(said) or "ok", values, node.get_namespace())  # fmt: skip
+
+
+EXIT_ACK_WAIT = 5.0  # s the outputs' readers get at exit to acknowledge what they still miss
+DIAG_ACK_WAIT = 1.0  # s for the last /diagnostics
+
+
+def report_at_exit(outputs: Sequence[Any], diagnostics: Any, publish: Callable[[], None]) -> None:
+    """At exit: wait (bounded) until the readers of the reliable ``outputs`` have what was
+    sent, then ``publish()`` the last /diagnostics (the final counts) and wait for it."""
+    for pub in outputs:
+        wait_acked(pub, EXIT_ACK_WAIT)
+    publish()
+    wait_acked(diagnostics, DIAG_ACK_WAIT)
+
+
 def diagnostic_array(node: Node, statuses: Sequence[DiagnosticStatus]) -> DiagnosticArray:
     """A stamped DiagnosticArray."""
     msg = DiagnosticArray(status=list(statuses))
     msg.header.stamp = node.get_clock().now().to_msg()
     return msg
+
+
+def steady_timer(node: Node, period: float, callback: Callable[[], None]) -> Any:
+    """A timer on the steady clock: it runs before (and whatever) sim time does, e.g. the
+    start gate of a lockstep node, which waits for the /clock that only starts after it."""
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def wait_acked(publisher: Any, seconds: float) -> None:
+    """Wait up to ``seconds`` for every reader to acknowledge what ``publisher`` sent."""
+    publisher.wait_for_all_acked(Duration(seconds=seconds))
+
+
+class StartGate:
+    """Holds a node's first message until its publishers have their readers matched: DDS
+    matching took up to 2 s under load here, and what a volatile publisher sends before it is
+    lost. ``needs`` pairs each publisher with the readers it waits for; ``extra`` is any other
+    condition. The wait is logged every 5 s and its length kept (``waited``: a late start)."""
+
+    def __init__(
+        self,
+        node: Node,
+        needs: Sequence[tuple[Any, int]],
+        extra: Callable[[], bool] | None = None,
+    ) -> None:
+        self._node = node
+        self._needs = list(needs)
+        self._extra = extra
+        self._since = self._told = time.monotonic()
+        self.waited: float | None = None  # s from construction to open (None: closed)
+
+    def open(self) -> bool:
+        """True once every publisher has its readers (and ``extra()`` holds)."""
+        if self.waited is not None:
+            return True
+        counts = [(pub, pub.get_subscription_count(), n) for pub, n in self._needs]
+        now = time.monotonic()
+        if all(have >= n for _, have, n in counts) and (self._extra is None or self._extra()):
+            self.waited = now - self._since
+            self._node.get_logger().info(f"start gate open after {self.waited:.2f} s")
+            return True
+        if now - self._told >= 5.0:
+            self._told = now
+            short = ", ".join(f"{pub.topic_name} {have} of {n}" for pub, have, n in counts)
+            self._node.get_logger().warning(f"start gate: waiting for readers ({short})")
+        return False
 
 
 _stop = {"requested": False}
@@ -160,6 +252,11 @@ def _request_stop(signum: int, frame: object) -> None:
     raises KeyboardInterrupt."""
     if _stop["requested"]:
         raise KeyboardInterrupt
+    _stop["requested"] = True
+
+
+def request_stop() -> None:
+    """Stop spinning at the next wake-up, as a SIGINT does (a node that is done: stop_after)."""
     _stop["requested"] = True
 
 
@@ -201,16 +298,22 @@ def spin_once(spinner: Executor, timeout: float) -> None:
 
 
 def set_realtime_priority(priority: int) -> str:
-    """Put every thread of this process (DDS's included) under SCHED_FIFO ``priority``;
-    0 leaves the scheduling alone. What was done, or why not (no privilege: a warning)."""
+    """Put this thread (the executor's: the node's loop) under SCHED_FIFO ``priority`` and the
+    process's other threads (DDS's receive and event threads) one below, so that the loop
+    preempts its own middleware: a flood of huge messages being reassembled by a receive
+    thread cannot hold the loop off a core. 0 leaves the scheduling alone. What was done, or
+    why not (no privilege: a warning)."""
     if priority <= 0:
         return ""
+    me = threading.get_native_id()
     try:
         for task in Path("/proc/self/task").iterdir():
-            os.sched_setscheduler(int(task.name), os.SCHED_FIFO, os.sched_param(priority))
+            tid = int(task.name)
+            level = priority if tid == me else max(priority - 1, 1)
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(level))
     except (PermissionError, OSError, AttributeError) as err:
         return f"realtime_priority {priority}: not granted ({err}); normal scheduling"
-    return f"SCHED_FIFO priority {priority}"
+    return f"SCHED_FIFO priority {priority} (its middleware threads {max(priority - 1, 1)})"
 
 
 def _realtime(node: Node) -> bool:
@@ -237,10 +340,13 @@ def run_node(
     executor: Callable[[], Executor] = SingleThreadedExecutor,
     on_exit: Callable[[], None] | None = None,
 ) -> int:
-    """Jazzy-style main: init, spin until Ctrl-C / SIGTERM, clean up (``on_exit`` first, with
-    the node still alive). A bad parameter is one clear line on stderr and exit status 2.
+    """Jazzy-style main: init, spin until Ctrl-C / SIGTERM, clean up (``on_exit``, by default
+    the node's ``finish()`` if it has one, whose summary line goes to stderr, first, with the
+    node still alive). A bad parameter is one clear line on stderr and exit status 2.
     The executor is the node's ``executor`` parameter if it has one, else ``executor()``; a
-    real-time node with a ``realtime_priority`` gets SCHED_FIFO (see set_realtime_priority)."""
+    real-time node with a ``realtime_priority`` gets SCHED_FIFO (see set_realtime_priority).
+    Every clean-up step runs under a time limit (deva_ros.nodes.teardown): a DDS destruction
+    that deadlocks ends the process instead of hanging it."""
     argv = list(sys.argv if args is None else args)
     if "-h" in argv[1:] or "--help" in argv[1:]:
         print(f"usage: {prog} [--ros-args ...]\n\n{make_node.__doc__ or ''}".rstrip())
@@ -250,6 +356,7 @@ def run_node(
         signal.signal(sig, _request_stop)
     node = None
     spinner = None
+    status = 1  # an unexpected exception propagates; its teardown still ends
     try:
         node = make_node()
         spinner = _executor_of(node, executor)
@@ -260,22 +367,58 @@ def run_node(
                 log = node.get_logger()
                 (log.warning if "not granted" in done else log.info)(done)
         spin(spinner, node)
+        status = 0
     except ConfigError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
-        return 2
+        status = 2
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        status = 0
     except RCLError:
         if rclpy.ok():  # a real failure, not a callback cut short by the shutdown
             raise
+        status = 0
     finally:
-        try:
-            if on_exit is not None:
-                on_exit()
-        finally:
-            if spinner is not None:
-                spinner.shutdown()
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown()
-    return 0
+        if on_exit is None and node is not None and hasattr(node, "finish"):
+            on_exit = functools.partial(_finish, prog, node)
+        shutdown(prog, status, node=node, spinner=spinner, on_exit=on_exit)
+    return status
+
+
+def _finish(prog: str, node: Any) -> None:
+    """A node's ``finish()`` (its last reports, outputs closed) and its summary on stderr."""
+    summary = node.finish()
+    if summary:
+        print(f"{prog}: {summary}", file=sys.stderr, flush=True)
+
+
+OUTPUTS_LIMIT = 40.0  # s for on_exit (a recorder's last messages and the bag's close)
+
+
+def shutdown(
+    prog: str,
+    status: int,
+    *,
+    node: Node | None,
+    spinner: Executor | None,
+    on_exit: Callable[[], None] | None = None,
+    context: Any = None,
+) -> None:
+    """The bounded clean-up of a ROS process: ``on_exit`` (outputs: close the bag), then the
+    executor, the node and the context, each step under a time limit; a step that hangs ends
+    the process with ``status`` (deva_ros.nodes.teardown)."""
+    teardown = Teardown(prog, status=status)
+    with contextlib.suppress(ValueError):  # (not the main thread: nothing to ignore)
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C would cut a step
+            signal.signal(sig, signal.SIG_IGN)  # short (the bag's close): the steps are bounded
+    try:
+        if on_exit is not None:
+            teardown.step("close outputs", on_exit, OUTPUTS_LIMIT)
+    finally:
+        if spinner is not None:
+            teardown.step("executor shutdown", spinner.shutdown)
+        if node is not None:
+            teardown.step("destroy node", node.destroy_node)
+        if context is None:
+            teardown.step("rclpy shutdown", rclpy.try_shutdown)
+        else:
+            teardown.step("context shutdown", context.try_shutdown)

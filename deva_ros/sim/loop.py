@@ -166,7 +166,8 @@ def period(
 
 
 @kernel
-def _put(row: NDArray[np.float64], at: int, values: tuple[float, ...]) -> None:
+def put(row: NDArray[np.float64], at: int, values: tuple[float, ...]) -> None:
+    """row[at:at + len(values)] = values (a named tuple of floats)."""
     for i in range(len(values)):
         row[at + i] = values[i]
 
@@ -184,12 +185,12 @@ def run_periods(
         if stop == Stop.FORCE.value:
             return k, stop
         r = out[k]
-        _put(r, 0, row)
-        _put(r, AT_CONTROLLER, rep)
-        _put(r, AT_PLANT, tr)
+        put(r, 0, row)
+        put(r, AT_CONTROLLER, rep)
+        put(r, AT_PLANT, tr)
         r[AT_EXTRA], r[AT_EXTRA + 1] = inp.external_force, fault
-        _put(r, AT_SUPPLY1, s1)
-        _put(r, AT_SUPPLY2, s2)
+        put(r, AT_SUPPLY1, s1)
+        put(r, AT_SUPPLY2, s2)
         if stop != Stop.NONE.value:
             return k + 1, stop
     return out.shape[0], Stop.NONE.value
