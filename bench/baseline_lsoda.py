@@ -14,8 +14,7 @@ from scipy.integrate import solve_ivp
 from deva_ros.control.controller import Controller
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.plant import Measurement
-from deva_ros.scenarios import ClosedLoopScenario
-from deva_ros.sim.closed_loop import scenario_inputs
+from deva_ros.scenarios import ClosedLoopScenario, scenario_inputs
 
 
 class LsodaPlant:

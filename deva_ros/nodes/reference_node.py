@@ -35,8 +35,7 @@ from deva_ros.nodes.common import (
     traffic_status,
 )
 from deva_ros.params import ReferenceNodeParams
-from deva_ros.scenarios import ClosedLoopScenario, load_scenario
-from deva_ros.sim.closed_loop import scenario_inputs
+from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_inputs
 
 KIT = c.RclpyKit()
 

@@ -36,7 +36,7 @@ from deva_ros.physics.kernels import (
 )
 from deva_ros.physics.plant import Measurement, Plant, PlantState, sub_steps
 from deva_ros.physics.sensors import Sensors
-from deva_ros.scenarios import ClosedLoopScenario, scenario_inputs  # (the reference node's)
+from deva_ros.scenarios import ClosedLoopScenario, scenario_inputs
 from deva_ros.sim import loop as fused
 
 
