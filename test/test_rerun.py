@@ -107,12 +107,12 @@ def test_compiled_periods_equal_the_controller(
     assert np.ptp(fast.rerun[:, 0]) > 100.0  # (the commands do move)
 
 
-def test_irregular_intervals_take_the_controller(
+def test_irregular_intervals_and_gaps_run_compiled(
     moving_bag: tuple, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Measurements 0.4 to 3.6 periods apart (a lossy real-time run: 2 of every 5 lost, the
-    rest jittered) run compiled and equal Controller's; a gap of 10 periods (the estimates
-    restart) runs through Controller."""
+    rest jittered) and a gap of 10 periods (the estimates restart) run compiled and equal
+    Controller's."""
     bag, scenario = moving_bag
     topics = read_topics(bag, topics=NEEDED)
     rng = np.random.default_rng(4)
@@ -133,7 +133,10 @@ def test_irregular_intervals_take_the_controller(
     gap = {name: {col: np.delete(v, slice(1000, 1009)) for col, v in series.items()}
            for name, series in topics.items()}  # fmt: skip
     assert np.diff(gap["joint_states"]["t"]).max() == pytest.approx(0.010)
-    assert not analysis_rerun.rerun(gap, params, {}).compiled
+    fast, slow = _both_ways(gap, params, monkeypatch)
+    assert fast.compiled
+    np.testing.assert_array_equal(fast.rerun, slow.rerun)
+    np.testing.assert_array_equal(fast.states, slow.states)
 
 
 def test_rerun_bag_is_the_per_message_bag(sim_bag: Path, tmp_path: Path) -> None:

@@ -101,13 +101,9 @@ def test_members_that_share_profiles_are_batched_together() -> None:
         ([], "nothing to sweep"),
         (["--grid", "b.offset=1,2", "--set", "duration=0.01"],
          "--record-every: 10 leaves fewer than 2 samples of the 10 control periods"),
-        # modes the batch path cannot run: refused, not computed another way
-        (["--grid", "controller.observer=kalman,open_loop"],
-         "--grid controller.observer=open_loop: the batch path cannot run it"),
-        (["--grid", "plant.environment.contact_enabled=false,true"],
-         "--grid plant.environment.contact_enabled=true: the batch path cannot run it"),
-        (["--set", "plant.sensors.position_noise=1e-6", "--grid", "b.offset=1,2"],
-         "--set plant.sensors.position_noise=1e-6: the batch path cannot run it"),
+        # what the batch path refuses (as the class path would): refused before any work
+        (["--grid", "b.offset=1,2", "--set", "external_force.offset=2e4"],
+         "--set external_force.offset=2e4: the batch path cannot run it"),
         (["--grid", "b.offset=1,2", "--scheduler", "localhost"], "--scheduler: expected tcp://"),
         (["--grid", "b.offset=1,2", "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"],
          "--workers sizes the local cluster"),

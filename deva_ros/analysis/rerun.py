@@ -6,16 +6,15 @@ Open loop: the plant's response to the new commands is not simulated (``sim`` do
 the question answered is "what would this controller have commanded on that run?". With no
 change and the run's controller parameters the rerun reproduces the recorded commands.
 
-The periods run in one compiled kernel (:func:`run_recorded`) that composes the controller's
-kernels in ``Controller.step``'s order for the normal path, as ``control.loop.run_periods``
-does with the plant; whatever it does not cover (an observer other than kalman/luenberger, a
-refused input, a fault of the controller, an interval outside 0.5-8.5 periods, a reference
-beyond the travel limit) runs through :class:`Controller` itself, the same arithmetic.
+The periods run in one compiled kernel (:func:`run_recorded`): the controller's own period
+``control.kernels.control_period`` (``Controller.step``, with its safe reactions) over the
+recorded rows, so the commands are those of :class:`Controller`, bit for bit; only the
+``exact`` observer (it needs the plant's truth, which a bag does not hold) goes through
+:class:`Controller` itself, which refuses it.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,26 +25,19 @@ from numpy.typing import NDArray
 from deva_ros import contract as c
 from deva_ros.analysis.metrics import error_stats
 from deva_ros.bag.reader import Aligned, Series
-from deva_ros.control.kernels import (
-    correct,
-    dob_update,
-    f_ve_hat,
-    input_caps,
-    known_force,
-    law,
-    pmin,
-    predict,
-)
+from deva_ros.control.controller import NO_TRUTH
+from deva_ros.control.kernels import ControllerConstants, ControlState, Gains, control_period
 from deva_ros.errors import DevaError
-from deva_ros.params import ControllerParams, load_params
+from deva_ros.params import ControllerParams, ObserverMode, load_params
 from deva_ros.physics.jit import kernel
-from deva_ros.physics.kernels import Tup, f_in
+from deva_ros.sim.loop import put
 
 Array = NDArray[np.float64]
 INPUTS = ("t", "delta_measured", "force_measured", "delta_d", "delta_d_dot", "delta_d_ddot",
           "S_d_command", "b_command")  # fmt: skip
 NEEDED = ("joint_states", "load_cell", "reference", "impedance", "voltage_command")  # topics read
 STATE_COLUMNS = c.COLUMNS["controller_state"]  # controller_<name>, CONTROLLER_STATE_NAMES order
+V_COLUMNS = [c.CONTROLLER_STATE_NAMES.index(name) for name in ("V1", "V2")]
 
 
 @dataclass
@@ -137,106 +129,30 @@ def _class_path(controller: Any, rows: Array) -> tuple[Array, Array]:
 
 def _compiled(controller: Any, params: ControllerParams,
               rows: Array) -> tuple[Array, Array] | tuple[None, None]:  # fmt: skip
-    """The run by :func:`run_recorded`, or (None, None) where it does not cover it."""
-    from deva_ros.control.observer import GAIN_INTERVALS
+    """The run by :func:`run_recorded`, or (None, None) where Controller must run it."""
     from deva_ros.sim.progress import note_compiling
 
-    S_d, b, reference = rows[:, 6], rows[:, 7], rows[:, 3:6]
-    covered = (
-        params.observer in ("kalman", "luenberger") and len(rows) > 0
-        and np.isfinite(rows[:, 6:8]).all() and min(S_d.min(), b.min()) >= 0.0
-        and np.isfinite(reference).all() and np.abs(reference[:, 0]).max() <= params.travel_limit
-    )  # fmt: skip
-    if not covered:
+    if ObserverMode.of(params.observer) == ObserverMode.EXACT or len(rows) == 0:
         return None, None
-    p = params
-    ctrl_c = (p.mass, p.period, p.v_max, p.field_limit, float(p.dob_enabled), p.dob_gain,
-              math.exp(-p.dob_gain * p.period), float(p.dob_variant == "paper_eq38"),
-              float(GAIN_INTERVALS))  # fmt: skip
-    gains = np.array(controller.observer.gains)
-    out = np.zeros((len(rows), 2 + len(STATE_COLUMNS)))
+    out = np.zeros((len(rows), len(STATE_COLUMNS)))
     note_compiling(run_recorded, "rerun")
     try:
-        done = run_recorded(rows, out, ctrl_c, gains, controller.kernel_film,
-                            controller.law.constants)  # fmt: skip
-    except ArithmeticError:
+        run_recorded(rows, out, controller.state, controller.constants, controller.gains)
+    except ArithmeticError:  # (Python kernels only) Controller.step reacts to it
         return None, None
-    if done < len(rows):
-        return None, None
-    return out[:, :2], out[:, 2:]
+    return out[:, V_COLUMNS], out
 
 
 @kernel
-def run_recorded(rows: Array, out: Array, ctrl_c: Tup, gains: Array, cfilm: Tup,
-                 law_c: Tup) -> int:  # fmt: skip
-    """Controller.step over the recorded rows (INPUTS) from a fresh controller, normal path
-    only; out row k: V1, V2 [V] and the report (CONTROLLER_STATE_NAMES). Returns the rows
-    done: less than len(rows) where Controller must run instead.
-
-    ctrl_c = (m, T, v_max, field limit, DOB on 1/0, L, exp(-L T), Eq 38 variant 1/0, number
-    of observer gains); ``gains``: the observer gain for 1, 2, ... periods."""
-    c_mass, period, v_max, field_limit, dob_on, dob_gain, dob_phi, eq38, n_gains = ctrl_c
-    d_c, alpha_c = cfilm[0], cfilm[16]
-    t_last = -math.inf
-    z = (0.0, 0.0, 0.0, 0.0, 0.0)
-    u1, u2, f_int_c, est, p0, known0, started = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False
+def run_recorded(rows: Array, out: Array, s: ControlState, cc: ControllerConstants,
+                 gains: Gains) -> None:  # fmt: skip
+    """Controller.step over the recorded rows (INPUTS) from the state ``s``: out row k is the
+    period's report (CONTROLLER_STATE_NAMES)."""
     for k in range(rows.shape[0]):
         r = rows[k]
-        t, md, mf, rd, rv, ra, S_d, b = r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7]
-        if not (math.isfinite(t) and math.isfinite(md) and math.isfinite(mf)) or abs(md) >= d_c:
-            return k
-        h = t - t_last
-        if k == 0:
-            fin = f_in(md, cfilm)  # StateObserver.reset: at rest, relaxed films
-            z = (md, 0.0, cfilm[12] * fin / cfilm[14], cfilm[13] * fin / cfilm[15], 0.0)
-        else:  # Controller: the gain of round(h / T) periods (1 .. n_gains)
-            if not 0.0 < h <= n_gains * period:  # (not increasing; a longer gap restarts)
-                return k
-            gain = gains[min(max(round_half_even(h / period), 1), int(n_gains)) - 1]
-            z = correct(predict(z, u1, u2, f_int_c, h, c_mass, cfilm), md, gain)
-        t_last = t
-        if not (math.isfinite(z[0]) and math.isfinite(z[1]) and math.isfinite(z[2])
-                and math.isfinite(z[3]) and math.isfinite(z[4])):  # fmt: skip
-            return k
-        f_int_c = mf
-        ref = (rd, rv, ra)
-        fve = f_ve_hat(z[2], z[3], md, cfilm)
-        if dob_on != 0.0 and started:  # DisturbanceObserver.end_period
-            phi = dob_phi if h == period else math.exp(-dob_gain * h)
-            known = known_force(eq38 != 0.0, md, z[1], fve, f_int_c, u1, u2, ref, S_d, b,
-                                c_mass, cfilm)  # fmt: skip
-            est = dob_update(est, p0, known0, c_mass * z[1], known, h, phi)
-            started = False
-        f_hat = est if dob_on != 0.0 else 0.0
-        cap1, cap2 = input_caps(md, v_max, field_limit, cfilm)
-        lu1, lu2, _, S, _, sigma, infeasible = law(
-            md, md - rd, z[1] - rv, ra, fve, f_hat, S_d, b, cap1, cap2, law_c
-        )
-        if not (math.isfinite(lu1) and math.isfinite(lu2)) or min(lu1, lu2) < 0.0:
-            return k
-        v1c, v2c = pmin(math.sqrt(lu1), v_max), pmin(math.sqrt(lu2), v_max)
-        u1, u2 = v1c * v1c, v2c * v2c
-        if dob_on != 0.0:  # DisturbanceObserver.start_period
-            p0 = c_mass * z[1]
-            known0 = known_force(eq38 != 0.0, md, z[1], fve, f_int_c, u1, u2, ref, S_d, b,
-                                 c_mass, cfilm)  # fmt: skip
-            started = True
-        values = (v1c, v2c, z[0], z[1], z[2], z[3], fve, f_hat, S_d, S, alpha_c * (u1 + u2),
-                  sigma, b, md - rd, infeasible, v1c, v2c)  # fmt: skip
-        row = out[k]
-        for i in range(17):
-            row[i] = values[i]
-    return rows.shape[0]
-
-
-@kernel
-def round_half_even(x: float) -> int:
-    """round(x) as Python rounds a float (ties to even), for x >= 0."""
-    whole = math.floor(x)
-    part = x - whole
-    if part > 0.5 or (part == 0.5 and whole % 2 == 1):
-        return whole + 1
-    return whole
+        s, report, _ = control_period(s, r[0], r[1], r[2], (r[3], r[4], r[5]), r[6], r[7],
+                                      True, NO_TRUTH, cc, gains)  # fmt: skip
+        put(out[k], 0, report)
 
 
 def _recorded_commands(topics: dict[str, Series], t: Array) -> Array:

@@ -62,8 +62,8 @@ def run_closed_loop_case(
     scenario: ClosedLoopScenario, out: Path, name: str, *, csv: bool = True, png: bool = True
 ) -> str:
     """Run a closed-loop scenario into ``out`` (bag, CSV, PNG); return a summary."""
-    from deva_ros.control.loop import run_periods
     from deva_ros.sim.closed_loop import run_closed_loop, summary
+    from deva_ros.sim.loop import run_periods
     from deva_ros.sim.output import write_outputs
     from deva_ros.sim.progress import note_compiling, progress_bar
 

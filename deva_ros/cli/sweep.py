@@ -34,7 +34,8 @@ plant.mass,controller.mass). --spread KEY=REL[,uniform|normal]: member j gets
 value * (1 + REL z), z uniform in [-1, 1] (default) or standard normal, from a stream of the
 key's own seeded by --seed. Grids and spreads combine: every grid cell gets the same N
 Monte-Carlo members. When c0 or c1 of a film set varies, c2 = 1 - c0 - c1 follows. Invalid
-keys and values, and modes the batch path cannot run, are refused before any work (exit 2).
+keys and values, and inputs the plant refuses (a force beyond 10 kN), are refused before any
+work (exit 2). Every mode, observer, DOB variant, the contact wall and noisy sensors run.
 
 execution: a local Dask cluster with one single-threaded worker process per core (--workers
 N sizes it), or --scheduler tcp://HOST:PORT for an existing cluster (`dask scheduler`,

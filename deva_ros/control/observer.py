@@ -1,4 +1,6 @@
-"""State observer for [delta, delta', gamma1, gamma2] (paper Eq 22-24, MODEL.md §5).
+"""State observer for [delta, delta', gamma1, gamma2] (paper Eq 22-24, MODEL.md §5): the
+gains designed here; the prediction and correction are ``control.kernels.observer_predict``
+and ``observer_correct``.
 
 Model (the controller's own, possibly mismatched):
     delta'' = (F_int - F_ve(delta, gamma) - F_em(delta, u)) / m,  gamma' = A gamma + B Fin(delta).
@@ -24,14 +26,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 
-from deva_ros.control import kernels
-from deva_ros.params import ControllerParams
-from deva_ros.physics import kernels as physics_kernels
+from deva_ros.control.kernels import GAIN_INTERVALS
+from deva_ros.params import ControllerParams, ObserverMode
 from deva_ros.physics.films import FilmModel
-from deva_ros.physics.plant import film_constants
-
-MODES = ("luenberger", "kalman", "open_loop", "exact")
-GAIN_INTERVALS = 8  # gains are precomputed for intervals of 1 .. 8 control periods
 
 
 def linear_model(films: FilmModel, mass: float, S_c: float) -> tuple[np.ndarray, np.ndarray]:
@@ -90,87 +87,23 @@ def placed_gain(a: np.ndarray, period: float, poles: np.ndarray) -> np.ndarray:
     return placed.gain_matrix.ravel()
 
 
-class StateObserver:
-    """Estimates z = [delta, delta', gamma1, gamma2] once per control period."""
-
-    def __init__(self, films: FilmModel, params: ControllerParams) -> None:
-        self.films = films
-        self.mass = params.mass
-        self.period = params.period
-        self.mode = params.observer
-        a, g = linear_model(films, params.mass, params.S_d)
-        q = np.diag([params.force_noise, params.gamma_noise, params.gamma_noise,
-                     params.disturbance_noise]) ** 2  # fmt: skip
-        if self.mode == "open_loop":  # Kalman on [delta, delta', d]; gamma from measurements
-            keep = [0, 1, 4]
-            a, g, q = a[np.ix_(keep, keep)], g[np.ix_(keep, [0, 3])], q[np.ix_([0, 3], [0, 3])]
-        # steady-state gains for measurement intervals of 1 .. GAIN_INTERVALS periods (real-time
-        # measurements may arrive late or be lost; the nearest multiple's gain is used)
-        self._gains = []
-        poles = -params.observer_bandwidth * np.linspace(1.0, 2.0, a.shape[0])
-        for n in range(1, GAIN_INTERVALS + 1):
-            if self.mode == "luenberger":
-                gain = placed_gain(a, n * self.period, poles)
-            else:
-                gain = kalman_gain(a, g, q, params.position_noise**2, n * self.period)
-            if self.mode == "open_loop":
-                gain = np.array([gain[0], gain[1], 0.0, 0.0, gain[2]])
-            self._gains.append(tuple(float(k) for k in gain))
-        self.gain = self._gains[0]
-        self._hold = films.gamma_hold_coefficients(self.period)
-        self._film = film_constants(films)
-        self.z: list[float] | None = None  # None until the first measurement
-        self._last_delta = 0.0
-
-    @property
-    def gains(self) -> tuple[tuple[float, ...], ...]:
-        """The gains L for measurement intervals of 1 .. GAIN_INTERVALS periods."""
-        return tuple(self._gains)
-
-    def reset(self, delta: float) -> None:
-        """Start at rest at delta with relaxed films (gamma_k = B_k Fin / v_k)."""
-        fin = physics_kernels.f_in(delta, self._film)
-        self.z = [delta, 0.0, *self.films.relaxed_gamma(fin), 0.0]
-        self._last_delta = delta
-
-    def correct(self, delta_measured: float, h: float | None = None) -> list[float]:
-        """Fold in the measurement taken h [s] (default: one period) after the previous one;
-        return the estimate z."""
-        if self.z is None:
-            self.reset(delta_measured)
-            return self.z  # type: ignore[return-value]
-        z = self.z
-        if self.mode == "open_loop":
-            fin0, fin1 = self.films.f_in(self._last_delta), self.films.f_in(delta_measured)
-            hold = self._hold if h is None else self.films.gamma_hold_coefficients(h)
-            for i, (phi, b0, b1) in enumerate(hold):
-                z[2 + i] = self._gamma_prior[i] * phi + b0 * fin0 + b1 * fin1
-        gain = self.gain if h is None else self._gains[
-            min(max(round(h / self.period), 1), GAIN_INTERVALS) - 1]  # fmt: skip
-        self.z = z = list(kernels.correct(tuple(z), delta_measured, gain))
-        self._last_delta = delta_measured
-        return z
-
-    def set_exact(self, z: tuple[float, float, float, float]) -> list[float]:
-        """Copy in the true state [delta, delta', gamma1, gamma2] (``exact`` mode)."""
-        self.z = [*z, 0.0]
-        return self.z
-
-    def f_ve_hat(self, delta: float) -> float:
-        """F_ve_hat = C gamma_hat + D Fin(delta) [N] (Eq 15) at position delta [m]."""
-        z = self.z
-        assert z is not None
-        return kernels.f_ve_hat(z[2], z[3], delta, self._film)
-
-    def predict(self, u1: float, u2: float, f_int: float, h: float | None = None) -> None:
-        """Advance the estimate by h [s] (default: one period) with inputs u [V^2] and F_int
-        [N] held."""
-        z = self.z
-        assert z is not None
-        if self.mode == "open_loop":
-            self._gamma_prior = (z[2], z[3])
-        h = self.period if h is None else h
-        nxt = list(kernels.predict(tuple(z), u1, u2, f_int, h, self.mass, self._film))
-        if self.mode == "open_loop":
-            nxt[2], nxt[3] = z[2], z[3]  # gamma is advanced from measurements in correct()
-        self.z = nxt
+def observer_gains(films: FilmModel, params: ControllerParams) -> np.ndarray:
+    """Steady-state gains L for measurement intervals of 1 .. GAIN_INTERVALS periods (real-time
+    measurements may arrive late or be lost; the nearest multiple's gain is used): shape
+    (GAIN_INTERVALS, 5), the columns in the order of z (``open_loop``: 0 for gamma)."""
+    mode = ObserverMode.of(params.observer)
+    a, g = linear_model(films, params.mass, params.S_d)
+    q = np.diag([params.force_noise, params.gamma_noise, params.gamma_noise,
+                 params.disturbance_noise]) ** 2  # fmt: skip
+    if mode == ObserverMode.OPEN_LOOP:  # Kalman on [delta, delta', d]; gamma from measurements
+        keep = [0, 1, 4]
+        a, g, q = a[np.ix_(keep, keep)], g[np.ix_(keep, [0, 3])], q[np.ix_([0, 3], [0, 3])]
+    poles = -params.observer_bandwidth * np.linspace(1.0, 2.0, a.shape[0])
+    gains = np.zeros((GAIN_INTERVALS, 5))
+    for n in range(1, GAIN_INTERVALS + 1):
+        if mode == ObserverMode.LUENBERGER:
+            gain = placed_gain(a, n * params.period, poles)
+        else:
+            gain = kalman_gain(a, g, q, params.position_noise**2, n * params.period)
+        gains[n - 1, [0, 1, 4] if mode == ObserverMode.OPEN_LOOP else slice(None)] = gain
+    return gains

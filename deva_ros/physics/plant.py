@@ -17,18 +17,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-from numpy.typing import NDArray
-
 from deva_ros.errors import ConfigError, SimulationError
 from deva_ros.params import PlantParams
 from deva_ros.physics import kernels
 from deva_ros.physics.environment import Environment
 from deva_ros.physics.films import FilmModel
+from deva_ros.physics.jit import direct
 from deva_ros.physics.sensors import Sensors
-from deva_ros.physics.supply import HVSupply, Verdict
+from deva_ros.physics.supply import HVSupply, Verdict, trip_text
 
 FORCE_LIMIT = 1e4  # N: an input force beyond this (far beyond any load of a DE film) is refused
+SUPPLY_NAMES = ("supply1", "supply2")
+_advance, _truth = direct(kernels.advance), direct(kernels.truth)  # the per-period calls
 
 
 @dataclass(frozen=True)
@@ -57,21 +57,23 @@ class PlantState:
     watchdog: tuple[bool, bool]  # watchdog holding each supply at / ramping to 0 V
     faults: tuple[str, ...]  # latched supply faults (empty when healthy)
 
-
-@dataclass(frozen=True)
-class Trajectory:
-    """A run of :meth:`Plant.run`: one row per control period, after the step (SI units)."""
-
-    t: NDArray[np.float64]
-    delta: NDArray[np.float64]
-    velocity: NDArray[np.float64]
-    gamma: NDArray[np.float64]  # (n, 2)
-    voltage: NDArray[np.float64]  # (n, 2)
-    f_int: NDArray[np.float64]
-    f_ve: NDArray[np.float64]
-    f_em: NDArray[np.float64]
-    measured_delta: NDArray[np.float64]
-    measured_force: NDArray[np.float64]
+    @classmethod
+    def of(
+        cls, t: float, v: kernels.Truth, s1: kernels.SupplyState, s2: kernels.SupplyState,
+        breakdown_field: float,
+    ) -> PlantState:  # fmt: skip
+        """The state at t [s] from the kernels' truth and supply states (the supplies'
+        breakdown field [V/m] for the fault texts)."""
+        faults = tuple(
+            trip_text(name, s.trip_field, s.trip_voltage, breakdown_field)
+            for name, s in zip(SUPPLY_NAMES, (s1, s2), strict=True) if s.trip_field > 0.0
+        )  # fmt: skip
+        return cls(
+            t=t, delta=v.delta, velocity=v.delta_dot, gamma=(v.gamma1, v.gamma2),
+            voltage=(v.V1, v.V2), command=(s1.target, s2.target), f_int=v.F_int, f_ve=v.F_ve,
+            f_em=v.F_em, field=(v.E1, v.E2), watchdog=(s1.watchdog != 0.0, s2.watchdog != 0.0),
+            faults=faults,
+        )  # fmt: skip
 
 
 class Plant:
@@ -82,9 +84,7 @@ class Plant:
         self.films = FilmModel(params.films)
         self.environment = Environment(params.environment)
         self.sensors = Sensors(params.sensors)
-        self.supplies = (HVSupply(params.supply, "supply1"), HVSupply(params.supply, "supply2"))
-        self._film = film_constants(self.films)
-        self._sup = self.supplies[0].kernel_constants()
+        self.supplies = tuple(HVSupply(params.supply, name) for name in SUPPLY_NAMES)
         self.reset()
 
     def reset(self) -> None:
@@ -92,7 +92,7 @@ class Plant:
         self.t = 0.0
         self.delta = self.params.initial_delta
         self.velocity = 0.0
-        self.gamma = list(self.films.relaxed_gamma(self.films.f_in(self.delta)))
+        self.gamma = list(self.films.relaxed_gamma(self.films.f_in(self.delta)))  # at rest
         self.f_input = 0.0
         self.f_dist = 0.0
         for supply in self.supplies:
@@ -119,10 +119,10 @@ class Plant:
                 raise ConfigError(f"{name}: must be finite and within +-{FORCE_LIMIT:g} N, "
                                   f"got {value!r}")  # fmt: skip
         if external_force is not None:
-            self.f_input = external_force
+            self.f_input = float(external_force)
             self._f_int = self.environment.force(self.delta, self.velocity, external_force)[0]
         if disturbance is not None:
-            self.f_dist = disturbance
+            self.f_dist = float(disturbance)
 
     def clear_faults(self) -> None:
         """Clear latched supply trips."""
@@ -154,85 +154,32 @@ class Plant:
         delta, force = self.sensors.measure(self.delta, self._f_int)
         return Measurement(self.t, delta, force)
 
-    def run(
-        self,
-        dt: float,
-        commands: NDArray[np.float64],
-        external_force: NDArray[np.float64] | None = None,
-        disturbance: NDArray[np.float64] | None = None,
-    ) -> Trajectory:
-        """Batch form: apply commands[k] (shape (n, 2), V) for step k of length dt [s]."""
-        commands = np.asarray(commands, dtype=float)
-        n = len(commands)
-        f_ext = np.zeros(n) if external_force is None else np.asarray(external_force, float)
-        f_dist = np.zeros(n) if disturbance is None else np.asarray(disturbance, float)
-        rows = np.empty((n, 10))
-        meas = np.empty((n, 2))
-        for k in range(n):
-            m = self.step(dt, (commands[k, 0], commands[k, 1]), f_ext[k], f_dist[k])
-            s = self.state
-            rows[k] = (s.t, s.delta, s.velocity, *s.gamma, *s.voltage, s.f_int, s.f_ve, s.f_em)
-            meas[k] = (m.delta, m.force)
-        return Trajectory(
-            t=rows[:, 0], delta=rows[:, 1], velocity=rows[:, 2], gamma=rows[:, 3:5],
-            voltage=rows[:, 5:7], f_int=rows[:, 7], f_ve=rows[:, 8], f_em=rows[:, 9],
-            measured_delta=meas[:, 0], measured_force=meas[:, 1],
-        )  # fmt: skip
-
     @property
     def state(self) -> PlantState:
         """Ground truth now."""
-        films = self.films
-        v1, v2 = (s.voltage for s in self.supplies)
-        fin = films.f_in(self.delta)
-        return PlantState(
-            t=self.t,
-            delta=self.delta,
-            velocity=self.velocity,
-            gamma=(self.gamma[0], self.gamma[1]),
-            voltage=(v1, v2),
-            command=(self.supplies[0].target, self.supplies[1].target),
-            f_int=self._f_int,
-            f_ve=films.f_ve(self.gamma[0], self.gamma[1], fin),
-            f_em=films.f_em(self.delta, v1 * v1, v2 * v2),
-            field=(
-                v1 / films.thickness(films.d + self.delta),
-                v2 / films.thickness(films.d - self.delta),
-            ),
-            watchdog=(self.supplies[0].watchdog_active, self.supplies[1].watchdog_active),
-            faults=tuple(s.fault for s in self.supplies if s.fault),
-        )
+        s1, s2 = (s.state for s in self.supplies)
+        v = _truth(self.x, self._f_int, s1, s2, self.films.constants)
+        return PlantState.of(self.t, v, s1, s2, self.params.supply.breakdown_field)
+
+    @property
+    def x(self) -> kernels.PlantX:
+        """The integrator's state (delta, delta', gamma1, gamma2)."""
+        return kernels.PlantX(self.delta, self.velocity, self.gamma[0], self.gamma[1])
 
     # --- integrator ------------------------------------------------------------------------
-
-    @property
-    def kernel_film(self) -> tuple[float, ...]:
-        """FILM of the kernels (deva_ros.physics.kernels) for the plant's films."""
-        return self._film
-
-    @property
-    def kernel_supply(self) -> tuple[float, ...]:
-        """SUP of the kernels (both supplies share their parameters)."""
-        return self._sup
-
-    def kernel_environment(self) -> tuple[float, ...]:
-        """ENV of the kernels for the current environment (which a node may replace)."""
-        return self.environment.kernel_constants
 
     def _advance(self, n: int, h: float) -> None:
         """n SDIRK3 sub-steps of h [s] (kernels.advance), then the state is taken back."""
         s1, s2 = self.supplies
-        y = kernels.advance(
-            n, h, self.t, (self.delta, self.velocity, self.gamma[0], self.gamma[1]),
-            s1.kernel_state(), s2.kernel_state(), self.params.mass, (self.f_input, self.f_dist),
-            self._film, self.environment.kernel_constants, self._sup,
+        y = _advance(
+            n, h, self.t, self.x,
+            s1.state, s2.state, self.params.mass, self.f_input, self.f_dist,
+            self.films.constants, self.environment.constants, s1.constants,
         )  # fmt: skip
-        self.t, self.delta, self.velocity = y[1], y[2], y[3]
-        self.gamma = [y[4], y[5]]
-        s1.set_kernel_state(y[6], y[7], (y[9], y[10]))
-        s2.set_kernel_state(y[11], y[12], (y[14], y[15]))
-        self._f_int = self.environment.force(self.delta, self.velocity, self.f_input)[0]
-        if y[0] == 0.0:
+        self.t, self.delta, self.velocity = y.t, y.x.delta, y.x.velocity
+        self.gamma = [y.x.gamma1, y.x.gamma2]
+        s1.state, s2.state, self._f_int = y.s1, y.s2, y.f_int
+        if not y.ok:
             raise SimulationError(f"implicit stage did not converge at t = {self.t:.6f} s")
 
 
@@ -240,16 +187,3 @@ def sub_steps(dt: float, physics_rate_hz: float) -> int:
     """Sub-steps of a step of dt [s] at the physics rate: the fewest, at least one, of at
     most 1 / rate each."""
     return max(1, math.ceil(dt * physics_rate_hz - 1e-9))
-
-
-def film_constants(films: FilmModel) -> tuple[float, ...]:
-    """FILM of the kernels (deva_ros.physics.kernels) for a film model."""
-    p = films.params
-    s = p.r_M - p.r_m
-    l2 = p.lambda_p / p.lambda_r
-    (b1, b2), (v1, v2) = films.B, films.v_rates
-    return (
-        films.d, s, s * s, l2, 1.0 / l2, l2 * l2, films._k, p.C1, 2.0 * p.C2, 3.0 * p.C3,
-        6.0 * p.C3, films.D, b1, b2, v1, v2, films.alpha, films.alpha * films.d, p.t0,
-        p.lambda_r**2,
-    )  # fmt: skip

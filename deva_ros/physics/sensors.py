@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from deva_ros.params import SensorParams
+from deva_ros.physics import kernels
+from deva_ros.physics.jit import direct
 
-
-def quantise(value: float, step: float) -> float:
-    """Round to the nearest multiple of step (step 0 leaves the value as it is)."""
-    return round(value / step) * step if step > 0.0 else value
+_measure = direct(kernels.measure)
 
 
 class Sensors:
@@ -17,17 +17,25 @@ class Sensors:
 
     def __init__(self, params: SensorParams) -> None:
         self.params = params
+        self.constants = kernels.sensor_constants(params)
+        self._noisy = params.position_noise > 0.0 or params.force_noise > 0.0
         self.reset()
 
     def reset(self) -> None:
         """Restart the noise sequence from the configured seed."""
         self._rng = np.random.default_rng(self.params.seed)
 
+    def draws(self, n: int) -> NDArray[np.float64]:
+        """The standard-normal draws of the next n measurements, shape (n, 2) (position,
+        force; 0 for a channel without noise): what n calls of :meth:`measure` would use."""
+        out = np.zeros((n, 2))
+        c = self.constants
+        noisy = [i for i, std in enumerate((c.position_noise, c.force_noise)) if std > 0.0]
+        if noisy:  # one stream, position before force within each measurement
+            out[:, noisy] = self._rng.standard_normal(n * len(noisy)).reshape(n, len(noisy))
+        return out
+
     def measure(self, delta: float, force: float) -> tuple[float, float]:
         """(measured position [m], measured load-cell force [N])."""
-        p = self.params
-        if p.position_noise > 0.0:
-            delta += p.position_noise * float(self._rng.standard_normal())
-        if p.force_noise > 0.0:
-            force += p.force_noise * float(self._rng.standard_normal())
-        return quantise(delta, p.position_resolution), quantise(force, p.force_resolution)
+        noise = self.draws(1)[0].tolist() if self._noisy else (0.0, 0.0)
+        return _measure(float(delta), float(force), noise[0], noise[1], self.constants)

@@ -11,6 +11,9 @@ import math
 
 from deva_ros.params import SupplyParams
 from deva_ros.physics import kernels
+from deva_ros.physics.jit import direct
+
+_supply_command = direct(kernels.supply_command)
 
 
 class Verdict(enum.Enum):
@@ -28,27 +31,63 @@ class Verdict(enum.Enum):
         return self not in (Verdict.ACCEPTED, Verdict.CLAMPED)
 
 
+def trip_text(name: str, field: float, voltage: float, breakdown_field: float) -> str:
+    """The fault of a supply tripped at ``field`` [V/m] and output ``voltage`` [V]."""
+    return (f"{name}: breakdown, field {field / 1e6:.1f} MV/m > "
+            f"{breakdown_field / 1e6:.1f} MV/m at {voltage:.0f} V")  # fmt: skip
+
+
 class HVSupply:
-    """One supply: set commands with :meth:`command`, advance time with :meth:`advance`."""
+    """One supply: set commands with :meth:`command`, advance time with :meth:`advance`; its
+    state is the kernels' :class:`~deva_ros.physics.kernels.SupplyState`."""
 
     def __init__(self, params: SupplyParams, name: str = "supply") -> None:
         self.params = params
         self.name = name
-        self._decay = 2.0 * math.pi * params.bandwidth_hz  # 1/s
+        self.constants = kernels.supply_constants(params)
         self.reset()
 
     def reset(self) -> None:
         """Output 0 V, no command yet (so the watchdog holds 0 V), no fault."""
-        self.voltage = 0.0  # V, actual output
-        self.target = 0.0  # V, last valid command after clamping
-        self.last_command_time = -math.inf  # s
-        self.watchdog_active = self.params.watchdog_enabled
-        self.fault = ""  # non-empty while tripped (latched)
+        self.state = kernels.SupplyState(0.0, 0.0, -math.inf, self.constants.watchdog, 0.0, 0.0)
+
+    clear_fault = reset  # a cleared trip restarts from 0 V and waits for a new command
+
+    @property
+    def voltage(self) -> float:
+        """V, the output."""
+        return self.state.voltage
+
+    @voltage.setter
+    def voltage(self, value: float) -> None:
+        self.state = self.state._replace(voltage=value)
+
+    @property
+    def target(self) -> float:
+        """V, the last valid command after clamping."""
+        return self.state.target
+
+    @property
+    def last_command_time(self) -> float:
+        """s, when it came (-inf: none yet)."""
+        return self.state.last
+
+    @property
+    def watchdog_active(self) -> bool:
+        """The watchdog holds the output at, or ramps it to, 0 V."""
+        return self.state.watchdog != 0.0
 
     @property
     def tripped(self) -> bool:
         """True while a breakdown fault is latched."""
-        return bool(self.fault)
+        return self.state.trip_field > 0.0
+
+    @property
+    def fault(self) -> str:
+        """The latched breakdown fault ('' while healthy)."""
+        s = self.state
+        return trip_text(self.name, s.trip_field, s.trip_voltage, self.params.breakdown_field) if (
+            self.tripped) else ""  # fmt: skip
 
     def command(self, value: float, t: float) -> Verdict:
         """Set the commanded output [V] received at time t [s]; invalid values are refused."""
@@ -58,11 +97,8 @@ class HVSupply:
             return Verdict.NON_FINITE
         if value < 0.0:
             return Verdict.NEGATIVE
-        verdict = Verdict.CLAMPED if value > self.params.v_max else Verdict.ACCEPTED
-        self.target = min(value, self.params.v_max)
-        self.last_command_time = t
-        self.watchdog_active = False
-        return verdict
+        self.state = _supply_command(self.state, float(value), float(t), self.constants)
+        return Verdict.CLAMPED if value > self.params.v_max else Verdict.ACCEPTED
 
     def advance(
         self, h: float, t_end: float, fractions: tuple[float, ...] = ()
@@ -72,70 +108,17 @@ class HVSupply:
         Returns the output [V] at the times t_end - h + f h for each f in ``fractions``
         (exact, for the integrator's stages); the new output is ``self.voltage``.
         """
-        p = self.params
+        s, c = self.state, self.constants
         if self.tripped:
-            self.voltage = 0.0
             return tuple(0.0 for _ in fractions)
-        fire = math.inf  # time into the step at which the watchdog fires
-        if p.watchdog_enabled and not self.watchdog_active:
-            fire = max(0.0, self.last_command_time + p.watchdog_timeout - (t_end - h))
-        out = tuple(self._after(f * h, fire) for f in fractions)
-        self.voltage = self._after(h, fire)
-        if fire < h:
-            self.watchdog_active = True
+        fire = kernels.watchdog_fire(h, t_end, s, c)
+        out = tuple(kernels.supply_after(s.voltage, s.target, s.watchdog, f * h, fire, c)
+                    for f in fractions)  # fmt: skip
+        voltage = kernels.supply_after(s.voltage, s.target, s.watchdog, h, fire, c)
+        self.state = s._replace(voltage=voltage, watchdog=1.0 if fire < h else s.watchdog)
         return out
-
-    def _after(self, tau: float, fire: float) -> float:
-        """Output after tau [s]: the response, then the ramp once the watchdog fires (the
-        plant's kernel)."""
-        return kernels.supply_after(self.voltage, self.target, float(self.watchdog_active), tau,
-                                    fire, self.kernel_constants())  # fmt: skip
 
     def check_breakdown(self, thickness: float) -> bool:
         """Trip (latched, output to 0 V) if V / thickness exceeds the breakdown field."""
-        if self.tripped:
-            return True
-        field = kernels.breakdown(self.voltage, thickness, self.kernel_constants())
-        if field:
-            self.trip(field, self.voltage)
+        self.state = kernels.breakdown(self.state, thickness, self.constants)
         return self.tripped
-
-    def trip(self, field: float, voltage: float) -> None:
-        """Latch a breakdown trip at ``field`` [V/m] and output ``voltage`` [V]; output 0 V."""
-        self.fault = (
-            f"{self.name}: breakdown, field {field / 1e6:.1f} MV/m > "
-            f"{self.params.breakdown_field / 1e6:.1f} MV/m at {voltage:.0f} V"
-        )
-        self.voltage = 0.0
-
-    # --- the plant's kernel (deva_ros.physics.kernels) ------------------------------------
-
-    def kernel_constants(self) -> tuple[float, ...]:
-        """SUP of the kernels: rates, limits and switches as floats."""
-        p = self.params
-        return (
-            self._decay, p.slew_rate, p.slew_rate / self._decay, float(p.watchdog_enabled),
-            p.watchdog_timeout, min(p.watchdog_ramp_rate, p.slew_rate),
-            float(p.breakdown_check), p.breakdown_field,
-        )  # fmt: skip
-
-    def kernel_state(self) -> tuple[float, float, float, float, float]:
-        """(voltage, target, last command time, watchdog active, tripped) as floats."""
-        return (self.voltage, self.target, self.last_command_time,
-                float(self.watchdog_active), float(self.tripped))  # fmt: skip
-
-    def set_kernel_state(self, voltage: float, watchdog: float, trip: tuple[float, float]) -> None:
-        """Take the kernel's output back: voltage [V], watchdog flag, a new trip's
-        (field [V/m], voltage [V]) or (0, 0)."""
-        self.voltage = voltage
-        self.watchdog_active = watchdog != 0.0
-        if trip[0] > 0.0:
-            self.trip(*trip)
-
-    def clear_fault(self) -> None:
-        """Clear a latched trip; the output restarts from 0 V and waits for a new command."""
-        self.fault = ""
-        self.target = 0.0
-        self.voltage = 0.0
-        self.last_command_time = -math.inf
-        self.watchdog_active = self.params.watchdog_enabled
