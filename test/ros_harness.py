@@ -469,3 +469,47 @@ def claim_domain() -> tuple[int, Any]:
         busy.append(f"{number}: {', '.join(found[:3])}")
         lock.close()
     pytest.fail(f"no free ROS domain in {DOMAINS}; in use: {'; '.join(busy)}")
+
+
+# --- managed (lifecycle) nodes ----------------------------------------------------------------
+
+
+def change_state(ros: Ros, node: str, transition: str | int) -> bool:
+    """Ask ``node`` (e.g. 'plant') for a lifecycle transition, by label ('configure') or by
+    lifecycle_msgs/Transition id, through its ~/change_state service; whether it succeeded."""
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    wanted = (
+        Transition(label=transition) if isinstance(transition, str) else Transition(id=transition)
+    )
+    return ros.call(ChangeState, f"{NS}/{node}/change_state",
+                    ChangeState.Request(transition=wanted)).success  # fmt: skip
+
+
+def lifecycle_state(ros: Ros, node: str) -> str:
+    """The label of ``node``'s current state (~/get_state)."""
+    from lifecycle_msgs.srv import GetState
+
+    return ros.call(GetState, f"{NS}/{node}/get_state", GetState.Request()).current_state.label
+
+
+def available_transitions(ros: Ros, node: str) -> set[str]:
+    """The labels of the transitions ``node`` offers now (~/get_available_transitions)."""
+    from lifecycle_msgs.srv import GetAvailableTransitions
+
+    answer = ros.call(GetAvailableTransitions, f"{NS}/{node}/get_available_transitions",
+                      GetAvailableTransitions.Request())  # fmt: skip
+    return {t.transition.label for t in answer.available_transitions}
+
+
+def transition_events(ros: Ros, node: str) -> list[tuple[str, str]]:
+    """(start, goal) state labels of ``node``'s ~/transition_event messages, as they come."""
+    from lifecycle_msgs.msg import TransitionEvent
+
+    events: list[tuple[str, str]] = []
+    ros.node.create_subscription(
+        TransitionEvent, f"{NS}/{node}/transition_event",
+        lambda m: events.append((m.start_state.label, m.goal_state.label)), 10,
+    )  # fmt: skip
+    return events

@@ -13,7 +13,8 @@ from deva_ros.bag.reader import DiagnosticRow
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 GAP_FACTOR = 1.5  # an interval longer than this many median periods is a gap
 MAX_LISTED = 20  # events listed in full (all are counted)
-KINDS = ("watchdog", "breakdown", "stale", "reject", "refused", "infeasible", "disabled")
+KINDS = ("lifecycle", "watchdog", "breakdown", "stale", "reject", "refused", "infeasible",
+         "disabled")  # fmt: skip
 
 
 def plant_faults(t: NDArray[np.float64], fault: NDArray[np.float64]) -> dict[str, Any] | None:
@@ -38,13 +39,16 @@ def _kind(message: str, name: str) -> str:
 
 def diagnostic_events(rows: Sequence[DiagnosticRow], t0: float) -> dict[str, Any]:
     """Each status turning non-OK or changing its message while non-OK (per status name),
-    with its kind (watchdog, breakdown, stale, ...), counted by kind and level."""
+    and every change of a managed node's 'NODE: lifecycle' status (its transitions, OK ones
+    too), with its kind (lifecycle, watchdog, breakdown, stale, ...), counted by kind and
+    level."""
     last: dict[str, tuple[int, str]] = {}
     events = []
     for row in rows:
         before = last.get(row.name, (0, ""))
         last[row.name] = (row.level, row.message)
-        if row.level and (row.level, row.message) != before:
+        changed = (row.level, row.message) != before
+        if changed and (row.level or row.name.endswith(": lifecycle")):
             events.append({
                 "t": row.t - t0, "name": row.name, "level": LEVELS.get(row.level, str(row.level)),
                 "message": row.message, "kind": _kind(row.message, row.name),

@@ -16,6 +16,13 @@ stamped t_k,) publishes the measurements and /clock = t_k and waits for the next
 voltage_command before integrating to t_{k+1}; with acknowledging_readers it also waits
 until those readers (a recorder) have received period k + 1 - lockstep_window. In both modes
 period 0 waits for their ready message (reader_ack).
+
+A managed node (lifecycle_msgs; deva_ros.nodes.common.ManagedNode): unconfigured, nothing but
+/diagnostics is published; configure builds the model, publishers, subscriptions and services;
+the first activate starts the model's time (the start gate, period 0) and the supplies follow
+the commands; deactivate ramps both supplies to 0 V at the watchdog ramp rate and refuses
+commands (counted as ignored) while time, measurements and plant_state go on: the safe state;
+cleanup, shutdown and error processing cut the supplies to 0 V and release everything.
 """
 
 from __future__ import annotations
@@ -27,7 +34,6 @@ from collections.abc import Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
@@ -39,6 +45,7 @@ from deva_ros.nodes.common import (
     ERROR,
     OK,
     WARN,
+    ManagedNode,
     Parameters,
     StartGate,
     diagnostic,
@@ -46,7 +53,6 @@ from deva_ros.nodes.common import (
     request_stop,
     run_node,
     to_qos,
-    wait_acked,
 )
 from deva_ros.nodes.intake import RefusalLog, TopicIntake, subscribe_raw
 from deva_ros.params import PlantNodeParams
@@ -58,32 +64,51 @@ MAX_CATCH_UP = 0.05  # s of physics one real-time tick may integrate; beyond it 
 COMMAND_DEPTH = 10  # the plant acts on the newest command; older ones overwritten are counted
 INPUTS = ("voltage_command", "external_force")
 OUTPUTS = ("joint_states", "load_cell", "plant_state")  # one message each per period
-ACK_WAIT = 1.0  # s the last /diagnostics may take to be acknowledged by its readers
 
 
-class PlantNode(Node):
+class PlantNode(ManagedNode):
     """Simulated DE actuator: ``ros2 run deva_ros plant [--ros-args --params-file plant.yaml]``."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("plant", namespace=c.NAMESPACE, **kwargs)
+        super().__init__("plant", **kwargs)
         self.cfg = Parameters(
             self,
             PlantNodeParams(),
             mutable=lambda key: key.startswith("environment."),
             on_change=self._on_params,
         )
+        self.plant: Plant | None = None  # built on configure
+        self.gate: StartGate | None = None
+        self.paced: tuple[float, object] | None = None
+        self.running = False  # the model's time goes on (from the first activate)
+        self.accepting = False  # active: commands are applied
+        self._reset_counts()
+        self._last_levels: tuple[int, ...] = ()
+        self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
+        self.create_timer(1.0, self.guarded(self._publish_diagnostics))
+
+    def _reset_counts(self) -> None:
+        """The counts of one configuration (kept after its release for the final report)."""
+        self.counts = {"commands": 0, "rejected": 0, "ignored": 0, "overruns": 0}
+        self.periods = {"published": 0, "missed": 0, "without_command": 0}
+        self.intake = {topic: TopicIntake(topic) for topic in INPUTS}
+        self.refusals = RefusalLog(self.get_logger().error)
+        self.last_reject = ""
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    def _configure(self) -> None:
+        """The model (its compiled kernels loaded), the publishers, subscriptions, services
+        and timers; time does not run yet."""
         p: PlantNodeParams = self.cfg.current
         self.plant = Plant(p)
         self.plant.step(1.0 / p.sensor_rate_hz)  # load the compiled
         self.plant.reset()  # kernels now, not in period 0 (~0.2 s: it would be missed)
         self.lockstep = p.time_mode == "lockstep"
+        self.trip_is_error = not p.autostart  # managed: a breakdown trip is a hardware error
         self.period = 1.0 / p.sensor_rate_hz
         self.h = 1.0 / p.physics_rate_hz
-        self.counts = {"commands": 0, "rejected": 0, "overruns": 0}
-        self.periods = {"published": 0, "missed": 0, "without_command": 0}
-        self.intake = {topic: TopicIntake(topic) for topic in INPUTS}
-        self.refusals = RefusalLog(self.get_logger().error)
-        self.last_reject = ""
+        self._reset_counts()
         self._commanded = False  # a command since the last period was published
         self._k = -1  # real time: the last period published (its deadline: t0 + k T)
         self._periods_to_run = round(p.stop_after * p.sensor_rate_hz) if p.stop_after else 0
@@ -92,27 +117,26 @@ class PlantNode(Node):
             c.load_cell(KIT, 0.0, 0.0),
             c.plant_state(KIT, self.plant.state, 0.0),
         )
-        self._last_levels: tuple[int, ...] = ()
+        own, guarded = self.own, self.guarded
         reliable = True if self.lockstep else None  # lockstep: nothing may be lost
-        self.pub_joint = self.create_publisher(
-            JointState, "joint_states", to_qos(c.SENSOR_QOS, reliable=reliable)
-        )
-        self.pub_load = self.create_publisher(
-            WrenchStamped, "load_cell", to_qos(c.SENSOR_QOS, reliable=reliable)
-        )
-        self.pub_state = self.create_publisher(JointState, "plant_state", to_qos(c.STATE_QOS))
-        self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
+        sensor = to_qos(c.SENSOR_QOS, reliable=reliable)
+        self.pub_joint = own(self.create_publisher(JointState, "joint_states", sensor))
+        self.pub_load = own(self.create_publisher(WrenchStamped, "load_cell", sensor))
+        self.pub_state = own(self.create_publisher(JointState, "plant_state", to_qos(c.STATE_QOS)))
         inputs = to_qos(c.COMMAND_QOS, reliable=reliable, depth=COMMAND_DEPTH)
-        subscribe_raw(self, Float64MultiArray, "voltage_command", inputs, self._on_command,
-                      self.intake["voltage_command"])  # fmt: skip
-        subscribe_raw(self, WrenchStamped, "external_force", inputs, self._on_force,
-                      self.intake["external_force"])  # fmt: skip
-        self.create_service(Trigger, "~/reset", self._on_reset)
-        self.create_service(Trigger, "~/clear_fault", self._on_clear_fault)
-        self.create_timer(1.0, self._publish_diagnostics)
+        for topic, msg_type, on_bytes in (
+            ("voltage_command", Float64MultiArray, self._on_command),
+            ("external_force", WrenchStamped, self._on_force),
+        ):
+            own(
+                subscribe_raw(self, msg_type, topic, inputs, guarded(on_bytes), self.intake[topic])
+            )
+        own(self.create_service(Trigger, "~/reset", guarded(self._on_reset)))
+        own(self.create_service(Trigger, "~/clear_fault", guarded(self._on_clear_fault)))
         self._acked: dict[str, int] = {}  # acknowledging reader -> last period [ns]
         if p.acknowledging_readers:
-            self.create_subscription(Header, c.READER_ACK_TOPIC, self._on_ack, to_qos(c.ACK_QOS))
+            ack = to_qos(c.ACK_QOS)
+            own(self.create_subscription(Header, c.READER_ACK_TOPIC, guarded(self._on_ack), ack))
         n = p.start_subscribers
         self.gate = StartGate(
             self,
@@ -120,24 +144,59 @@ class PlantNode(Node):
             extra=self._inputs_published,
         ) if (self.lockstep or p.start_gate) else None  # fmt: skip
         if self.lockstep:
-            self.pub_clock = self.create_publisher(
-                Clock, "/clock", to_qos(c.COMMAND_QOS, reliable=True)
-            )
+            clock = to_qos(c.COMMAND_QOS, reliable=True)
+            self.pub_clock = own(self.create_publisher(Clock, "/clock", clock))
             self._epoch = 0.0
             self._phase = "start"  # start -> input -> command [-> ack] -> input ...
             self._forces: dict[int, float] = {}
             self._since = time.monotonic()
-            self.create_timer(0.01, self._lockstep_watch)
+            own(self.create_timer(0.01, guarded(self._lockstep_watch)))
         else:
             self._restart_clock()
             if p.realtime_schedule == "deadline":  # run_node's spin calls it on time
-                self.paced = (self.period, self._tick)
+                self.paced = (self.period, guarded(self._tick))
             else:
-                self.create_timer(self.period, self._tick)
+                own(self.create_timer(self.period, guarded(self._tick)))
         self.get_logger().info(
-            f"plant up: {p.time_mode}, sensor {p.sensor_rate_hz:g} Hz, "
+            f"plant configured: {p.time_mode}, sensor {p.sensor_rate_hz:g} Hz, "
             f"physics {p.physics_rate_hz:g} Hz, m = {p.mass:g} kg"
         )
+
+    def _activate(self) -> None:
+        """Commands are applied from now on; the first activate starts the model's time."""
+        if not self.running and not self.lockstep and (self.gate is None):
+            self._restart_clock()  # period 0 is due now (a gate restarts it when it opens)
+        self.running = True
+        self.accepting = True
+
+    def _deactivate(self) -> None:
+        """The safe state: commands refused, both supplies ramp to 0 V, time goes on."""
+        self.accepting = False
+        for supply in self.plant.supplies:
+            supply.target = 0.0
+            supply.watchdog_active = True  # the watchdog's ramp: min(ramp rate, slew rate)
+        self._publish_diagnostics()
+
+    def _safe_stop(self) -> None:
+        """Both supplies off at once (0 V, as a trip does): shutdown and error processing."""
+        self.accepting = False
+        for supply in self.plant.supplies:
+            supply.voltage = supply.target = 0.0
+            supply.watchdog_active = True
+
+    def _release(self) -> None:
+        self.running = self.accepting = False
+        self.paced = None
+        self.plant = None
+
+    def _check_trip(self) -> bool:
+        """A managed plant: a breakdown trip takes the error path; whether it did."""
+        if not (self.trip_is_error and self.accepting):
+            return False
+        faults = [s.fault for s in self.plant.supplies if s.fault]
+        if faults:
+            self.fail("; ".join(faults))
+        return bool(faults)
 
     # --- inputs ----------------------------------------------------------------------------
 
@@ -151,6 +210,8 @@ class PlantNode(Node):
             if len(values) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in values):
                 self._reject(intake, "value", f"{cdr.describe_values(values)}: need [V1, V2], "
                              "finite and >= 0")  # fmt: skip
+            elif not self.accepting:  # inactive: the safe state holds
+                self.counts["ignored"] += 1
             else:
                 verdicts = self.plant.command(values[0], values[1])
                 self.counts["commands"] += 1
@@ -188,7 +249,8 @@ class PlantNode(Node):
         self.plant.set_inputs(external_force=force)
 
     def _on_params(self, params: PlantNodeParams) -> None:
-        self.plant.environment = Environment(params.environment)
+        if self.plant is not None:  # (unconfigured: the next configure takes it)
+            self.plant.environment = Environment(params.environment)
 
     def _on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.plant.reset()
@@ -224,6 +286,8 @@ class PlantNode(Node):
         self._epoch = self.get_clock().now().nanoseconds * 1e-9
 
     def _tick(self) -> None:
+        if not self.running:
+            return
         if self.gate is not None and self.gate.waited is None:
             if not self.gate.open():
                 return
@@ -239,6 +303,8 @@ class PlantNode(Node):
             self.plant.step(self.period)
             self._k += 1
             self._publish_measurement(self._epoch + self._k * self.period)
+            if self._check_trip():
+                return
             if self.periods["published"] == self._periods_to_run:
                 self._finish_run()
                 return
@@ -257,7 +323,7 @@ class PlantNode(Node):
         """Start once the controller (and the input player, and the acknowledging readers)
         listen; resend a tick that may have been missed; complain when a period takes long."""
         if self._phase == "start":
-            if self.gate is not None and self.gate.open():
+            if self.running and self.gate is not None and self.gate.open():
                 self.get_logger().info("lockstep: controller found, starting the clock")
                 self._lockstep_period()
             return
@@ -288,7 +354,8 @@ class PlantNode(Node):
                 self._lockstep_measure()
         else:
             self._lockstep_measure()
-        self._publish_clock()
+        if self.plant is not None:  # (not released by a trip's error path)
+            self._publish_clock()
 
     def _lockstep_measure(self) -> None:
         ns = self._k_ns
@@ -300,6 +367,7 @@ class PlantNode(Node):
                 del self._forces[old]
         self._phase = "command"
         self._publish_measurement(self.plant.t)
+        self._check_trip()
 
     def _lockstep_advance(self) -> None:
         if self.periods["published"] == self._periods_to_run:
@@ -348,12 +416,20 @@ class PlantNode(Node):
         state.position = c.plant_state_values(self.plant.state)
         self.pub_state.publish(state)
         self.periods["published"] += 1
-        if not self._commanded and self.counts["commands"]:
+        if not self._commanded and self.counts["commands"] and self.accepting:
             self.periods["without_command"] += 1
         self._commanded = False
         self._publish_diagnostics_on_change()
 
     def _statuses(self) -> list[DiagnosticStatus]:
+        """lifecycle, supply1, supply2, commands (while configured) and traffic."""
+        out = [self.lifecycle_status()]
+        if self.plant is not None:
+            out += self._model_statuses()
+        out.append(self._traffic_status())
+        return out
+
+    def _model_statuses(self) -> list[DiagnosticStatus]:
         s = self.plant.state
         hw = self.get_namespace()
         name = self.get_fully_qualified_name()
@@ -361,6 +437,9 @@ class PlantNode(Node):
         for i, supply in enumerate(self.plant.supplies, start=1):
             if supply.fault:
                 level, msg = ERROR, supply.fault
+            elif not self.accepting:
+                level, msg = WARN, f"{self.lifecycle_state}: output ramped to 0 V, commands " \
+                    "refused"  # fmt: skip
             elif supply.watchdog_active:
                 level, msg = WARN, "watchdog: no fresh command, output ramped to 0 V"
             else:
@@ -372,7 +451,6 @@ class PlantNode(Node):
         level = WARN if self.counts["rejected"] else OK
         out.append(diagnostic(f"{name}: commands", level, self.last_reject or "ok",
                               {"kind": "refused", **self.counts}, hw))  # fmt: skip
-        out.append(self._traffic_status())
         return out
 
     def _traffic_status(self) -> DiagnosticStatus:
@@ -394,9 +472,9 @@ class PlantNode(Node):
                           self.get_namespace())  # fmt: skip
 
     def _levels(self) -> tuple[int, ...]:
-        supplies = tuple(
+        supplies = () if self.plant is None else tuple(
             2 if s.fault else 1 if s.watchdog_active else 0 for s in self.plant.supplies
-        )
+        )  # fmt: skip
         return (*supplies, 1 if self.counts["rejected"] else 0)
 
     def _publish_diagnostics(self) -> None:
@@ -408,17 +486,15 @@ class PlantNode(Node):
         if self._levels() != self._last_levels:
             self._publish_diagnostics()
 
-    def finish(self) -> str:
-        """At exit: the last /diagnostics (every count, for recorders and bringup), then the
-        summary line."""
-        self._publish_diagnostics()
-        wait_acked(self.pub_diag, ACK_WAIT)
+    def _summary(self) -> str:
+        """The exit line: periods, commands, losses."""
         p = self.periods
         lost = {t: x.gaps.lost for t, x in self.intake.items() if x.gaps.lost}
         return (
             f"{p['published']} periods published, {p['missed']} missed, "
             f"{p['without_command']} without a fresh command; {self.counts['commands']} "
-            f"commands, {self.counts['rejected']} refused, lost {lost or 0}"
+            f"commands, {self.counts['rejected']} refused, {self.counts['ignored']} ignored "
+            f"while inactive, lost {lost or 0}"
         )
 
 

@@ -1,0 +1,278 @@
+"""Managed (lifecycle) plant and controller over real DDS: every transition is driven through
+the lifecycle_msgs services from this test process (the nodes run in processes of their own),
+and the voltages are checked against what each state promises (README "Lifecycle"):
+unconfigured and inactive-before-the-first-activate publish nothing but /diagnostics; active
+supplies follow the commands; deactivate ramps both supplies to 0 V at the ramp rate, refuses
+commands, keeps publishing; error processing ends at 0 V, unconfigured."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from lifecycle_msgs.msg import Transition  # noqa: E402
+from ros_harness import (  # noqa: E402
+    KIT,
+    PLANT_IDX,
+    RT_CONTROLLER,
+    RT_PLANT,
+    Ros,
+    Series,
+    available_transitions,
+    change_state,
+    lifecycle_state,
+    plant_state,
+    ros_value,
+    transition_events,
+)
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from deva_ros import contract as c  # noqa: E402
+from deva_ros.nodes.common import to_qos  # noqa: E402
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+V1, V2 = PLANT_IDX["V1"], PLANT_IDX["V2"]
+WATCHDOG, RAMP = 0.05, 1.0e4  # s, V/s (1e4: enough samples on a 2 kV ramp at 250 Hz)
+MANAGED = {"autostart": False}
+PLANT = {**RT_PLANT, **MANAGED, "supply.watchdog_timeout": WATCHDOG,
+         "supply.watchdog_ramp_rate": RAMP}  # fmt: skip
+CONTROLLER = {**RT_CONTROLLER, **MANAGED}
+EXIT_LIMIT = 15.0  # s for a node to exit after its shutdown transition (teardown bounded)
+
+
+def _statuses(diags: list[DiagnosticArray], suffix: str) -> list[dict[str, str]]:
+    """The values (plus 'message') of every status named '...SUFFIX', in order."""
+    return [{"message": s.message, **{kv.key: kv.value for kv in s.values}}
+            for d in diags for s in d.status if s.name.endswith(suffix)]  # fmt: skip
+
+
+def _no_publisher_for(ros: Ros, topics: list[str], seconds: float) -> None:
+    """For ``seconds``: no process publishes any of ``topics`` (nothing can be published)."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        ros.spin_for(0.1)
+        found = {t: ros.node.count_publishers(t) for t in topics}
+        assert not any(found.values()), f"publishers while unconfigured: {found}"
+
+
+def _ramp_to_zero(ps: Series, t0: float, what: str) -> str:
+    """Both supplies reach 0 V within WATCHDOG + V0 / RAMP (+ 0.3 s) of ROS time t0, in the
+    plant's stamps, on a ramp at RAMP (2 %); a summary."""
+    t, rows = ps.since(t0)
+    v = rows[:, [V1, V2]]
+    zero = np.flatnonzero((v == 0.0).all(axis=1))
+    assert len(zero), f"{what}: never 0 V; last V {v[-1] if len(v) else None}"
+    v0 = float(v[0].max())
+    bound = WATCHDOG + v0 / RAMP
+    took = t[zero[0]] - t0
+    assert took <= bound + 0.3, f"{what}: 0 V {took:.3f} s (plant time) after, > {bound:.3f} s"
+    for j in range(2):
+        col = v[: zero[0] + 1, j]
+        mid = (col < 0.8 * col[0]) & (col > 0.2 * col[0])
+        trace = ", ".join(
+            f"{(tt - t0) * 1e3:.0f} ms {x:.0f} V" for tt, x in zip(t, col, strict=False)
+        )
+        assert mid.sum() >= 3, f"{what}: too few samples on the ramp of V{j + 1}: {trace}"
+        slope = -np.polyfit(t[: zero[0] + 1][mid], col[mid], 1)[0]
+        assert slope == pytest.approx(RAMP, rel=0.02), f"V{j + 1} ramps at {slope:g}: {trace}"
+    return f"{v0:.0f} V -> 0 V in {took * 1e3:.0f} ms (bound {bound * 1e3:.0f} ms)"
+
+
+def _exits_cleanly(ros: Ros, name: str) -> str:
+    """The process ``name`` exits with status 0 within EXIT_LIMIT; its stderr."""
+    ros.watched.discard(name)
+    proc = ros.procs[name]
+    deadline = time.monotonic() + EXIT_LIMIT
+    while proc.poll() is None and time.monotonic() < deadline:
+        ros.spin_for(0.1)
+    assert proc.poll() == 0, f"{name}: status {proc.poll()} after shutdown{ros.log_tail(name)}"
+    return (ros.logs / f"{name}.err").read_text()
+
+
+def test_plant_transitions_drive_the_supplies(ros: Ros) -> None:
+    """The plant through every transition, commanded [2000, 1500] V at 100 Hz throughout:
+    unconfigured (autostart false) nothing is published and only configure / shutdown are
+    offered; invalid transitions are refused; configure builds the publishers but time starts
+    at activate; active follows the commands; deactivate ramps to 0 V at the ramp rate and
+    holds 0 V while still publishing; re-activate follows again; shutdown exits 0."""
+    ps = plant_state(ros)
+    events = transition_events(ros, "plant")
+    diags = ros.messages(DiagnosticArray, "/diagnostics", 100)
+    cmd = ros.node.create_publisher(Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS))
+    ros.node.create_timer(0.01, lambda: cmd.publish(c.voltage_command(KIT, 2000.0, 1500.0)))
+    ros.start_node("plant", PLANT)
+    assert lifecycle_state(ros, "plant") == "unconfigured"
+    assert available_transitions(ros, "plant") == {"configure", "shutdown"}
+    _no_publisher_for(ros, ["plant_state", "joint_states", "load_cell"], 1.0)
+    assert not ps.rows
+
+    for wrong in (Transition.TRANSITION_ACTIVATE, "deactivate", "cleanup", 99):
+        assert not change_state(ros, "plant", wrong), f"{wrong} accepted while unconfigured"
+    assert lifecycle_state(ros, "plant") == "unconfigured"
+    ros.check_alive()
+
+    assert change_state(ros, "plant", "configure")
+    assert lifecycle_state(ros, "plant") == "inactive"
+    assert available_transitions(ros, "plant") == {"activate", "cleanup", "shutdown"}
+    assert not change_state(ros, "plant", "configure"), "configure accepted while inactive"
+    ros.spin_for(0.5)
+    assert not ps.rows, "plant_state before the first activate"
+
+    assert change_state(ros, "plant", "activate")
+    ros.spin_until(lambda: ps.rows and ps.last("V1") > 1990.0 and ps.last("V2") > 1490.0, 10,
+                   "V1, V2 to follow [2000, 1500] V once active",
+                   lambda: f"V1 {ps.last('V1'):.0f}, V2 {ps.last('V2'):.0f}")  # fmt: skip
+
+    t_off = ros.node.get_clock().now().nanoseconds * 1e-9
+    assert change_state(ros, "plant", "deactivate")
+    assert lifecycle_state(ros, "plant") == "inactive"
+    ros.spin_until(lambda: ps.last("V1") == 0.0 and ps.last("V2") == 0.0, 10,
+                   "V1 = V2 = 0 V after deactivate")  # fmt: skip
+    summary = _ramp_to_zero(ps, t_off, "deactivate")
+    n, t_zero = len(ps), ps.t[-1]
+    ros.spin_for(0.6)  # commands keep coming: refused, 0 V held, measurements go on
+    _, rows = ps.since(t_zero)
+    assert len(ps) - n >= 0.5 * 0.6 * RT_PLANT["sensor_rate_hz"], "inactive: too few samples"
+    assert np.all(rows[:, [V1, V2]] == 0.0), f"inactive, commanded: V up to {rows.max():.0f}"
+    commands = _statuses(diags, "plant: commands")
+    assert int(commands[-1]["ignored"]) > 0, commands[-1]
+    assert _statuses(diags, "plant: lifecycle")[-1]["state"] == "inactive"
+
+    assert change_state(ros, "plant", "activate")
+    ros.spin_until(lambda: ps.last("V1") > 1990.0, 10, "V1 to follow 2000 V again")
+    assert change_state(ros, "plant", "shutdown")
+    err = _exits_cleanly(ros, "plant")
+    assert "periods published" in err, err[-500:]
+    ros.spin_for(0.3)
+    expected = [("unconfigured", "configuring"), ("configuring", "inactive"),
+                ("inactive", "activating"), ("activating", "active"),
+                ("active", "deactivating"), ("deactivating", "inactive"),
+                ("inactive", "activating"), ("activating", "active"),
+                ("active", "shuttingdown"), ("shuttingdown", "finalized")]  # fmt: skip
+    assert events == expected
+    print(f"deactivate: {summary}; {len(events)} transition events")
+
+
+def _start_named(ros: Ros, kind: str, name: str, params: dict[str, object]) -> None:
+    """A node of ``kind`` under the node name ``name`` (several of a kind in one domain)."""
+    cmd = [sys.executable, "-m", f"deva_ros.nodes.{kind}_node", "--ros-args",
+           "-r", f"__node:={name}"]  # fmt: skip
+    for key, value in params.items():
+        cmd += ["-p", f"{key}:={ros_value(value)}"]
+    ros.start(name, cmd)
+
+
+def test_shutdown_from_unconfigured_and_inactive_ends_the_process(ros: Ros) -> None:
+    """shutdown from unconfigured and from inactive, for plant and controller (from active:
+    the test above): each process exits 0, its summary on stderr, finalized reported."""
+    diags = ros.messages(DiagnosticArray, "/diagnostics", 100)
+    nodes = {"plant_u": "plant", "plant_i": "plant", "controller_u": "controller",
+             "controller_i": "controller"}  # fmt: skip
+    for name, kind in nodes.items():
+        _start_named(ros, kind, name, PLANT if kind == "plant" else CONTROLLER)
+    for name in nodes:
+        assert lifecycle_state(ros, name) == "unconfigured", name
+        if name.endswith("_i"):
+            assert change_state(ros, name, "configure"), name
+            assert lifecycle_state(ros, name) == "inactive", name
+    for name in nodes:
+        assert change_state(ros, name, "shutdown"), name
+    for name in nodes:
+        err = _exits_cleanly(ros, name)
+        assert "periods" in err and "Traceback" not in err, f"{name}: {err[-800:]}"
+    ros.spin_for(0.3)
+    for name in nodes:
+        states = [s["state"] for s in _statuses(diags, f"{name}: lifecycle")]
+        assert states and states[-1] == "finalized", f"{name}: {states}"
+
+
+def test_controller_transitions_and_killed_controller(ros: Ros) -> None:
+    """Plant and controller unconfigured (nothing on voltage_command), brought up as bringup
+    does; deactivating the controller commands 0 V once and stops it (the plant's supplies go
+    to 0 V); re-activating resumes the loop; a controller killed while active still trips the
+    plant's watchdog: 0 V within watchdog_timeout + V / ramp_rate."""
+    ps = plant_state(ros)
+    commands = ros.messages(Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS))
+    ros.start_node("plant", PLANT)
+    ros.start_node("controller", CONTROLLER)
+    assert lifecycle_state(ros, "controller") == "unconfigured"
+    assert lifecycle_state(ros, "plant") == "unconfigured"
+    _no_publisher_for(ros, ["voltage_command", "controller_state", "plant_state"], 1.0)
+    for name, transition in (("plant", "configure"), ("controller", "configure"),
+                             ("plant", "activate")):  # fmt: skip
+        assert change_state(ros, name, transition), f"{name} {transition}"
+    ros.spin_for(0.5)
+    assert not commands, "voltage_command from an inactive controller"
+    assert change_state(ros, "controller", "activate")
+
+    def driving() -> bool:
+        t, rows = ps.window(0.2)
+        return len(t) > 20 and t[-1] - t[0] > 0.15 and rows[:, [V1, V2]].min() > 1000.0
+
+    ros.spin_until(driving, 40, "the loop to drive V1, V2 > 1 kV for 0.2 s")
+    assert change_state(ros, "controller", "deactivate")
+    ros.spin_for(0.2)
+    n = len(commands)
+    assert list(commands[-1].data) == [0.0, 0.0], f"last command {commands[-1].data}"
+    ros.spin_for(0.5)
+    assert len(commands) == n, f"{len(commands) - n} commands from a deactivated controller"
+    ros.spin_until(lambda: ps.last("V1") == 0.0 and ps.last("V2") == 0.0, 10,
+                   "the supplies to 0 V after the controller's 0 V")  # fmt: skip
+
+    assert change_state(ros, "controller", "activate")
+    ros.spin_until(driving, 40, "the loop to resume after re-activate")
+    ros.watched.discard("controller")
+    ros.procs["controller"].send_signal(signal.SIGKILL)
+    killed = ros.node.get_clock().now().nanoseconds * 1e-9
+    ros.procs["controller"].wait(timeout=10)
+    ros.spin_until(lambda: ps.last("V1") == 0.0 and ps.last("V2") == 0.0, 10,
+                   "the watchdog to ramp V1, V2 to 0 V")  # fmt: skip
+    print("killed controller:", _ramp_to_zero(ps, killed, "after the kill"))
+    assert lifecycle_state(ros, "plant") == "active"
+
+
+def test_managed_plant_breakdown_trip_takes_the_error_path(ros: Ros) -> None:
+    """A managed plant (autostart false) with breakdown_field 20 MV/m, 3 kV on V1: the trip
+    goes through error processing to unconfigured; its last statuses show both supplies at
+    0 V and the breakdown; its topics are gone; configure + activate bring a fresh model
+    whose V1 follows 1 kV."""
+    ps = plant_state(ros)
+    events = transition_events(ros, "plant")
+    diags = ros.messages(DiagnosticArray, "/diagnostics", 100)
+    volts = [3000.0, 0.0]
+    cmd = ros.node.create_publisher(Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS))
+    ros.node.create_timer(0.01, lambda: cmd.publish(c.voltage_command(KIT, *volts)))
+    ros.start_node("plant", {**PLANT, "supply.breakdown_field": 20e6})
+    assert change_state(ros, "plant", "configure")
+    assert change_state(ros, "plant", "activate")
+    ros.spin_until(lambda: ("errorprocessing", "unconfigured") in events, 30,
+                   "the trip's error processing", lambda: str(events))  # fmt: skip
+    assert events[-3:] == [("active", "deactivating"), ("deactivating", "errorprocessing"),
+                           ("errorprocessing", "unconfigured")], events  # fmt: skip
+    assert lifecycle_state(ros, "plant") == "unconfigured"
+    ros.spin_until(lambda: _statuses(diags, "plant: lifecycle")
+                   and _statuses(diags, "plant: lifecycle")[-1]["state"] == "unconfigured",
+                   10, "the lifecycle status after the error")  # fmt: skip
+    last = _statuses(diags, "plant: lifecycle")[-1]
+    assert "breakdown" in last["message"], last
+    supplies = [_statuses(diags, f"plant: supply{i}")[-1] for i in (1, 2)]
+    assert [float(s["voltage_V"]) for s in supplies] == [0.0, 0.0], supplies
+    assert "breakdown" in supplies[0]["message"], supplies
+    _no_publisher_for(ros, ["plant_state", "joint_states"], 0.5)
+
+    volts[0] = 1000.0  # below the trip level
+    n = len(ps)
+    assert change_state(ros, "plant", "configure")
+    assert change_state(ros, "plant", "activate")
+    ros.spin_until(lambda: len(ps) > n and abs(ps.last("V1") - 1000.0) < 1.0, 20,
+                   "V1 to follow 1 kV after configure + activate",
+                   lambda: f"V1 {ps.last('V1'):.0f} V")  # fmt: skip
+    assert ps.last("fault") == 0.0
+    assert _statuses(diags, "plant: lifecycle")[-1]["message"] == "active"
