@@ -508,8 +508,19 @@ def transition_events(ros: Ros, node: str) -> list[tuple[str, str]]:
     from lifecycle_msgs.msg import TransitionEvent
 
     events: list[tuple[str, str]] = []
-    ros.node.create_subscription(
+    sub = ros.node.create_subscription(
         TransitionEvent, f"{NS}/{node}/transition_event",
         lambda m: events.append((m.start_state.label, m.goal_state.label)), 10,
     )  # fmt: skip
+    events_matched[id(events)] = sub
     return events
+
+
+events_matched: dict[int, Any] = {}  # transition_events() list -> its subscription
+
+
+def wait_events_matched(ros: Ros, events: list[tuple[str, str]], timeout: float = 30.0) -> None:
+    """Until the transition_event subscription behind ``events`` has matched its publisher
+    (the topic is volatile: what is published before is not received)."""
+    sub = events_matched[id(events)]
+    ros.spin_until(lambda: sub.get_publisher_count() > 0, timeout, "transition_event matched")

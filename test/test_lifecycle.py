@@ -31,6 +31,7 @@ from ros_harness import (  # noqa: E402
     plant_state,
     ros_value,
     transition_events,
+    wait_events_matched,
 )
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
@@ -112,6 +113,7 @@ def test_plant_transitions_drive_the_supplies(ros: Ros) -> None:
     assert available_transitions(ros, "plant") == {"configure", "shutdown"}
     _no_publisher_for(ros, ["plant_state", "joint_states", "load_cell"], 1.0)
     assert not ps.rows
+    wait_events_matched(ros, events)
 
     for wrong in (Transition.TRANSITION_ACTIVATE, "deactivate", "cleanup", 99):
         assert not change_state(ros, "plant", wrong), f"{wrong} accepted while unconfigured"
@@ -130,19 +132,28 @@ def test_plant_transitions_drive_the_supplies(ros: Ros) -> None:
                    "V1, V2 to follow [2000, 1500] V once active",
                    lambda: f"V1 {ps.last('V1'):.0f}, V2 {ps.last('V2'):.0f}")  # fmt: skip
 
-    t_off = ros.node.get_clock().now().nanoseconds * 1e-9
+    asked = ros.node.get_clock().now().nanoseconds * 1e-9
     assert change_state(ros, "plant", "deactivate")
     assert lifecycle_state(ros, "plant") == "inactive"
     ros.spin_until(lambda: ps.last("V1") == 0.0 and ps.last("V2") == 0.0, 10,
                    "V1 = V2 = 0 V after deactivate")  # fmt: skip
+    # the plant's own time of the transition: the stamp of the statuses its deactivate
+    # published (ROS time, as its stamps), not this test's request (service latency)
+    t_off = next(
+        c.stamp_seconds(d)
+        for d in diags
+        for s in d.status
+        if s.name.endswith("plant: lifecycle") and s.message == "deactivating"
+    )
+    assert t_off - asked < 2.0, f"deactivate took {t_off - asked:.3f} s to reach the plant"
     summary = _ramp_to_zero(ps, t_off, "deactivate")
     n, t_zero = len(ps), ps.t[-1]
     ros.spin_for(0.6)  # commands keep coming: refused, 0 V held, measurements go on
     _, rows = ps.since(t_zero)
     assert len(ps) - n >= 0.5 * 0.6 * RT_PLANT["sensor_rate_hz"], "inactive: too few samples"
     assert np.all(rows[:, [V1, V2]] == 0.0), f"inactive, commanded: V up to {rows.max():.0f}"
-    commands = _statuses(diags, "plant: commands")
-    assert int(commands[-1]["ignored"]) > 0, commands[-1]
+    ros.spin_until(lambda: int(_statuses(diags, "plant: commands")[-1]["ignored"]) > 0, 5,
+                   "the plant's commands status to count ignored commands")  # fmt: skip
     assert _statuses(diags, "plant: lifecycle")[-1]["state"] == "inactive"
 
     assert change_state(ros, "plant", "activate")
@@ -178,7 +189,8 @@ def test_shutdown_from_unconfigured_and_inactive_ends_the_process(ros: Ros) -> N
     for name, kind in nodes.items():
         _start_named(ros, kind, name, PLANT if kind == "plant" else CONTROLLER)
     for name in nodes:
-        assert lifecycle_state(ros, name) == "unconfigured", name
+        state = lifecycle_state(ros, name)
+        assert state == "unconfigured", f"{name}: {state}{ros.log_tail(name)}"
         if name.endswith("_i"):
             assert change_state(ros, name, "configure"), name
             assert lifecycle_state(ros, name) == "inactive", name
@@ -218,9 +230,9 @@ def test_controller_transitions_and_killed_controller(ros: Ros) -> None:
 
     ros.spin_until(driving, 40, "the loop to drive V1, V2 > 1 kV for 0.2 s")
     assert change_state(ros, "controller", "deactivate")
-    ros.spin_for(0.2)
+    ros.spin_until(lambda: list(commands[-1].data) == [0.0, 0.0], 5,
+                   "the deactivated controller's 0 V command")  # fmt: skip
     n = len(commands)
-    assert list(commands[-1].data) == [0.0, 0.0], f"last command {commands[-1].data}"
     ros.spin_for(0.5)
     assert len(commands) == n, f"{len(commands) - n} commands from a deactivated controller"
     ros.spin_until(lambda: ps.last("V1") == 0.0 and ps.last("V2") == 0.0, 10,
@@ -250,6 +262,7 @@ def test_managed_plant_breakdown_trip_takes_the_error_path(ros: Ros) -> None:
     cmd = ros.node.create_publisher(Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS))
     ros.node.create_timer(0.01, lambda: cmd.publish(c.voltage_command(KIT, *volts)))
     ros.start_node("plant", {**PLANT, "supply.breakdown_field": 20e6})
+    wait_events_matched(ros, events)
     assert change_state(ros, "plant", "configure")
     assert change_state(ros, "plant", "activate")
     ros.spin_until(lambda: ("errorprocessing", "unconfigured") in events, 30,
