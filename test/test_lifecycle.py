@@ -7,9 +7,12 @@ commands, keeps publishing; error processing ends at 0 V, unconfigured."""
 
 from __future__ import annotations
 
+import os
 import signal
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,6 +39,8 @@ from ros_harness import (  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from deva_ros import contract as c  # noqa: E402
+from deva_ros.analysis.events import diagnostic_events  # noqa: E402
+from deva_ros.bag.reader import read_bag  # noqa: E402
 from deva_ros.nodes.common import to_qos  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
@@ -289,3 +294,31 @@ def test_managed_plant_breakdown_trip_takes_the_error_path(ros: Ros) -> None:
                    lambda: f"V1 {ps.last('V1'):.0f} V")  # fmt: skip
     assert ps.last("fault") == 0.0
     assert _statuses(diags, "plant: lifecycle")[-1]["message"] == "active"
+
+
+def test_bringup_steps_plant_then_controller_and_records_the_transitions(
+    tmp_path: Path, domain: int
+) -> None:
+    """bringup (lockstep, 0.3 s of fig8) starts plant and controller unconfigured and steps
+    them in order: configure plant, configure controller, activate plant, activate
+    controller; the bag's /diagnostics has each node's lifecycle states, which analyze lists
+    as events, the plant's ending finalized."""
+    ran = subprocess.run(
+        [sys.executable, "-m", "deva_ros.cli.bringup", "--scenario", "fig8", "--mode",
+         "lockstep", "--out", str(tmp_path), "--set", "duration=0.3"],
+        env=dict(os.environ), capture_output=True, text=True, timeout=240, check=False,
+    )  # fmt: skip
+    assert ran.returncode == 0, ran.stdout + ran.stderr
+    steps = [line.removeprefix("bringup: ") for line in ran.stderr.splitlines()
+             if line.endswith(" done")]  # fmt: skip
+    assert steps == ["plant: configure done", "controller: configure done",
+                     "plant: activate done", "controller: activate done"], ran.stderr  # fmt: skip
+    for node in ("plant", "controller"):
+        log = (tmp_path / "logs" / f"{node}.log").read_text()
+        assert "unconfigured: waiting for the configure transition" in log, log[-2000:]
+    rows = read_bag(tmp_path / "fig8_bag").diagnostics
+    for node in ("plant", "controller"):
+        states = [r.message for r in rows if r.name == f"/deva/{node}: lifecycle"]
+        assert states and states[-1] == "finalized" and "active" in states, (node, states)
+    found = diagnostic_events(rows, rows[0].t)
+    assert found["by_kind"].get("lifecycle", 0) >= 2, found

@@ -221,7 +221,8 @@ def run(args: argparse.Namespace) -> int:
                                  logs / f"{node}.log")  # fmt: skip
         client = LifecycleClient("bringup", args.ns, MANAGED)
         client.bring_up(time.monotonic() + START_ALLOWANCE,
-                        lambda: _check_processes(procs, logs))  # fmt: skip
+                        lambda: _check_processes(procs, logs),
+                        lambda line: print(f"bringup: {line}", file=sys.stderr))  # fmt: skip
         _wait_for_plant(procs, START_ALLOWANCE + 3.0 * scenario.duration, logs, client)
     except KeyboardInterrupt:
         interrupted = True

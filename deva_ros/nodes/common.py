@@ -488,7 +488,7 @@ class ManagedNode(LifecycleNode):
         statuses, everything released), the last /diagnostics (every count, for recorders
         and bringup: acknowledged by its readers), then the summary line."""
         self._tearing_down = True
-        if self.lifecycle_state not in ("finalized", "shuttingdown"):
+        if self.lifecycle_state in ("unconfigured", "inactive", "active"):
             self.change("shutdown")
         self._publish_diagnostics()
         wait_acked(self.pub_diag, ACK_WAIT)

@@ -78,10 +78,14 @@ class LifecycleClient:
             raise ProcessError(f"no {what} in time")
         self.spin(0.05)
 
-    def bring_up(self, deadline: float, check: Callable[[], None]) -> None:
-        """configure plant and controller, activate the plant, then the controller."""
+    def bring_up(
+        self, deadline: float, check: Callable[[], None], log: Callable[[str], None]
+    ) -> None:
+        """configure plant and controller, activate the plant, then the controller; each
+        success told to ``log``."""
         for name, transition in BRING_UP:
             self.change(name, transition, deadline, check)
+            log(f"{name}: {transition} done")
 
     def errors(self) -> list[str]:
         """The nodes that went through error processing, as 'NODE: start -> errorprocessing'."""
