@@ -468,12 +468,12 @@ def start_subscribers_param(readers: str) -> Any:
     return param(1, "", f"readers the start gate waits for: {readers}", low=1, high=64)
 
 
-def autostart_param(note: str = "") -> Any:
+def autostart_param() -> Any:
     """The ``autostart`` parameter of the managed (lifecycle) nodes."""
     return param(
         True, "", "configure and activate at start (a standalone node: ros2 run); false: "
         "start unconfigured and wait for a lifecycle manager (bringup, the launch file, "
-        "ros2 lifecycle set)" + note,
+        "ros2 lifecycle set)",
     )  # fmt: skip
 
 
@@ -523,10 +523,7 @@ class PlantNodeParams(PlantParams):
         "deadline", "", "realtime: deadline runs each period at absolute deadlines t0 + k T from "
         "the spin loop; timer uses an rclpy timer", choices=("deadline", "timer"),
     )  # fmt: skip
-    autostart: bool = autostart_param(
-        ". A managed plant (false) takes a breakdown trip as a hardware error: error "
-        "processing, 0 V, unconfigured; a standalone one latches it (~/clear_fault)"
-    )
+    autostart: bool = autostart_param()
     executor: str = executor_param()
     realtime_priority: int = realtime_priority_param()
 

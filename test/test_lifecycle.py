@@ -3,7 +3,7 @@ the lifecycle_msgs services from this test process (the nodes run in processes o
 and the voltages are checked against what each state promises (README "Lifecycle"):
 unconfigured and inactive-before-the-first-activate publish nothing but /diagnostics; active
 supplies follow the commands; deactivate ramps both supplies to 0 V at the ramp rate, refuses
-commands, keeps publishing; error processing ends at 0 V, unconfigured."""
+commands, keeps publishing; an exception takes error processing to 0 V, unconfigured."""
 
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from lifecycle_msgs.msg import Transition  # noqa: E402
 from ros_harness import (  # noqa: E402
     KIT,
+    NS,
     PLANT_IDX,
     RT_CONTROLLER,
     RT_PLANT,
@@ -255,45 +256,82 @@ def test_controller_transitions_and_killed_controller(ros: Ros) -> None:
     assert lifecycle_state(ros, "plant") == "active"
 
 
-def test_managed_plant_breakdown_trip_takes_the_error_path(ros: Ros) -> None:
-    """A managed plant (autostart false) with breakdown_field 20 MV/m, 3 kV on V1: the trip
-    goes through error processing to unconfigured; its last statuses show both supplies at
-    0 V and the breakdown; its topics are gone; configure + activate bring a fresh model
-    whose V1 follows 1 kV."""
+def _set_parameters(ros: Ros, node: str, values: dict[str, object]) -> list[bool]:
+    """SetParameters on the node of full name ``node``, one result per value."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    request = SetParameters.Request(
+        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+    )
+    return [r.successful for r in ros.call(SetParameters, f"{node}/set_parameters",
+                                           request).results]  # fmt: skip
+
+
+# a contact wall 1 mm inside the films' travel, stiff beyond what the implicit solve handles
+# (1e18 N/m: 'implicit stage did not converge' within a few ms): an exception in the tick
+UNSOLVABLE = {
+    "environment.wall_stiffness": 1e18,
+    "environment.wall_damping": 1e18,
+    "environment.wall_position": -0.001,
+    "environment.contact_enabled": True,
+}
+
+
+def test_exception_in_a_callback_takes_the_error_path_to_0_volts(ros: Ros) -> None:
+    """A managed plant driven at [2000, 1500] V whose physics step raises (a run-time
+    environment the solver cannot integrate): active -> deactivating -> errorprocessing ->
+    unconfigured, the last supply statuses at 0 V, the error in the lifecycle status, its
+    topics gone, the process alive; configure + activate again (a fresh model, the wall off)
+    resume. A standalone plant (autostart) ends with exit status 1 instead."""
     ps = plant_state(ros)
     events = transition_events(ros, "plant")
     diags = ros.messages(DiagnosticArray, "/diagnostics", 100)
-    volts = [3000.0, 0.0]
     cmd = ros.node.create_publisher(Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS))
-    ros.node.create_timer(0.01, lambda: cmd.publish(c.voltage_command(KIT, *volts)))
-    ros.start_node("plant", {**PLANT, "supply.breakdown_field": 20e6})
+    ros.node.create_timer(0.01, lambda: cmd.publish(c.voltage_command(KIT, 2000.0, 1500.0)))
+    ros.start_node("plant", PLANT)
+    rate = ros_value(RT_PLANT["sensor_rate_hz"])
+    standalone = [sys.executable, "-m", "deva_ros.nodes.plant_node", "--ros-args",
+                  "-r", "__ns:=/standalone", "-p", f"sensor_rate_hz:={rate}"]  # fmt: skip
+    ros.start("standalone", standalone)
     wait_events_matched(ros, events)
-    assert change_state(ros, "plant", "configure")
-    assert change_state(ros, "plant", "activate")
-    ros.spin_until(lambda: ("errorprocessing", "unconfigured") in events, 30,
-                   "the trip's error processing", lambda: str(events))  # fmt: skip
+    assert change_state(ros, "plant", "configure") and change_state(ros, "plant", "activate")
+    ros.spin_until(lambda: ps.last("V1") > 1990.0, 10, "V1 to follow 2000 V")
+    assert all(_set_parameters(ros, f"{NS}/plant", UNSOLVABLE))
+    ros.spin_until(lambda: ("errorprocessing", "unconfigured") in events, 20,
+                   "error processing after the exception", lambda: str(events))  # fmt: skip
     assert events[-3:] == [("active", "deactivating"), ("deactivating", "errorprocessing"),
                            ("errorprocessing", "unconfigured")], events  # fmt: skip
     assert lifecycle_state(ros, "plant") == "unconfigured"
-    ros.spin_until(lambda: _statuses(diags, "plant: lifecycle")
-                   and _statuses(diags, "plant: lifecycle")[-1]["state"] == "unconfigured",
-                   10, "the lifecycle status after the error")  # fmt: skip
+    ros.check_alive()  # a managed node waits for its manager
+
+    def reported() -> bool:
+        states = _statuses(diags, "plant: lifecycle")
+        return bool(states) and states[-1]["state"] == "unconfigured"
+
+    ros.spin_until(reported, 10, "the lifecycle status after the error")
     last = _statuses(diags, "plant: lifecycle")[-1]
-    assert "breakdown" in last["message"], last
+    assert "SimulationError" in last["message"] and "converge" in last["message"], last
     supplies = [_statuses(diags, f"plant: supply{i}")[-1] for i in (1, 2)]
     assert [float(s["voltage_V"]) for s in supplies] == [0.0, 0.0], supplies
-    assert "breakdown" in supplies[0]["message"], supplies
     _no_publisher_for(ros, ["plant_state", "joint_states"], 0.5)
 
-    volts[0] = 1000.0  # below the trip level
+    assert all(_set_parameters(ros, f"{NS}/plant", {"environment.contact_enabled": False}))
     n = len(ps)
-    assert change_state(ros, "plant", "configure")
-    assert change_state(ros, "plant", "activate")
-    ros.spin_until(lambda: len(ps) > n and abs(ps.last("V1") - 1000.0) < 1.0, 20,
-                   "V1 to follow 1 kV after configure + activate",
-                   lambda: f"V1 {ps.last('V1'):.0f} V")  # fmt: skip
-    assert ps.last("fault") == 0.0
+    assert change_state(ros, "plant", "configure") and change_state(ros, "plant", "activate")
+    ros.spin_until(lambda: len(ps) > n and ps.last("V1") > 1990.0, 20,
+                   "V1 to follow 2000 V after configure + activate")  # fmt: skip
     assert _statuses(diags, "plant: lifecycle")[-1]["message"] == "active"
+
+    ros.watched.discard("standalone")
+    assert all(_set_parameters(ros, "/standalone/plant", UNSOLVABLE))
+    proc = ros.procs["standalone"]
+    deadline = time.monotonic() + EXIT_LIMIT
+    while proc.poll() is None and time.monotonic() < deadline:
+        ros.spin_for(0.1)
+    err = (ros.logs / "standalone.err").read_text()
+    assert proc.poll() == 1, f"standalone plant: status {proc.poll()}{ros.log_tail('standalone')}"
+    assert "nothing manages this node: exiting" in err, err[-1500:]
 
 
 def test_bringup_steps_plant_then_controller_and_records_the_transitions(

@@ -249,10 +249,11 @@ class ManagedNode(LifecycleNode):
 
     Subclasses implement ``_configure`` (build the model, publishers and subscriptions; a
     ConfigError fails the transition: back to unconfigured), ``_activate``, ``_deactivate``,
-    ``_safe_stop`` (0 V at once: shutdown and error processing), ``_release`` (drop the
-    model), ``_publish_diagnostics`` (its statuses and :meth:`lifecycle_status`) and
-    ``_summary`` (the exit line). Entities made with :meth:`own` are destroyed on cleanup,
-    shutdown and error processing, under a time limit (deva_ros.nodes.teardown).
+    ``_safe_stop`` (0 V at once: error processing), ``_halt`` (shutdown; by default
+    ``_safe_stop``), ``_release`` (drop the model), ``_publish_diagnostics`` (its statuses and
+    :meth:`lifecycle_status`) and ``_summary`` (the exit line). Entities made with
+    :meth:`own` are destroyed on cleanup, shutdown and error processing, once their readers
+    have what was published (at most ACK_WAIT), under a time limit (deva_ros.nodes.teardown).
 
     An exception in a callback wrapped by :meth:`guarded` takes the error path (:meth:`fail`):
     0 V, every entity released, unconfigured; with ``autostart`` (nobody manages the node)
@@ -384,7 +385,7 @@ class ManagedNode(LifecycleNode):
         return self._transition("cleanup", self._release_all)
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        result = self._transition("shutdown", self._shutdown)
+        result = self._transition("shutdown", functools.partial(self._stop_all, self._halt))
         request_stop()
         return result
 
@@ -392,16 +393,18 @@ class ManagedNode(LifecycleNode):
         """Error processing: 0 V at once, every entity released; unconfigured (finalized
         if releasing failed too)."""
         self.error, self._failure = self._failure or "error in a transition", ""
-        result = self._transition("error processing", self._shutdown)
+        stop = functools.partial(self._stop_all, self._safe_stop)
+        result = self._transition("error processing", stop)
         if self.get_parameter("autostart").value or result != SUCCESS:
             self.get_logger().error("error processed; nothing manages this node: exiting")
             self.exit_status = 1
             request_stop()
         return SUCCESS if result == SUCCESS else FAILURE
 
-    def _shutdown(self) -> None:
+    def _stop_all(self, stop: Callable[[], None]) -> None:
+        """``stop()`` (the outputs to their safe state), then release everything."""
         if self.configured:
-            self._safe_stop()
+            stop()
             self._release_all()
 
     def _release_all(self) -> None:
@@ -432,9 +435,9 @@ class ManagedNode(LifecycleNode):
         return call
 
     def fail(self, reason: str) -> None:
-        """The error path from outside a transition (a callback's exception, a breakdown trip
-        of a managed plant): deactivate (or cleanup) fails with ERROR, error processing puts
-        0 V out and releases everything: unconfigured."""
+        """The error path from outside a transition (a callback's exception): deactivate (or
+        cleanup) fails with ERROR, error processing puts 0 V out and releases everything:
+        unconfigured."""
         state = self.lifecycle_state
         self.get_logger().error(f"{reason}: error processing from {state}")
         if state not in ("active", "inactive"):
@@ -475,6 +478,10 @@ class ManagedNode(LifecycleNode):
         owned, self._owned = self._owned, []
 
         def destroy() -> None:
+            deadline = time.monotonic() + ACK_WAIT  # what reliable readers have not received
+            for entity in owned:  # yet would be dropped with its writer
+                if isinstance(entity, Publisher):
+                    wait_acked(entity, max(deadline - time.monotonic(), 0.0))
             for entity in reversed(owned):
                 self._destroy(entity)
 
@@ -509,6 +516,9 @@ class ManagedNode(LifecycleNode):
 
     def _safe_stop(self) -> None:
         raise NotImplementedError
+
+    def _halt(self) -> None:
+        self._safe_stop()
 
     def _release(self) -> None:
         raise NotImplementedError

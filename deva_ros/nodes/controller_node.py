@@ -21,8 +21,9 @@ A managed node (lifecycle_msgs; deva_ros.nodes.common.ManagedNode): unconfigured
 /diagnostics is published; configure builds the controller (its compiled kernels loaded), the
 publishers, the setpoint subscriptions and ~/enable; activate subscribes the measurements
 (through the start gate, the first time) and computes and publishes a command per
-measurement; deactivate commands 0 V once and stops (measurements are ignored, counted);
-shutdown and error processing command 0 V and release everything.
+measurement; deactivate and error processing command 0 V once and stop (measurements are
+ignored, counted); shutdown stops the commands (the plant's watchdog ramps to 0 V); cleanup,
+shutdown and error processing release everything.
 """
 
 from __future__ import annotations
@@ -67,7 +68,6 @@ KIT = c.RclpyKit()
 RUNTIME = ("S_d", "b", "dob_gain", "admissibility", "u_min", "dob_enabled", "enabled")
 INPUTS = ("joint_states", "load_cell", "reference", "impedance")
 SETPOINTS = ("reference", "impedance")
-MEASUREMENTS = ("joint_states", "load_cell")
 
 
 class ControllerNode(ManagedNode):
@@ -178,9 +178,15 @@ class ControllerNode(ManagedNode):
         self._publish_diagnostics()
 
     def _safe_stop(self) -> None:
-        """An active controller commands 0 V and stops."""
+        """An active controller commands 0 V and stops (deactivate, error processing)."""
         if self.active:
             self._publish_command(0.0, 0.0)
+        self.active = False
+
+    def _halt(self) -> None:
+        """Shutdown: the commands stop, without a last one (in lockstep a command is a
+        period of the plant's clock); the plant's watchdog ramps its supplies to 0 V, as
+        when any controller stops."""
         self.active = False
 
     def _release(self) -> None:

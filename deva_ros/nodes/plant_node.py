@@ -105,7 +105,6 @@ class PlantNode(ManagedNode):
         self.plant.step(1.0 / p.sensor_rate_hz)  # load the compiled
         self.plant.reset()  # kernels now, not in period 0 (~0.2 s: it would be missed)
         self.lockstep = p.time_mode == "lockstep"
-        self.trip_is_error = not p.autostart  # managed: a breakdown trip is a hardware error
         self.period = 1.0 / p.sensor_rate_hz
         self.h = 1.0 / p.physics_rate_hz
         self._reset_counts()
@@ -188,15 +187,6 @@ class PlantNode(ManagedNode):
         self.running = self.accepting = False
         self.paced = None
         self.plant = None
-
-    def _check_trip(self) -> bool:
-        """A managed plant: a breakdown trip takes the error path; whether it did."""
-        if not (self.trip_is_error and self.accepting):
-            return False
-        faults = [s.fault for s in self.plant.supplies if s.fault]
-        if faults:
-            self.fail("; ".join(faults))
-        return bool(faults)
 
     # --- inputs ----------------------------------------------------------------------------
 
@@ -303,8 +293,6 @@ class PlantNode(ManagedNode):
             self.plant.step(self.period)
             self._k += 1
             self._publish_measurement(self._epoch + self._k * self.period)
-            if self._check_trip():
-                return
             if self.periods["published"] == self._periods_to_run:
                 self._finish_run()
                 return
@@ -354,8 +342,7 @@ class PlantNode(ManagedNode):
                 self._lockstep_measure()
         else:
             self._lockstep_measure()
-        if self.plant is not None:  # (not released by a trip's error path)
-            self._publish_clock()
+        self._publish_clock()
 
     def _lockstep_measure(self) -> None:
         ns = self._k_ns
@@ -367,7 +354,6 @@ class PlantNode(ManagedNode):
                 del self._forces[old]
         self._phase = "command"
         self._publish_measurement(self.plant.t)
-        self._check_trip()
 
     def _lockstep_advance(self) -> None:
         if self.periods["published"] == self._periods_to_run:
