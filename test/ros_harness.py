@@ -32,6 +32,8 @@ import pytest
 import rclpy
 import yaml
 from geometry_msgs.msg import WrenchStamped
+from lifecycle_msgs.msg import Transition, TransitionEvent
+from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -477,9 +479,6 @@ def claim_domain() -> tuple[int, Any]:
 def change_state(ros: Ros, node: str, transition: str | int) -> bool:
     """Ask ``node`` (e.g. 'plant') for a lifecycle transition, by label ('configure') or by
     lifecycle_msgs/Transition id, through its ~/change_state service; whether it succeeded."""
-    from lifecycle_msgs.msg import Transition
-    from lifecycle_msgs.srv import ChangeState
-
     wanted = (
         Transition(label=transition) if isinstance(transition, str) else Transition(id=transition)
     )
@@ -489,38 +488,32 @@ def change_state(ros: Ros, node: str, transition: str | int) -> bool:
 
 def lifecycle_state(ros: Ros, node: str) -> str:
     """The label of ``node``'s current state (~/get_state)."""
-    from lifecycle_msgs.srv import GetState
-
     return ros.call(GetState, f"{NS}/{node}/get_state", GetState.Request()).current_state.label
 
 
 def available_transitions(ros: Ros, node: str) -> set[str]:
     """The labels of the transitions ``node`` offers now (~/get_available_transitions)."""
-    from lifecycle_msgs.srv import GetAvailableTransitions
-
     answer = ros.call(GetAvailableTransitions, f"{NS}/{node}/get_available_transitions",
                       GetAvailableTransitions.Request())  # fmt: skip
     return {t.transition.label for t in answer.available_transitions}
 
 
-def transition_events(ros: Ros, node: str) -> list[tuple[str, str]]:
-    """(start, goal) state labels of ``node``'s ~/transition_event messages, as they come."""
-    from lifecycle_msgs.msg import TransitionEvent
+class TransitionEvents(list):
+    """(start, goal) state labels of a node's ~/transition_event messages, as they come;
+    ``matched()``: its subscription has the publisher (a volatile topic: what is published
+    before is not received)."""
 
-    events: list[tuple[str, str]] = []
-    sub = ros.node.create_subscription(
+    sub: Any = None
+
+    def matched(self) -> bool:
+        return self.sub is not None and self.sub.get_publisher_count() > 0
+
+
+def transition_events(ros: Ros, node: str) -> TransitionEvents:
+    """Record ``node``'s ~/transition_event messages."""
+    events = TransitionEvents()
+    events.sub = ros.node.create_subscription(
         TransitionEvent, f"{NS}/{node}/transition_event",
         lambda m: events.append((m.start_state.label, m.goal_state.label)), 10,
     )  # fmt: skip
-    events_matched[id(events)] = sub
     return events
-
-
-events_matched: dict[int, Any] = {}  # transition_events() list -> its subscription
-
-
-def wait_events_matched(ros: Ros, events: list[tuple[str, str]], timeout: float = 30.0) -> None:
-    """Until the transition_event subscription behind ``events`` has matched its publisher
-    (the topic is volatile: what is published before is not received)."""
-    sub = events_matched[id(events)]
-    ros.spin_until(lambda: sub.get_publisher_count() > 0, timeout, "transition_event matched")

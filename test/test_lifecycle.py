@@ -21,6 +21,8 @@ rclpy = pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from lifecycle_msgs.msg import Transition  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
 from ros_harness import (  # noqa: E402
     KIT,
     NS,
@@ -35,7 +37,6 @@ from ros_harness import (  # noqa: E402
     plant_state,
     ros_value,
     transition_events,
-    wait_events_matched,
 )
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
@@ -108,7 +109,8 @@ def test_plant_transitions_drive_the_supplies(ros: Ros) -> None:
     unconfigured (autostart false) nothing is published and only configure / shutdown are
     offered; invalid transitions are refused; configure builds the publishers but time starts
     at activate; active follows the commands; deactivate ramps to 0 V at the ramp rate and
-    holds 0 V while still publishing; re-activate follows again; shutdown exits 0."""
+    holds 0 V while still publishing; re-activate follows again; cleanup releases the topics,
+    configure + activate build a fresh model that follows; shutdown exits 0."""
     ps = plant_state(ros)
     events = transition_events(ros, "plant")
     diags = ros.messages(DiagnosticArray, "/diagnostics", 100)
@@ -119,7 +121,7 @@ def test_plant_transitions_drive_the_supplies(ros: Ros) -> None:
     assert available_transitions(ros, "plant") == {"configure", "shutdown"}
     _no_publisher_for(ros, ["plant_state", "joint_states", "load_cell"], 1.0)
     assert not ps.rows
-    wait_events_matched(ros, events)
+    ros.spin_until(events.matched, 30, "transition_event matched")
 
     for wrong in (Transition.TRANSITION_ACTIVATE, "deactivate", "cleanup", 99):
         assert not change_state(ros, "plant", wrong), f"{wrong} accepted while unconfigured"
@@ -164,6 +166,14 @@ def test_plant_transitions_drive_the_supplies(ros: Ros) -> None:
 
     assert change_state(ros, "plant", "activate")
     ros.spin_until(lambda: ps.last("V1") > 1990.0, 10, "V1 to follow 2000 V again")
+
+    assert change_state(ros, "plant", "deactivate") and change_state(ros, "plant", "cleanup")
+    assert lifecycle_state(ros, "plant") == "unconfigured"
+    _no_publisher_for(ros, ["plant_state", "joint_states", "load_cell"], 0.5)
+    n = len(ps)
+    assert change_state(ros, "plant", "configure") and change_state(ros, "plant", "activate")
+    ros.spin_until(lambda: len(ps) > n and ps.last("V1") > 1990.0, 20,
+                   "V1 to follow 2000 V after cleanup, configure, activate")  # fmt: skip
     assert change_state(ros, "plant", "shutdown")
     err = _exits_cleanly(ros, "plant")
     assert "periods published" in err, err[-500:]
@@ -171,6 +181,10 @@ def test_plant_transitions_drive_the_supplies(ros: Ros) -> None:
     expected = [("unconfigured", "configuring"), ("configuring", "inactive"),
                 ("inactive", "activating"), ("activating", "active"),
                 ("active", "deactivating"), ("deactivating", "inactive"),
+                ("inactive", "activating"), ("activating", "active"),
+                ("active", "deactivating"), ("deactivating", "inactive"),
+                ("inactive", "cleaningup"), ("cleaningup", "unconfigured"),
+                ("unconfigured", "configuring"), ("configuring", "inactive"),
                 ("inactive", "activating"), ("activating", "active"),
                 ("active", "shuttingdown"), ("shuttingdown", "finalized")]  # fmt: skip
     assert events == expected
@@ -258,9 +272,6 @@ def test_controller_transitions_and_killed_controller(ros: Ros) -> None:
 
 def _set_parameters(ros: Ros, node: str, values: dict[str, object]) -> list[bool]:
     """SetParameters on the node of full name ``node``, one result per value."""
-    from rcl_interfaces.srv import SetParameters
-    from rclpy.parameter import Parameter
-
     request = SetParameters.Request(
         parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
     )
@@ -294,7 +305,7 @@ def test_exception_in_a_callback_takes_the_error_path_to_0_volts(ros: Ros) -> No
     standalone = [sys.executable, "-m", "deva_ros.nodes.plant_node", "--ros-args",
                   "-r", "__ns:=/standalone", "-p", f"sensor_rate_hz:={rate}"]  # fmt: skip
     ros.start("standalone", standalone)
-    wait_events_matched(ros, events)
+    ros.spin_until(events.matched, 30, "transition_event matched")
     assert change_state(ros, "plant", "configure") and change_state(ros, "plant", "activate")
     ros.spin_until(lambda: ps.last("V1") > 1990.0, 10, "V1 to follow 2000 V")
     assert all(_set_parameters(ros, f"{NS}/plant", UNSOLVABLE))
