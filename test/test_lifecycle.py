@@ -31,6 +31,7 @@ from ros_harness import (  # noqa: E402
     RT_PLANT,
     Ros,
     Series,
+    TransitionEvents,
     available_transitions,
     change_state,
     lifecycle_state,
@@ -104,6 +105,18 @@ def _exits_cleanly(ros: Ros, name: str) -> str:
     return (ros.logs / f"{name}.err").read_text()
 
 
+def _commanded_plant(ros: Ros) -> tuple[Series, TransitionEvents, list[DiagnosticArray]]:
+    """A managed plant commanded [2000, 1500] V at 100 Hz by this test; its plant_state,
+    transition events and the /diagnostics, recorded from before it starts."""
+    ps = plant_state(ros)
+    events = transition_events(ros, "plant")
+    diags = ros.messages(DiagnosticArray, "/diagnostics", 100)
+    cmd = ros.node.create_publisher(Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS))
+    ros.node.create_timer(0.01, lambda: cmd.publish(c.voltage_command(KIT, 2000.0, 1500.0)))
+    ros.start_node("plant", PLANT)
+    return ps, events, diags
+
+
 def test_plant_transitions_drive_the_supplies(ros: Ros) -> None:
     """The plant through every transition, commanded [2000, 1500] V at 100 Hz throughout:
     unconfigured (autostart false) nothing is published and only configure / shutdown are
@@ -111,12 +124,7 @@ def test_plant_transitions_drive_the_supplies(ros: Ros) -> None:
     at activate; active follows the commands; deactivate ramps to 0 V at the ramp rate and
     holds 0 V while still publishing; re-activate follows again; cleanup releases the topics,
     configure + activate build a fresh model that follows; shutdown exits 0."""
-    ps = plant_state(ros)
-    events = transition_events(ros, "plant")
-    diags = ros.messages(DiagnosticArray, "/diagnostics", 100)
-    cmd = ros.node.create_publisher(Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS))
-    ros.node.create_timer(0.01, lambda: cmd.publish(c.voltage_command(KIT, 2000.0, 1500.0)))
-    ros.start_node("plant", PLANT)
+    ps, events, diags = _commanded_plant(ros)
     assert lifecycle_state(ros, "plant") == "unconfigured"
     assert available_transitions(ros, "plant") == {"configure", "shutdown"}
     _no_publisher_for(ros, ["plant_state", "joint_states", "load_cell"], 1.0)
@@ -295,12 +303,7 @@ def test_exception_in_a_callback_takes_the_error_path_to_0_volts(ros: Ros) -> No
     unconfigured, the last supply statuses at 0 V, the error in the lifecycle status, its
     topics gone, the process alive; configure + activate again (a fresh model, the wall off)
     resume. A standalone plant (autostart) ends with exit status 1 instead."""
-    ps = plant_state(ros)
-    events = transition_events(ros, "plant")
-    diags = ros.messages(DiagnosticArray, "/diagnostics", 100)
-    cmd = ros.node.create_publisher(Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS))
-    ros.node.create_timer(0.01, lambda: cmd.publish(c.voltage_command(KIT, 2000.0, 1500.0)))
-    ros.start_node("plant", PLANT)
+    ps, events, diags = _commanded_plant(ros)
     rate = ros_value(RT_PLANT["sensor_rate_hz"])
     standalone = [sys.executable, "-m", "deva_ros.nodes.plant_node", "--ros-args",
                   "-r", "__ns:=/standalone", "-p", f"sensor_rate_hz:={rate}"]  # fmt: skip
