@@ -277,7 +277,7 @@ def _slow_decode(path: Path) -> dict[str, list[tuple[float, ...]]]:
             name = conn.topic.rsplit("/", 1)[1]
             if conn.topic.startswith("/deva/") and name in reader.NAMES:
                 msg = bag.deserialize(raw, conn.msgtype)
-                row = (reader._time(msg, log_ns), *reader._values(name, msg))
+                row = (c.message_time(msg, log_ns), *c.message_values(name, msg))
                 rows.setdefault(name, []).append(row)
     return rows
 
@@ -379,6 +379,9 @@ def test_faults_watchdog_events_and_gaps(tmp_path: Path) -> None:
     assert (js["messages"], js["gaps"], js["missing_estimate"]) == (1995, 1, 5)
     assert js["max_interval"] == pytest.approx(0.006)
     assert js["max_interval_at"] == pytest.approx(0.699)
+    loss = m["losses"]["joint_states"]
+    assert (loss["missing"], loss["expected"]) == (5, 2000)
+    assert m["losses"]["plant_state"]["missing"] == 0
     assert m["tracking"] is None and m["steady_state"] is None
 
 

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
@@ -11,7 +12,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -159,6 +160,44 @@ def diagnostic(
     )
 
 
+def traffic_status(
+    node: Node,
+    published: Mapping[str, int],
+    intakes: Mapping[str, Any],
+    *,
+    extra: Mapping[str, object] | None = None,
+    problems: Sequence[str] = (),
+    final: bool = False,
+) -> DiagnosticStatus:
+    """A node's 'NODE: traffic' status (kind traffic, msg_docs): ``published TOPIC`` per
+    output, ``TOPIC received/lost/late/refused`` per input (intake.TopicIntake), ``extra``
+    values; WARN with the ``problems`` and the inputs lost. ``final``: sent at exit, the
+    node's last counts (``final: true``)."""
+    lost = {t: x.gaps.lost for t, x in intakes.items() if x.gaps.lost}
+    said = [*problems, *([f"inputs lost {lost}"] if lost else [])]
+    values: dict[str, object] = {"kind": "traffic", **(extra or {})}
+    values |= {f"published {topic}": n for topic, n in published.items()}
+    for topic, intake in intakes.items():
+        values |= {f"{topic} {k}": v for k, v in intake.values().items()}
+    if final:
+        values["final"] = "true"
+    return diagnostic(f"{node.get_fully_qualified_name()}: traffic", WARN if said else OK,
+                      "; ".join(said) or "ok", values, node.get_namespace())  # fmt: skip
+
+
+EXIT_ACK_WAIT = 5.0  # s the outputs' readers get at exit to acknowledge what they still miss
+DIAG_ACK_WAIT = 1.0  # s for the last /diagnostics
+
+
+def report_at_exit(outputs: Sequence[Any], diagnostics: Any, publish: Callable[[], None]) -> None:
+    """At exit: wait (bounded) until the readers of the reliable ``outputs`` have what was
+    sent, then ``publish()`` the last /diagnostics (the final counts) and wait for it."""
+    for pub in outputs:
+        wait_acked(pub, EXIT_ACK_WAIT)
+    publish()
+    wait_acked(diagnostics, DIAG_ACK_WAIT)
+
+
 def diagnostic_array(node: Node, statuses: Sequence[DiagnosticStatus]) -> DiagnosticArray:
     """A stamped DiagnosticArray."""
     msg = DiagnosticArray(status=list(statuses))
@@ -239,7 +278,7 @@ def running() -> bool:
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 TRANSITION_ERROR = TransitionCallbackReturn.ERROR
-ACK_WAIT = 1.0  # s the last /diagnostics may take to be acknowledged by its readers
+RELEASE_ACK_WAIT = 1.0  # s a released configuration's outputs wait for their readers
 
 
 class ManagedNode(LifecycleNode):
@@ -253,7 +292,8 @@ class ManagedNode(LifecycleNode):
     ``_safe_stop``), ``_release`` (drop the model), ``_publish_diagnostics`` (its statuses and
     :meth:`lifecycle_status`) and ``_summary`` (the exit line). Entities made with
     :meth:`own` are destroyed on cleanup, shutdown and error processing, once their readers
-    have what was published (at most ACK_WAIT), under a time limit (deva_ros.nodes.teardown).
+    have what was published (at most RELEASE_ACK_WAIT; at exit EXIT_ACK_WAIT), under a time
+    limit (deva_ros.nodes.teardown).
 
     An exception in a callback wrapped by :meth:`guarded` takes the error path (:meth:`fail`):
     0 V, every entity released, unconfigured; with ``autostart`` (nobody manages the node)
@@ -478,8 +518,9 @@ class ManagedNode(LifecycleNode):
         owned, self._owned = self._owned, []
 
         def destroy() -> None:
-            deadline = time.monotonic() + ACK_WAIT  # what reliable readers have not received
-            for entity in owned:  # yet would be dropped with its writer
+            wait = EXIT_ACK_WAIT if self._tearing_down else RELEASE_ACK_WAIT
+            deadline = time.monotonic() + wait  # what reliable readers have not received yet
+            for entity in owned:  # would be dropped with its writer
                 if isinstance(entity, Publisher):
                     wait_acked(entity, max(deadline - time.monotonic(), 0.0))
             for entity in reversed(owned):
@@ -491,14 +532,14 @@ class ManagedNode(LifecycleNode):
             Teardown(self.get_name(), status=1).step("release the node's entities", destroy)
 
     def finish(self) -> str:
-        """At exit: the shutdown transition if the node is not finalized yet (0 V, its final
-        statuses, everything released), the last /diagnostics (every count, for recorders
-        and bringup: acknowledged by its readers), then the summary line."""
+        """At exit: the shutdown transition if the node is not finalized yet (0 V, its
+        statuses, everything released once the outputs' readers have what was sent), the last
+        /diagnostics marked final (every count, for recorders and bringup: acknowledged by
+        its readers, report_at_exit), then the summary line."""
         self._tearing_down = True
         if self.lifecycle_state in ("unconfigured", "inactive", "active"):
             self.change("shutdown")
-        self._publish_diagnostics()
-        wait_acked(self.pub_diag, ACK_WAIT)
+        report_at_exit([], self.pub_diag, lambda: self._publish_diagnostics(final=True))
         return self._summary()
 
     # --- what subclasses implement ---------------------------------------------------------
@@ -523,7 +564,7 @@ class ManagedNode(LifecycleNode):
     def _release(self) -> None:
         raise NotImplementedError
 
-    def _publish_diagnostics(self) -> None:
+    def _publish_diagnostics(self, final: bool = False) -> None:
         raise NotImplementedError
 
     def _summary(self) -> str:
@@ -679,6 +720,9 @@ def shutdown(
     executor, the node and the context, each step under a time limit; a step that hangs ends
     the process with ``status`` (deva_ros.nodes.teardown)."""
     teardown = Teardown(prog, status=status)
+    with contextlib.suppress(ValueError):  # (not the main thread: nothing to ignore)
+        for sig in (signal.SIGINT, signal.SIGTERM):  # a second Ctrl-C would cut a step
+            signal.signal(sig, signal.SIG_IGN)  # short (the bag's close): the steps are bounded
     try:
         if on_exit is not None:
             teardown.step("close outputs", on_exit, OUTPUTS_LIMIT)

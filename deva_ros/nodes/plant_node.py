@@ -53,6 +53,7 @@ from deva_ros.nodes.common import (
     request_stop,
     run_node,
     to_qos,
+    traffic_status,
 )
 from deva_ros.nodes.intake import RefusalLog, TopicIntake, subscribe_raw
 from deva_ros.params import PlantNodeParams
@@ -102,11 +103,11 @@ class PlantNode(ManagedNode):
         and timers; time does not run yet."""
         p: PlantNodeParams = self.cfg.current
         self.plant = Plant(p)
-        self.plant.step(1.0 / p.sensor_rate_hz)  # load the compiled
-        self.plant.reset()  # kernels now, not in period 0 (~0.2 s: it would be missed)
+        # load the compiled kernels now, not in period 0 (~0.2 s: that period would be missed)
+        self.plant.step(1.0 / p.sensor_rate_hz)
+        self.plant.reset()
         self.lockstep = p.time_mode == "lockstep"
         self.period = 1.0 / p.sensor_rate_hz
-        self.h = 1.0 / p.physics_rate_hz
         self._reset_counts()
         self._commanded = False  # a command since the last period was published
         self._k = -1  # real time: the last period published (its deadline: t0 + k T)
@@ -141,7 +142,7 @@ class PlantNode(ManagedNode):
             self,
             [(self.pub_joint, n), (self.pub_load, n), (self.pub_state, n - 1)],
             extra=self._inputs_published,
-        ) if (self.lockstep or p.start_gate) else None  # fmt: skip
+        ) if (self.lockstep or p.start_gate or p.acknowledging_readers) else None  # fmt: skip
         if self.lockstep:
             clock = to_qos(c.COMMAND_QOS, reliable=True)
             self.pub_clock = own(self.create_publisher(Clock, "/clock", clock))
@@ -271,9 +272,11 @@ class PlantNode(ManagedNode):
     # --- real time -------------------------------------------------------------------------
 
     def _restart_clock(self) -> None:
-        """Period 0 is due now: stamps are ROS time = epoch + k T."""
-        self._start, self._k = time.monotonic(), -1
-        self._epoch = self.get_clock().now().nanoseconds * 1e-9
+        """Period 0 is due now, stamped ROS time = epoch + k T. The grid is set half a period
+        back, so that a tick's lateness (a fraction of a period) never shifts which period
+        is due: each tick publishes one period, not two and then none."""
+        self._start, self._k = time.monotonic() - 0.5 * self.period, -1
+        self._epoch = self.get_clock().now().nanoseconds * 1e-9 - 0.5 * self.period
 
     def _tick(self) -> None:
         if not self.running:
@@ -290,7 +293,8 @@ class PlantNode(ManagedNode):
             self.periods["missed"] += behind - limit  # epoch + k T stays the deadline)
             self._k += behind - limit
         while self._k < due:
-            self.plant.step(self.period)
+            if self._k >= 0:  # period k measures the state at t_k: t_0 is the initial one
+                self.plant.step(self.period)
             self._k += 1
             self._publish_measurement(self._epoch + self._k * self.period)
             if self.periods["published"] == self._periods_to_run:
@@ -407,12 +411,12 @@ class PlantNode(ManagedNode):
         self._commanded = False
         self._publish_diagnostics_on_change()
 
-    def _statuses(self) -> list[DiagnosticStatus]:
+    def _statuses(self, final: bool = False) -> list[DiagnosticStatus]:
         """lifecycle, supply1, supply2, commands (while configured) and traffic."""
         out = [self.lifecycle_status()]
         if self.plant is not None:
             out += self._model_statuses()
-        out.append(self._traffic_status())
+        out.append(self._traffic_status(final))
         return out
 
     def _model_statuses(self) -> list[DiagnosticStatus]:
@@ -439,23 +443,16 @@ class PlantNode(ManagedNode):
                               {"kind": "refused", **self.counts}, hw))  # fmt: skip
         return out
 
-    def _traffic_status(self) -> DiagnosticStatus:
+    def _traffic_status(self, final: bool = False) -> DiagnosticStatus:
         """Periods published and missed, messages published, inputs received and lost."""
         missed = self.periods["missed"]
-        lost = sum(x.gaps.lost for x in self.intake.values())
-        problems = [f"{missed} periods missed"] if missed else []
-        if lost:
-            problems.append(f"{lost} input messages lost")
-        values: dict[str, object] = {"kind": "traffic", **{f"periods_{k}": v for k, v in
-                                                           self.periods.items()}}  # fmt: skip
+        extra: dict[str, object] = {f"periods_{k}": v for k, v in self.periods.items()}
         if self.gate is not None and self.gate.waited is not None:
-            values["start_gate_wait_s"] = f"{self.gate.waited:.3f}"
-        values |= {f"published {topic}": self.periods["published"] for topic in OUTPUTS}
-        for topic, intake in self.intake.items():
-            values |= {f"{topic} {k}": v for k, v in intake.values().items()}
-        return diagnostic(f"{self.get_fully_qualified_name()}: traffic",
-                          WARN if problems else OK, "; ".join(problems) or "ok", values,
-                          self.get_namespace())  # fmt: skip
+            extra["start_gate_wait_s"] = f"{self.gate.waited:.3f}"
+        return traffic_status(
+            self, dict.fromkeys(OUTPUTS, self.periods["published"]), self.intake, extra=extra,
+            problems=[f"{missed} periods missed"] if missed else [], final=final,
+        )  # fmt: skip
 
     def _levels(self) -> tuple[int, ...]:
         supplies = () if self.plant is None else tuple(
@@ -463,10 +460,10 @@ class PlantNode(ManagedNode):
         )  # fmt: skip
         return (*supplies, 1 if self.counts["rejected"] else 0)
 
-    def _publish_diagnostics(self) -> None:
+    def _publish_diagnostics(self, final: bool = False) -> None:
         self._last_levels = self._levels()
         self.refusals.flush()
-        self.pub_diag.publish(diagnostic_array(self, self._statuses()))
+        self.pub_diag.publish(diagnostic_array(self, self._statuses(final)))
 
     def _publish_diagnostics_on_change(self) -> None:
         if self._levels() != self._last_levels:
