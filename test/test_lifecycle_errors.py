@@ -90,10 +90,13 @@ def test_exception_in_a_controller_callback_commands_0_volts(context: Any) -> No
 
 
 def test_analyze_lists_every_lifecycle_transition() -> None:
-    """OK lifecycle statuses are events when their state changes (other OK statuses not)."""
+    """OK lifecycle statuses are events when their state changes (other OK statuses not),
+    of kind lifecycle: by their kind value (deva_ros nodes) or, without one, by their name."""
     name = "/deva/plant: lifecycle"
     states = ["inactive", "active", "active", "inactive", "active", "shuttingdown", "finalized"]
-    rows = [DiagnosticRow(float(i), 0, name, state, "/deva") for i, state in enumerate(states)]
+    kind = (("kind", "lifecycle"), ("state", "x"))
+    rows = [DiagnosticRow(float(i), 0, name, state, "/deva", kind if i % 2 else ())
+            for i, state in enumerate(states)]  # fmt: skip
     rows.append(DiagnosticRow(9.0, 0, "/deva/plant: supply1", "ok", "/deva"))
     found = diagnostic_events(rows, 0.0)
     assert [e["message"] for e in found["listed"]] == [

@@ -10,9 +10,10 @@ from deva_ros.bag.reader import DiagnosticRow
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 MAX_LISTED = 20  # events listed in full (all are counted)
 # the kind of an event: the status's own `kind` value (deva_ros nodes set it: supply, refused,
-# control, recorder, traffic), refined for the states a user looks for; statuses of other
-# nodes (no kind) by their text
-KINDS = ("watchdog", "breakdown", "stale", "reject", "refused", "infeasible", "disabled")
+# control, recorder, traffic, lifecycle), refined for the states a user looks for; statuses of
+# other nodes (no kind) by their text
+KINDS = ("lifecycle", "watchdog", "breakdown", "stale", "reject", "refused", "infeasible",
+         "disabled")  # fmt: skip
 REFINED = {  # kind -> (word in the message, finer kind)
     "supply": (("watchdog", "watchdog"), ("breakdown", "breakdown")),
     "control": (("stale", "stale"), ("disabled", "disabled"), ("admissible", "infeasible")),
