@@ -187,20 +187,64 @@ def iter_specs(obj: Any, prefix: str = "") -> Iterator[tuple[str, Any, Spec]]:
 
 
 def with_overrides(obj: T, overrides: Mapping[str, Any]) -> T:
-    """A copy of ``obj`` with dotted-key values replaced, validated like a file."""
+    """A copy of ``obj`` with dotted-key values replaced, validated like a file. A key that
+    names a group (``plant``, ``controller``, ``plant.films``) takes the path of a parameter
+    file for it (:func:`group_file`), merged with the other overrides in their order."""
     data: dict[str, Any] = {}
     known = to_mapping(obj)
     for key, value in overrides.items():
-        node, ref = data, known
+        node, ref, group = data, known, obj
         parts = key.split(".")
         for part in parts[:-1]:
             if not isinstance(ref.get(part), dict):
                 raise ConfigError(f"{key}: unknown key")
-            node, ref = node.setdefault(part, {}), ref[part]
-        if parts[-1] not in ref or isinstance(ref[parts[-1]], dict):
+            node, ref, group = node.setdefault(part, {}), ref[part], getattr(group, part)
+        leaf = parts[-1]
+        if leaf not in ref:
             raise ConfigError(f"{key}: unknown key")
-        node[parts[-1]] = value
+        if isinstance(ref[leaf], dict):
+            if not isinstance(value, str):
+                msg = f"{key}: a group: give a parameter file ({key}=FILE.yaml) or a key in it"
+                raise ConfigError(msg)
+            try:
+                values = group_file(type(getattr(group, leaf)), value, leaf)
+            except ConfigError as err:
+                raise ConfigError(f"{key}: {err}") from err
+            _merge(node.setdefault(leaf, {}), values)
+        else:
+            node[leaf] = value
     return from_mapping(type(obj), data, base=obj)
+
+
+def _merge(into: dict[str, Any], data: Mapping[str, Any]) -> None:
+    """Nested ``data`` into ``into``, in place (later values win)."""
+    for key, value in data.items():
+        if isinstance(value, Mapping) and isinstance(into.get(key), dict):
+            _merge(into[key], value)
+        else:
+            into[key] = value
+
+
+def group_file(cls: type[Any], path: str | Path, node_name: str) -> dict[str, Any]:
+    """The values a parameter file gives a group of type ``cls``: a plain mapping, or the ROS
+    params-file section of ``node_name`` (as :func:`ros_parameters` finds it). A node's own
+    file (config/plant.yaml, a file of ``identify``) is accepted as it is: the keys of how
+    the node runs (NODE_PARAMS) are left out."""
+    text = read_yaml(path)
+    data = ros_parameters(text, node_name)
+    sections = [k for k, v in text.items() if isinstance(v, dict) and "ros__parameters" in v]
+    if data == text and sections:
+        raise ConfigError(f"{path}: no section for the {node_name} node "
+                          f"(it has {', '.join(map(str, sections))})")  # fmt: skip
+    data = unflatten(data)
+    data.pop("use_sim_time", None)  # rclpy's own
+    node_class = NODE_PARAMS.get(cls)
+    if node_class is not None:
+        own = {f.name for f in dataclasses.fields(cls)}
+        for f in dataclasses.fields(node_class):
+            if f.name not in own:
+                data.pop(f.name, None)
+    return data
 
 
 class _Loader(yaml.SafeLoader):
@@ -566,6 +610,12 @@ class ReferenceNodeParams(Validated):
     )  # fmt: skip
     executor: str = executor_param()
 
+
+# A model's parameter set -> its node's (which adds how the node runs)
+NODE_PARAMS: dict[type[Any], type[Any]] = {
+    PlantParams: PlantNodeParams,
+    ControllerParams: ControllerNodeParams,
+}
 
 STORAGE_IDS = ("mcap", "sqlite3")
 

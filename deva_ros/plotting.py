@@ -177,3 +177,59 @@ def plot_closed_loop(
                         wspace=0.2, hspace=0.1)  # fmt: skip
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_force_record(
+    columns: Mapping[str, NDArray[np.float64]],
+    path: Path,
+    title: str,
+    fitted: Mapping[str, NDArray[np.float64]] | None = None,
+) -> None:
+    """An imposed-motion record (or any run with load-cell force): position and voltage
+    commands, force in time, force against position. With ``fitted`` (``t``, ``force`` [N]
+    and ``residual`` [N] of a model, e.g. identify's, on a time grid of its own) the model's
+    force is drawn over the measured one and its residual in a panel of its own."""
+    time = Timeline.of(columns["t"])
+    rows = 3 if fitted is not None else 2
+    fig, axes = plt.subplots(rows, 2, figsize=(12, 3.2 * rows))
+    t0 = float(columns["t"][0])
+
+    def draw(ax: Any, y: NDArray[np.float64], *style: str, **kwargs: Any) -> None:
+        ax.plot(*time.line(y), *style, **kwargs)
+
+    draw(axes[0, 0], columns["delta_measured"] * 1e3, "C0", label="delta (measured)")
+    axes[0, 0].set_ylabel("position [mm]")
+    draw(axes[0, 1], columns["V1_command"] / 1e3, "C0", label="V1")
+    draw(axes[0, 1], columns["V2_command"] / 1e3, "C3", label="V2")
+    axes[0, 1].set_ylabel("voltage command [kV]")
+    draw(axes[1, 0], columns["force_measured"], "C7", label="F_int (load cell)")
+    axes[1, 0].set_ylabel("force [N]")
+    fp = axes[1, 1]
+    fp.plot(columns["delta_measured"] * 1e3, columns["force_measured"], "C7", linewidth=0.6,
+            label="measured")  # fmt: skip
+    if fitted is not None:
+        tf = fitted["t"] - t0
+        at = np.searchsorted(columns["t"], fitted["t"]).clip(0, len(columns["t"]) - 1)
+        axes[1, 0].plot(tf, fitted["force"], "C1", linewidth=0.8, label="model (fitted)")
+        fp.plot(columns["delta_measured"][at] * 1e3, fitted["force"], "C1.", markersize=1.5,
+                label="model (fitted)")  # fmt: skip
+        res = axes[2, 0]
+        res.plot(tf, fitted["residual"] * 1e3, "C3", linewidth=0.6, label="model - measured")
+        res.set_ylabel("residual [mN]")
+        res.set_xlabel("time from the start [s]")
+        spread = axes[2, 1]
+        spread.hist(fitted["residual"] * 1e3, bins=60, color="C3")
+        spread.set_xlabel("residual [mN]")
+        spread.set_ylabel("samples")
+    fp.set_xlabel("position delta [mm]")
+    fp.set_ylabel("force F_int [N]")
+    axes[1, 0].set_xlabel("time from the start [s]")
+    for a in axes.ravel():
+        a.grid(True, alpha=0.3)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(loc="best", fontsize=8)
+    lines = [line for line in (title, time.note) if line]
+    fig.suptitle("\n".join(lines))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -189,10 +189,80 @@ class ClosedLoopScenario(Validated):
     disturbance: Profile = field(default_factory=Profile)  # N, unmeasured force on the output
 
 
-Scenario = ForcePositionScenario | ClosedLoopScenario
+@dataclass(frozen=True)
+class Chirp(Validated):
+    """A logarithmic sine sweep from f_start to f_end over [start, end], faded in and out:
+    value(t) = amplitude sin^2(pi tau / D) sin(2 pi f_start (e^(k tau) - 1) / k) on the
+    interval (tau = t - start, D = end - start, k = ln(f_end / f_start) / D), 0 elsewhere.
+    Units are those of the quantity it drives."""
+
+    amplitude: float = param(0.0, "", "peak amplitude (0: no sweep)")
+    f_start: float = positive(0.1, "Hz", "frequency at the start")
+    f_end: float = positive(10.0, "Hz", "frequency at the end")
+    start: float = non_negative(0.0, "s", "start of the sweep")
+    end: float = non_negative(0.0, "s", "end of the sweep")
+
+    def check(self) -> None:
+        if self.amplitude and self.end <= self.start:
+            raise ConfigError("end: must be later than start")
+
+    def sample_array(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(value, first, second derivative) at every time of ``t`` [s]: shape (3, len(t))."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros((3, len(t)))
+        on = (t > self.start) & (t < self.end)
+        if not self.amplitude or not on.any():
+            return out
+        span = self.end - self.start
+        tau = t[on] - self.start
+        k = math.log(self.f_end / self.f_start) / span
+        w0 = 2.0 * math.pi * self.f_start
+        phase = w0 * np.expm1(k * tau) / k if k else w0 * tau
+        w = w0 * np.exp(k * tau)  # phase', and phase'' = k w
+        a = math.pi / span  # window sin^2(a tau) and its derivatives
+        win, win1, win2 = (
+            np.sin(a * tau) ** 2,
+            a * np.sin(2 * a * tau),
+            2 * a * a * np.cos(2 * a * tau),
+        )
+        s, c = np.sin(phase), np.cos(phase)
+        amp = self.amplitude
+        out[0, on] = amp * win * s
+        out[1, on] = amp * (win1 * s + win * w * c)
+        out[2, on] = amp * (win2 * s + 2.0 * win1 * w * c + win * (k * w * c - w * w * s))
+        return out
+
+
+@dataclass(frozen=True)
+class ImposedMotionScenario(Validated):
+    """Open loop with the motion imposed and the supplies commanded (an identification
+    experiment, MODEL.md §7-8): a stage drives the output along ``delta`` + ``chirp`` while
+    the supplies follow the commands ``V1``, ``V2``; the load cell measures the force that
+    takes, F_int = m delta'' + F_ve + F_em (Eq 21). Measurements and commands at
+    ``sample_rate_hz``; the films start relaxed; the plant's environment plays no part."""
+
+    kind: str = param("imposed_motion", "", "scenario kind", choices=("imposed_motion",))
+    description: str = param("", "", "what the scenario shows")
+    duration: float = positive(60.0, "s", "simulated time")
+    sample_rate_hz: float = param(
+        1000.0, "Hz", "rate of the measurements and voltage commands", low=1.0, high=20000.0
+    )
+    plant: PlantParams = field(default_factory=PlantParams)
+    delta: Profile = field(default_factory=Profile)  # m, imposed position (steps need ramps)
+    chirp: Chirp = field(default_factory=Chirp)  # m, added to delta
+    V1: Profile = field(default_factory=Profile)  # V, command of supply 1
+    V2: Profile = field(default_factory=Profile)  # V, command of supply 2
+
+    def check(self) -> None:
+        if self.delta.step_times and self.delta.ramp_time == 0.0:
+            raise ConfigError("delta.ramp_time: an imposed motion needs ramps (> 0) between steps")
+
+
+Scenario = ForcePositionScenario | ClosedLoopScenario | ImposedMotionScenario
 KINDS: dict[str, type[Any]] = {
     "force_position": ForcePositionScenario,
     "closed_loop": ClosedLoopScenario,
+    "imposed_motion": ImposedMotionScenario,
 }
 
 

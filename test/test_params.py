@@ -192,3 +192,46 @@ def test_yaml_file_exponent_without_dot_is_a_number(tmp_path: Path) -> None:
     path = tmp_path / "plant.yaml"
     path.write_text("films:\n  C1: 3e4\n", encoding="utf-8")
     assert load_plant_params(path).films.C1 == 30000.0
+
+
+CONFIG = Path(__file__).resolve().parent.parent / "config"
+
+
+def test_a_group_takes_a_parameter_file(tmp_path: Path) -> None:
+    """``--set plant=FILE``: a plain mapping or the node's params-file section (how the node
+    runs is left out, so config/plant.yaml itself is accepted), merged with the other
+    overrides in their order."""
+    from deva_ros.scenarios import ClosedLoopScenario
+
+    plain = tmp_path / "films.yaml"
+    plain.write_text("mass: 0.2\nfilms: {C1: 31000.0, v1: 5.0}\n", encoding="utf-8")
+    ros = tmp_path / "ros.yaml"
+    ros.write_text("/**/plant:\n  ros__parameters:\n    films:\n      chi: 0.7\n"
+                   "/**/controller:\n  ros__parameters:\n    films.chi: 0.5\n    mass: 0.3\n",
+                   encoding="utf-8")  # fmt: skip
+    sc = with_overrides(ClosedLoopScenario(), {"plant": str(plain), "plant.films.v1": 6.0,
+                                               "controller": str(ros)})  # fmt: skip
+    assert (sc.plant.mass, sc.plant.films.C1, sc.plant.films.v1) == (0.2, 31000.0, 6.0)
+    assert (sc.controller.films.chi, sc.controller.mass) == (0.5, 0.3)
+    assert sc.plant.films.C2 == FilmParams().C2  # what the file does not give stays
+    sc = with_overrides(ClosedLoopScenario(), {"plant.films.v1": 6.0, "plant": str(ros)})
+    assert (sc.plant.films.chi, sc.plant.films.v1) == (0.7, 6.0)
+    node_file = with_overrides(ClosedLoopScenario(), {"plant": str(CONFIG / "plant.yaml")})
+    assert node_file.plant == PlantParams()
+
+
+def test_a_group_file_is_checked_like_a_file(tmp_path: Path) -> None:
+    from deva_ros.scenarios import ClosedLoopScenario
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("C1: -1.0\n", encoding="utf-8")
+    cases = {
+        "plant": (5, "plant: a group: give a parameter file"),
+        "controller": (str(CONFIG / "plant.yaml"), "no section for the controller node"),
+        "plant.films": (str(bad), "C1: must be >= 0"),
+    }
+    for key, (value, message) in cases.items():
+        with pytest.raises(ConfigError, match=message):
+            with_overrides(ClosedLoopScenario(), {key: value})
+    with pytest.raises(ConfigError, match=r"plant: .*missing\.yaml: cannot read"):
+        with_overrides(ClosedLoopScenario(), {"plant": str(tmp_path / "missing.yaml")})

@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 from deva_ros.errors import BagError, DevaError
 
 if TYPE_CHECKING:
-    from deva_ros.scenarios import ClosedLoopScenario, ForcePositionScenario
+    from deva_ros.scenarios import ClosedLoopScenario, ForcePositionScenario, ImposedMotionScenario
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -19,7 +19,9 @@ def _parser() -> argparse.ArgumentParser:
         prog="sim",
         description="Run a deva_ros scenario offline (no ROS). Force-position scenarios (fig5) "
         "write NAME.csv and NAME.png; closed-loop ones (fig6-fig10) also NAME_bag, a rosbag2 "
-        "(MCAP) bag with the topics the ROS nodes publish.",
+        "(MCAP) bag with the topics the ROS nodes publish; imposed-motion ones "
+        "(identify_excitation) NAME_bag (joint_states, load_cell, voltage_command, "
+        "plant_state), NAME.csv and NAME.png.",
     )
     parser.add_argument(
         "--scenario",
@@ -33,11 +35,12 @@ def _parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KEY=VALUE",
         help="override a scenario or plant value by dotted key, e.g. amplitude=0.02 "
-        "or plant.films.C1=3e4 (repeatable; validated like the file)",
+        "or plant.films.C1=3e4, or a whole group from a parameter file, e.g. "
+        "plant=out/id/plant.yaml (repeatable; validated like the file)",
     )
     parser.add_argument("--list", action="store_true", help="list the shipped scenarios")
-    parser.add_argument("--no-csv", action="store_true", help="closed loop: skip NAME.csv")
-    parser.add_argument("--no-plots", action="store_true", help="closed loop: skip NAME.png")
+    parser.add_argument("--no-csv", action="store_true", help="with a bag: skip NAME.csv")
+    parser.add_argument("--no-plots", action="store_true", help="with a bag: skip NAME.png")
     return parser
 
 
@@ -76,12 +79,42 @@ def run_closed_loop_case(
     return summary(result) + "\nwrote " + ", ".join(str(p) for p in paths)
 
 
+def run_imposed_motion_case(
+    scenario: ImposedMotionScenario, out: Path, name: str, *, csv: bool = True, png: bool = True
+) -> str:
+    """Run an imposed-motion scenario into ``out`` (bag, CSV, PNG); return a summary."""
+    from deva_ros.sim import imposed_motion
+    from deva_ros.sim.output import write_columns_csv
+
+    bag = out / f"{name}_bag"
+    if bag.exists():
+        raise BagError(f"{bag}: already exists; remove it or choose another --out")
+    result = imposed_motion.run_imposed_motion(scenario)
+    imposed_motion.write_bag(result, bag)
+    paths = [bag]
+    if csv:
+        write_columns_csv(result.columns, out / f"{name}.csv")
+        paths.append(out / f"{name}.csv")
+    if png:
+        from deva_ros.plotting import plot_force_record
+
+        plot_force_record(result.columns, out / f"{name}.png", scenario.description)
+        paths.append(out / f"{name}.png")
+    return imposed_motion.summary(result) + "\nwrote " + ", ".join(str(p) for p in paths)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sim``; user mistakes give one line on stderr and exit status 2."""
     parser = _parser()
     args = parser.parse_args(argv)
     from deva_ros.params import parse_override  # (after parsing: --help stays quick)
-    from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_names, scenario_path
+    from deva_ros.scenarios import (
+        ClosedLoopScenario,
+        ImposedMotionScenario,
+        load_scenario,
+        scenario_names,
+        scenario_path,
+    )
 
     if args.list:
         print("\n".join(scenario_names()))
@@ -92,10 +125,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario = load_scenario(args.scenario, dict(map(parse_override, args.overrides)))
         name = scenario_path(args.scenario).stem
         args.out.mkdir(parents=True, exist_ok=True)
+        files = {"csv": not args.no_csv, "png": not args.no_plots}
         if isinstance(scenario, ClosedLoopScenario):
-            report = run_closed_loop_case(
-                scenario, args.out, name, csv=not args.no_csv, png=not args.no_plots
-            )
+            report = run_closed_loop_case(scenario, args.out, name, **files)
+        elif isinstance(scenario, ImposedMotionScenario):
+            report = run_imposed_motion_case(scenario, args.out, name, **files)
         else:
             report = run_force_position_case(scenario, args.out, name)
     except (DevaError, OSError) as err:

@@ -116,12 +116,20 @@ class FilmModel:
         """
         coeffs = []
         for v, b in zip(self.v_rates, self.B, strict=True):
-            phi = math.exp(-v * h)
-            k0 = -math.expm1(-v * h) / v  # int_0^h e^{-v(h-tau)} dtau
-            x = v * h
-            if x < 1e-2:  # series of 1/v - k0/(v h): the difference cancels for small v h
-                k1 = h * (0.5 - x / 6.0 + x * x / 24.0 - x**3 / 120.0 + x**4 / 720.0)
-            else:
-                k1 = 1.0 / v - k0 / x  # int_0^h e^{-v(h-tau)} tau/h dtau
+            phi, k0, k1 = hold_coefficients(v, h)
             coeffs.append((phi, b * (k0 - k1), b * k1))
         return tuple(coeffs)
+
+
+def hold_coefficients(rate: float, h: float) -> tuple[float, float, float]:
+    """(phi, k0, k1) of x' = -rate x + w(t) over a step h [s] with w linear in time:
+    x(h) = phi x(0) + (k0 - k1) w(0) + k1 w(h), phi = exp(-rate h)."""
+    v = rate
+    phi = math.exp(-v * h)
+    k0 = -math.expm1(-v * h) / v  # int_0^h e^{-v(h-tau)} dtau
+    x = v * h
+    if x < 1e-2:  # series of 1/v - k0/(v h): the difference cancels for small v h
+        k1 = h * (0.5 - x / 6.0 + x * x / 24.0 - x**3 / 120.0 + x**4 / 720.0)
+    else:
+        k1 = 1.0 / v - k0 / x  # int_0^h e^{-v(h-tau)} tau/h dtau
+    return phi, k0, k1

@@ -7,11 +7,43 @@ Eq 14 is integrated exactly for Fin linear between samples (first-order hold).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros.errors import ConfigError
-from deva_ros.physics.films import FilmModel
+from deva_ros.physics.films import FilmModel, hold_coefficients
+
+
+def uniform_step(t: NDArray[np.float64], n: int) -> float:
+    """The step [s] of a uniform, increasing time grid t of n samples (ConfigError if not)."""
+    t = np.asarray(t, dtype=float)
+    steps = np.diff(t)
+    if len(t) < 2 or n != len(t):
+        raise ConfigError("t and delta must be equally long, with at least two samples")
+    h = float(steps[0])
+    if h <= 0.0 or not np.allclose(steps, h, rtol=1e-9, atol=0.0):
+        raise ConfigError("t must be a uniform, increasing time grid")
+    return h
+
+
+def relaxation_states(
+    fin: NDArray[np.float64], h: float, rates: Sequence[float], gains: Sequence[float]
+) -> list[NDArray[np.float64]]:
+    """gamma_k [N] at every sample of Fin [N] (uniform step h [s]) from Eq 14,
+    gamma_k' = -v_k gamma_k + B_k Fin, relaxed at Fin[0] (gamma_k = B_k Fin[0] / v_k) and
+    integrated exactly for Fin linear between samples; ``rates`` v_k [1/s], ``gains`` B_k."""
+    from scipy.signal import lfilter  # (on demand: importing scipy.signal takes ~1 s)
+
+    fin0 = float(fin[0])
+    out = []
+    for v, b in zip(rates, gains, strict=True):
+        phi, k0, k1 = hold_coefficients(v, h)
+        b0, b1 = b * (k0 - k1), b * k1
+        # gamma[k+1] = phi gamma[k] + b0 Fin[k] + b1 Fin[k+1], from the relaxed state at fin0
+        out.append(b * fin0 / v + lfilter([b1, b0], [1.0, -phi], fin - fin0))
+    return out
 
 
 def imposed_motion_force(
@@ -25,22 +57,10 @@ def imposed_motion_force(
 
     The films start relaxed at delta[0]; the voltages V1, V2 [V] are held constant.
     """
-    t = np.asarray(t, dtype=float)
     delta = np.asarray(delta, dtype=float)
-    steps = np.diff(t)
-    if len(t) < 2 or len(delta) != len(t):
-        raise ConfigError("t and delta must be equally long, with at least two samples")
-    h = float(steps[0])
-    if h <= 0.0 or not np.allclose(steps, h, rtol=1e-9, atol=0.0):
-        raise ConfigError("t must be a uniform, increasing time grid")
-    from scipy.signal import lfilter  # (on demand: importing scipy.signal takes ~1 s)
-
+    h = uniform_step(t, len(delta))
     fin = films.f_in(delta)
-    fin0 = float(fin[0])
     f_ve = films.D * fin
-    for (phi, b0, b1), b, v in zip(
-        films.gamma_hold_coefficients(h), films.B, films.v_rates, strict=True
-    ):
-        # gamma[k+1] = phi gamma[k] + b0 Fin[k] + b1 Fin[k+1], from the relaxed state at fin0
-        f_ve = f_ve + b * fin0 / v + lfilter([b1, b0], [1.0, -phi], fin - fin0)
+    for gamma in relaxation_states(fin, h, films.v_rates, films.B):
+        f_ve = f_ve + gamma
     return f_ve + films.f_em(delta, v1 * v1, v2 * v2)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from deva_ros.params import SensorParams
 
@@ -31,3 +32,24 @@ class Sensors:
         if p.force_noise > 0.0:
             force += p.force_noise * float(self._rng.standard_normal())
         return quantise(delta, p.position_resolution), quantise(force, p.force_resolution)
+
+    def measure_series(
+        self, delta: NDArray[np.float64], force: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`measure` of every sample of delta [m] and force [N] (equal lengths), in
+        order: the same noise draws, at once."""
+        p = self.params
+        delta, force = np.array(delta, dtype=float), np.array(force, dtype=float)
+        noisy = [s for s in (p.position_noise, p.force_noise) if s > 0.0]
+        if noisy:
+            draws = self._rng.standard_normal((len(delta), len(noisy)))
+            if p.position_noise > 0.0:
+                delta += p.position_noise * draws[:, 0]
+            if p.force_noise > 0.0:
+                force += p.force_noise * draws[:, -1]
+        return _quantise(delta, p.position_resolution), _quantise(force, p.force_resolution)
+
+
+def _quantise(values: NDArray[np.float64], step: float) -> NDArray[np.float64]:
+    """:func:`quantise` of every value."""
+    return np.round(values / step) * step if step > 0.0 else values

@@ -9,8 +9,12 @@ from __future__ import annotations
 import enum
 import math
 
+import numpy as np
+from numpy.typing import NDArray
+
 from deva_ros.params import SupplyParams
 from deva_ros.physics import kernels
+from deva_ros.physics.jit import kernel
 
 
 class Verdict(enum.Enum):
@@ -139,3 +143,40 @@ class HVSupply:
         self.voltage = 0.0
         self.last_command_time = -math.inf
         self.watchdog_active = self.params.watchdog_enabled
+
+
+# --- a command sequence at once (an imposed-motion run, identification from a bag) ---------
+
+
+def output_series(params: SupplyParams, commands: NDArray[np.float64], h: float) -> NDArray[
+    np.float64
+]:  # fmt: skip
+    """Outputs [V] of the two supplies on a uniform grid of step h [s], from reset.
+
+    ``commands`` (n, 2) [V]: row j is received at t_j = j h (NaN: no command then; refused
+    values, i.e. negative or not finite, count as none, as :meth:`HVSupply.command` refuses
+    them); row j of the result is the output at t_j, before that row's command acts. Same
+    arithmetic as :class:`HVSupply` (response, slew limit, watchdog), compiled; no breakdown
+    trips (the caller checks the fields).
+    """
+    commands = np.ascontiguousarray(commands, dtype=np.float64)
+    out = np.empty_like(commands)
+    constants = HVSupply(params).kernel_constants()
+    for i in range(commands.shape[1]):
+        _series(commands[:, i], out[:, i], h, params.v_max, constants)
+    return out
+
+
+@kernel
+def _series(commands: NDArray[np.float64], out: NDArray[np.float64], h: float, v_max: float,
+            sup: tuple[float, ...]) -> None:  # fmt: skip
+    """One supply over ``commands`` (see output_series), writing ``out`` in place."""
+    v, target, last, active = 0.0, 0.0, -math.inf, sup[3]  # HVSupply.reset
+    for j in range(commands.shape[0]):
+        out[j] = v
+        c = commands[j]
+        t = j * h
+        if math.isfinite(c) and c >= 0.0:  # HVSupply.command
+            target, last, active = min(c, v_max), t, 0.0
+        t_end = (j + 1) * h
+        v, active = kernels.supply_stages(h, t_end, (v, target, last, active, 0.0), sup)[2:]
