@@ -2,7 +2,8 @@
 
 With m = 0 and the output driven along delta(t), Eq 21 gives the force a load cell must apply:
 F = F_ve(delta, gamma) + F_em(delta, V1, V2), with gamma from Eq 14 driven by Fin(delta(t)).
-Eq 14 is integrated exactly for Fin linear between samples (first-order hold).
+Eq 14 is integrated exactly for Fin linear between samples (first-order hold), by a compiled
+recursion (``deva_ros.physics.jit``).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from numpy.typing import NDArray
 
 from deva_ros.errors import ConfigError
 from deva_ros.physics.films import FilmModel, hold_coefficients
+from deva_ros.physics.jit import kernel
 
 
 def uniform_step(t: NDArray[np.float64], n: int) -> float:
@@ -34,16 +36,27 @@ def relaxation_states(
     """gamma_k [N] at every sample of Fin [N] (uniform step h [s]) from Eq 14,
     gamma_k' = -v_k gamma_k + B_k Fin, relaxed at Fin[0] (gamma_k = B_k Fin[0] / v_k) and
     integrated exactly for Fin linear between samples; ``rates`` v_k [1/s], ``gains`` B_k."""
-    from scipy.signal import lfilter  # (on demand: importing scipy.signal takes ~1 s)
-
-    fin0 = float(fin[0])
+    fin = np.ascontiguousarray(fin, dtype=np.float64)
     out = []
     for v, b in zip(rates, gains, strict=True):
         phi, k0, k1 = hold_coefficients(v, h)
-        b0, b1 = b * (k0 - k1), b * k1
-        # gamma[k+1] = phi gamma[k] + b0 Fin[k] + b1 Fin[k+1], from the relaxed state at fin0
-        out.append(b * fin0 / v + lfilter([b1, b0], [1.0, -phi], fin - fin0))
+        gamma = np.empty_like(fin)
+        _hold_recursion(fin, phi, b * (k0 - k1), b * k1, b * float(fin[0]) / v, gamma)
+        out.append(gamma)
     return out
+
+
+@kernel
+def _hold_recursion(fin: NDArray[np.float64], phi: float, b0: float, b1: float, gamma0: float,
+                    out: NDArray[np.float64]) -> None:  # fmt: skip
+    """gamma[k+1] = phi gamma[k] + b0 Fin[k] + b1 Fin[k+1] from gamma[0] = gamma0 (a relaxed
+    state: the recursion runs on Fin - Fin[0] and adds gamma0), written into ``out``."""
+    fin0 = fin[0]
+    y = 0.0
+    out[0] = gamma0
+    for k in range(1, fin.shape[0]):
+        y = b1 * (fin[k] - fin0) + (b0 * (fin[k - 1] - fin0) + phi * y)
+        out[k] = gamma0 + y
 
 
 def imposed_motion_force(
