@@ -21,6 +21,7 @@ CONSOLE_SCRIPTS = [
     "replay = deva_ros.cli.replay:main",
     "rerun = deva_ros.cli.rerun:main",
     "repair = deva_ros.cli.repair:main",
+    "identify = deva_ros.cli.identify:main",
 ]
 
 

@@ -21,3 +21,7 @@ class BagError(DevaError, OSError):
 
 class ProcessError(DevaError, RuntimeError):
     """A process a host started failed (exited early, did not finish in time)."""
+
+
+class IdentificationError(DevaError, RuntimeError):
+    """An identification gave no usable answer (no convergence, estimates outside the model)."""

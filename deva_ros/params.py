@@ -715,13 +715,18 @@ def _plain(value: object) -> object:
     return value
 
 
-def to_ros_yaml(obj: Any, node_name: str, header: str = "") -> str:
+def to_ros_yaml(
+    obj: Any, node_name: str, header: str = "", *, only: tuple[str, ...] | None = None
+) -> str:
     """A ROS params file (``node: ros__parameters:``) of a parameter set, one commented line
-    per parameter (description, unit, range), nested like the dataclasses."""
+    per parameter (description, unit, range), nested like the dataclasses; with ``only``,
+    just those top-level keys and groups."""
     lines = [f"# {line}".rstrip() for line in header.splitlines()]
     lines += [f"/**/{node_name}:", "  ros__parameters:"]  # the node in any namespace
     last_groups: list[str] = []
     for key, value, spec in iter_specs(obj):
+        if only is not None and key.split(".")[0] not in only:
+            continue
         *groups, name = key.split(".")
         common = 0
         while groups[common : common + 1] == last_groups[common : common + 1] != []:

@@ -208,13 +208,12 @@ def plot_force_record(
     fp.plot(columns["delta_measured"] * 1e3, columns["force_measured"], "C7", linewidth=0.6,
             label="measured")  # fmt: skip
     if fitted is not None:
-        tf = fitted["t"] - t0
-        at = np.searchsorted(columns["t"], fitted["t"]).clip(0, len(columns["t"]) - 1)
-        axes[1, 0].plot(tf, fitted["force"], "C1", linewidth=0.8, label="model (fitted)")
-        fp.plot(columns["delta_measured"][at] * 1e3, fitted["force"], "C1.", markersize=1.5,
+        draw(axes[1, 0], fitted["force"], "C1", linewidth=0.8, label="model (fitted)")
+        fp.plot(columns["delta_measured"] * 1e3, fitted["force"], "C1--", linewidth=0.6,
                 label="model (fitted)")  # fmt: skip
         res = axes[2, 0]
-        res.plot(tf, fitted["residual"] * 1e3, "C3", linewidth=0.6, label="model - measured")
+        res.plot(fitted["residual_t"] - t0, fitted["residual"] * 1e3, "C3", linewidth=0.6,
+                 label="model - measured (smoothed)")  # fmt: skip
         res.set_ylabel("residual [mN]")
         res.set_xlabel("time from the start [s]")
         spread = axes[2, 1]

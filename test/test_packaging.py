@@ -76,9 +76,9 @@ def test_console_scripts_list() -> None:
     assert CONSOLE_SCRIPTS["sim"] == "deva_ros.cli.sim:main"
     for node in ("plant", "controller", "reference", "recorder"):
         assert CONSOLE_SCRIPTS[node] == f"deva_ros.nodes.{node}_node:main"
-    for tool in ("bringup", "analyze", "repair", "replay", "rerun"):
+    for tool in ("bringup", "analyze", "repair", "replay", "rerun", "identify"):
         assert CONSOLE_SCRIPTS[tool] == f"deva_ros.cli.{tool}:main"
-    assert len(CONSOLE_SCRIPTS) == 10, sorted(CONSOLE_SCRIPTS)
+    assert len(CONSOLE_SCRIPTS) == 11, sorted(CONSOLE_SCRIPTS)
 
 
 def _source_files(root: Path) -> list[Path]:
