@@ -53,11 +53,18 @@ lint: $(STAMP)
 
 # the README's figures: every paper scenario offline, its PNG copied to doc/
 FIGURES := fig5 fig6 fig7 fig8 fig10
+# the README's identification: a device with films and mass off the defaults
+IDENTIFY_DEVICE := plant.films.C1=33000 plant.films.v2=1.2 plant.films.chi=1.1 plant.mass=0.06
 figures: $(STAMP)
 	@for s in $(FIGURES); do \
 		rm -rf out/figures/$$s && $(VENV)/bin/sim --scenario $$s --out out/figures/$$s \
 		&& cp out/figures/$$s/$$s.png doc/$$s.png || exit 1; \
 	done
+	rm -rf out/figures/identify
+	$(VENV)/bin/sim --scenario identify_excitation --out out/figures/identify --no-csv \
+		--no-plots $(foreach s,$(IDENTIFY_DEVICE),--set $(s))
+	$(VENV)/bin/identify out/figures/identify/identify_excitation_bag --out out/figures/identify/id
+	cp out/figures/identify/id/identify.png doc/identify.png
 
 # benchmarks against same-run baselines (BENCH='offline recorder' picks some)
 BENCH ?=
