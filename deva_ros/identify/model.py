@@ -158,23 +158,26 @@ class ForceModel:
         self.at = residual_samples(rec.missing)
         self.measured = self.measured_full[self.at]
 
-    def force_full(self, values: Mapping[str, float]) -> NDArray[np.float64]:
-        """The smoothed model force [N] at every sample; ``values`` holds every name of
-        PARAMETERS (see :meth:`values`)."""
+    def force_full(
+        self, values: Mapping[str, float], at: NDArray[np.int64] | slice = slice(None)
+    ) -> NDArray[np.float64]:
+        """The smoothed model force [N] at every sample (or at the samples ``at``: the
+        relaxation runs over all of them, the sums only there); ``values`` holds every name
+        of PARAMETERS (see :meth:`values`)."""
         v = values
         fin = (v["C1"] * self.fin_basis["C1"] + v["C2"] * self.fin_basis["C2"]
                + v["C3"] * self.fin_basis["C3"])  # fmt: skip
         c0 = 1.0 - v["c1"] - v["c2"]
         rates = (v["v1"], v["v2"])
         gains = (-v["v1"] * v["c1"] / c0, -v["v2"] * v["c2"] / c0)  # B (Eq 14-19)
-        f_ve = (1.0 + (v["c1"] + v["c2"]) / c0) * fin  # D Fin (Eq 15)
+        f_ve = (1.0 + (v["c1"] + v["c2"]) / c0) * fin[at]  # D Fin (Eq 15)
         for gamma in relaxation_states(fin, self.recording.period, rates, gains):
-            f_ve = f_ve + gamma
-        return f_ve + v["chi"] * self.f_em_per_chi + v["m"] * self.acceleration
+            f_ve = f_ve + gamma[at]
+        return f_ve + v["chi"] * self.f_em_per_chi[at] + v["m"] * self.acceleration[at]
 
     def force(self, values: Mapping[str, float]) -> NDArray[np.float64]:
         """The smoothed model force [N] at the residual samples."""
-        return self.force_full(values)[self.at]
+        return self.force_full(values, self.at)
 
     def values(self, fitted: Mapping[str, float] | None = None) -> dict[str, float]:
         """Every parameter's value: the base plant's, with ``fitted`` replacing some."""
