@@ -22,6 +22,7 @@ CONSOLE_SCRIPTS = [
     "rerun = deva_ros.cli.rerun:main",
     "repair = deva_ros.cli.repair:main",
     "sweep = deva_ros.cli.sweep:main",
+    "identify = deva_ros.cli.identify:main",
 ]
 
 

@@ -39,3 +39,19 @@ class Sensors:
         """(measured position [m], measured load-cell force [N])."""
         noise = self.draws(1)[0].tolist() if self._noisy else (0.0, 0.0)
         return _measure(float(delta), float(force), noise[0], noise[1], self.constants)
+
+    def measure_series(
+        self, delta: NDArray[np.float64], force: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`measure` of every sample of delta [m] and force [N] (equal lengths), in
+        order: the same noise draws (:meth:`draws`), at once."""
+        c = self.constants
+        noise = self.draws(len(delta))
+        delta = np.asarray(delta, dtype=float) + c.position_noise * noise[:, 0]
+        force = np.asarray(force, dtype=float) + c.force_noise * noise[:, 1]
+        return _quantise(delta, c.position_resolution), _quantise(force, c.force_resolution)
+
+
+def _quantise(values: NDArray[np.float64], step: float) -> NDArray[np.float64]:
+    """:func:`~deva_ros.physics.kernels.quantise` of every value (half to even)."""
+    return np.rint(values / step) * step if step > 0.0 else values

@@ -9,9 +9,12 @@ from __future__ import annotations
 import enum
 import math
 
+import numpy as np
+from numpy.typing import NDArray
+
 from deva_ros.params import SupplyParams
 from deva_ros.physics import kernels
-from deva_ros.physics.jit import direct
+from deva_ros.physics.jit import direct, kernel
 
 _supply_command = direct(kernels.supply_command)
 
@@ -122,3 +125,39 @@ class HVSupply:
         """Trip (latched, output to 0 V) if V / thickness exceeds the breakdown field."""
         self.state = kernels.breakdown(self.state, thickness, self.constants)
         return self.tripped
+
+
+# --- a command sequence at once (an imposed-motion run, identification from a bag) ---------
+
+
+def output_series(params: SupplyParams, commands: NDArray[np.float64], h: float) -> NDArray[
+    np.float64
+]:  # fmt: skip
+    """Outputs [V] of the two supplies on a uniform grid of step h [s], from reset.
+
+    ``commands`` (n, 2) [V]: row j is received at t_j = j h (NaN: no command then; refused
+    values, i.e. negative or not finite, count as none, as :meth:`HVSupply.command` refuses
+    them); row j of the result is the output at t_j, before that row's command acts. Same
+    arithmetic as :class:`HVSupply` (response, slew limit, watchdog), compiled; no breakdown
+    trips (the caller checks the fields).
+    """
+    commands = np.ascontiguousarray(commands, dtype=np.float64)
+    out = np.empty_like(commands)
+    constants = kernels.supply_constants(params)
+    for i in range(commands.shape[1]):
+        _series(commands[:, i], out[:, i], h, constants)
+    return out
+
+
+@kernel
+def _series(commands: NDArray[np.float64], out: NDArray[np.float64], h: float,
+            sup: kernels.Supply) -> None:  # fmt: skip
+    """One supply over ``commands`` (see output_series), writing ``out`` in place."""
+    s = kernels.SupplyState(0.0, 0.0, -math.inf, sup.watchdog, 0.0, 0.0)  # HVSupply.reset
+    for j in range(commands.shape[0]):
+        out[j] = s.voltage
+        c = commands[j]
+        if math.isfinite(c) and c >= 0.0:  # HVSupply.command
+            s = kernels.supply_command(s, c, j * h, sup)
+        stages = kernels.supply_stages(h, (j + 1) * h, s, sup)
+        s = kernels.SupplyState(stages[2], s.target, s.last, stages[3], 0.0, 0.0)
