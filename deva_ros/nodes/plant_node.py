@@ -173,16 +173,14 @@ class PlantNode(ManagedNode):
         """The safe state: commands refused, both supplies ramp to 0 V, time goes on."""
         self.accepting = False
         for supply in self.plant.supplies:
-            supply.target = 0.0
-            supply.watchdog_active = True  # the watchdog's ramp: min(ramp rate, slew rate)
+            supply.ramp_down()  # the watchdog's ramp: min(ramp rate, slew rate)
         self._publish_diagnostics()
 
     def _safe_stop(self) -> None:
         """Both supplies off at once (0 V, as a trip does): shutdown and error processing."""
         self.accepting = False
         for supply in self.plant.supplies:
-            supply.voltage = supply.target = 0.0
-            supply.watchdog_active = True
+            supply.cut()
 
     def _release(self) -> None:
         self.running = self.accepting = False

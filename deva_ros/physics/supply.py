@@ -56,6 +56,15 @@ class HVSupply:
 
     clear_fault = reset  # a cleared trip restarts from 0 V and waits for a new command
 
+    def ramp_down(self) -> None:
+        """Ramp the output to 0 V at the watchdog's ramp rate, as when commands stop (a
+        deactivated plant); the next valid command takes over again."""
+        self.state = self.state._replace(target=0.0, watchdog=1.0)
+
+    def cut(self) -> None:
+        """Output 0 V at once, as a trip does, and hold it (shutdown, error processing)."""
+        self.state = self.state._replace(voltage=0.0, target=0.0, watchdog=1.0)
+
     @property
     def voltage(self) -> float:
         """V, the output."""
