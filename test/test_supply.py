@@ -196,6 +196,27 @@ def test_watchdog_ramps_to_zero_and_a_command_resumes() -> None:
     assert advance_to(s, 0.3, 0.32, 200) == pytest.approx(2000.0, rel=1e-9, abs=0.0)
 
 
+def test_ramp_down_and_cut_while_commands_still_arrive_before() -> None:
+    """ramp_down (a deactivated plant): from 4 kV at once down at the watchdog's ramp rate to
+    exactly 0 V, though the last command is fresh; cut: 0 V at once and held; a new command
+    takes over after either."""
+    s = HVSupply(SupplyParams(watchdog_ramp_rate=5.0e4))
+    s.command(4000.0, 0.0)
+    advance_to(s, 0.0, 0.02, 200)
+    assert s.voltage == pytest.approx(4000.0, rel=1e-9)
+    s.ramp_down()
+    assert s.watchdog_active and s.target == 0.0
+    assert advance_to(s, 0.02, 0.04, 200) == pytest.approx(4000.0 - 5.0e4 * 0.02, abs=1e-6)
+    assert advance_to(s, 0.04, 0.2, 200) == 0.0
+    s.command(3000.0, 0.2)
+    assert advance_to(s, 0.2, 0.22, 200) == pytest.approx(3000.0, rel=1e-9)
+    s.cut()
+    assert (s.voltage, s.target, s.watchdog_active) == (0.0, 0.0, True)
+    assert advance_to(s, 0.22, 0.3, 80) == 0.0  # held: no command since
+    s.command(1000.0, 0.3)
+    assert advance_to(s, 0.3, 0.32, 200) == pytest.approx(1000.0, rel=1e-9)
+
+
 def test_watchdog_onset_independent_of_step_split() -> None:
     """The ramp starts at last command + timeout, whatever the step length."""
     outs = []
