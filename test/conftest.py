@@ -72,14 +72,3 @@ def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
         cwd=Path(__file__).resolve().parent.parent, check=True, capture_output=True, timeout=120,
     )  # fmt: skip
     return out / "fig8_bag"
-
-
-# The flood tests measure the loop's periods beside a hostile publisher: they run first. Late
-# in a full run (after ~400 tests) they lost the loop's steady state in 2 of 2 fresh-clone
-# runs on 2026-12-17 while passing alone (2 of 2, twice); the cause is not found yet
-# (RELIABILITY.md, "Found, not fixed").
-FIRST = ("test_flood.py",)
-
-
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    items.sort(key=lambda item: item.path.name not in FIRST)  # (stable: the rest keep order)
