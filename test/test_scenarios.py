@@ -14,12 +14,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pytest
+import scipy.linalg
 from numpy.typing import NDArray
 
 from deva_ros.params import to_yaml
 from deva_ros.physics.films import FilmModel
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
-from deva_ros.sim.closed_loop import ideal_response, run_closed_loop
+from deva_ros.sim.closed_loop import expm_stack, ideal_response, run_closed_loop
 
 Columns = dict[str, NDArray[np.float64]]
 EPS = sys.float_info.epsilon
@@ -97,6 +98,20 @@ def _decay_time(run: Run, t_step: float, t_end: float) -> float:
     below = np.abs(e) < abs(e[0]) / np.e
     assert below.any(), f"e did not decay to 1/e within {t_end - t_step:g} s of {t_step:g} s"
     return float(t[m][np.argmax(below)] - t_step)
+
+
+def test_expm_stack_equals_scipy_for_every_norm() -> None:
+    """The batched matrix exponential of ideal_response: Eq 28's error dynamics
+    [[0, 1, 0], [-S/m, -b/m, 1/m], [0, 0, 0]] h, norms from 0.03 to 3e4 (up to 16 squarings)."""
+    rng = np.random.default_rng(7)
+    S, b = rng.uniform(0.1, 500.0, 40), rng.uniform(0.1, 100.0, 40)
+    for mass, h in ((0.02, 1e-3), (0.001, 1e-3), (0.001, 0.05)):
+        a = np.zeros((40, 3, 3))
+        a[:, 0, 1], a[:, 1, 0], a[:, 1, 1], a[:, 1, 2] = 1.0, -S / mass, -b / mass, 1.0 / mass
+        want = np.stack([scipy.linalg.expm(x * h) for x in a])
+        np.testing.assert_allclose(
+            expm_stack(a * h), want, rtol=1e-10, atol=1e-12 * np.abs(want).max()
+        )
 
 
 # --- runs (each once per module) -------------------------------------------------------------

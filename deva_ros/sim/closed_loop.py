@@ -7,12 +7,12 @@ while the plant integrates to t_{k+1} in fixed sub-steps.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import overload
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from deva_ros.contract import controller_state_values, plant_state_values
@@ -220,6 +220,25 @@ def run_closed_loop(
     return result
 
 
+def expm_stack(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """exp(a[i]) for a stack of small matrices, in numpy (scipy's expm loops per matrix).
+
+    Taylor series to degree 18 after scaling by 2^-s so that every ||a[i]||_1 <= 1/2
+    (truncation error < 1e-22), then s squarings.
+    """
+    norm = float(np.max(np.abs(a).sum(axis=-2), initial=0.0))
+    squarings = max(0, math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    x = a / 2.0**squarings
+    term = np.broadcast_to(np.eye(a.shape[-1]), a.shape).copy()
+    out = term.copy()
+    for n in range(1, 19):
+        term = term @ x / n
+        out += term
+    for _ in range(squarings):
+        out = out @ out
+    return out
+
+
 def ideal_response(
     columns: dict[str, NDArray[np.float64]], *, mass: float, delta0: float | None = None
 ) -> NDArray[np.float64]:
@@ -233,19 +252,21 @@ def ideal_response(
     h = float(t[1] - t[0])
     ref = (columns["delta_d"], columns["delta_d_dot"], columns["delta_d_ddot"])
     S, b, f_int = columns["S_d_command"], columns["b_command"], columns["plant_F_int"]
+    # one matrix exponential per distinct (S_d, b), all in one batched call
+    keys, inverse = np.unique(np.stack([S, b], axis=1), axis=0, return_inverse=True)
+    index = inverse.ravel().tolist()
+    a = np.zeros((len(keys), 3, 3))
+    a[:, 0, 1] = 1.0
+    a[:, 1, 0], a[:, 1, 1], a[:, 1, 2] = -keys[:, 0] / mass, -keys[:, 1] / mass, 1.0 / mass
+    phi = expm_stack(a * h)[:, :2, :].tolist()  # rows of (e, e', F_int) -> (e, e')
     out = np.empty_like(t)
     pos = float(ref[0][0]) if delta0 is None else delta0
     vel = float(ref[1][0])
-    cache: dict[tuple[float, float], NDArray[np.float64]] = {}
-    for k in range(len(t)):
+    for k, (d, v, acc, f) in enumerate(zip(*(x.tolist() for x in (*ref, f_int)), strict=True)):
         out[k] = pos
-        key = (float(S[k]), float(b[k]))
-        if key not in cache:
-            a = np.array([[0.0, 1.0, 0.0], [-key[0] / mass, -key[1] / mass, 1.0 / mass],
-                          [0.0, 0.0, 0.0]])  # fmt: skip
-            cache[key] = scipy.linalg.expm(a * h)
-        d, v, acc = ref[0][k], ref[1][k], ref[2][k]
-        e, e_dot, _ = cache[key] @ np.array([pos - d, vel - v, f_int[k]])
+        (p00, p01, p02), (p10, p11, p12) = phi[index[k]]
+        e = p00 * (pos - d) + p01 * (vel - v) + p02 * f
+        e_dot = p10 * (pos - d) + p11 * (vel - v) + p12 * f
         # the reference just before t_{k+1} (a step at t_{k+1} is not yet taken)
         pos = d + h * v + 0.5 * h * h * acc + e
         vel = v + h * acc + e_dot
