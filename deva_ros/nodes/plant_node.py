@@ -20,6 +20,7 @@ period 0 waits for their ready message (reader_ack).
 
 from __future__ import annotations
 
+import enum
 import math
 import sys
 import time
@@ -59,6 +60,16 @@ MAX_CATCH_UP = 0.05  # s of physics one real-time tick may integrate; beyond it 
 COMMAND_DEPTH = 10  # the plant acts on the newest command; older ones overwritten are counted
 INPUTS = ("voltage_command", "external_force")
 OUTPUTS = ("joint_states", "load_cell", "plant_state")  # one message each per period
+
+
+class Phase(enum.Enum):
+    """What a lockstep period waits for: start -> input -> command [-> ack] -> input ..."""
+
+    START = "start"  # the controller (and the players, the acknowledging readers)
+    INPUT = "input"  # external_force stamped t_k (lockstep_sync_inputs)
+    COMMAND = "command"  # the voltage_command answering period k's measurement
+    ACK = "ack"  # the acknowledging readers to catch up to the window
+    DONE = "done"  # stop_after reached
 
 
 class PlantNode(Node):
@@ -124,7 +135,7 @@ class PlantNode(Node):
                 Clock, "/clock", to_qos(c.COMMAND_QOS, reliable=True)
             )
             self._epoch = 0.0
-            self._phase = "start"  # start -> input -> command [-> ack] -> input ...
+            self._phase = Phase.START
             self._forces: dict[int, float] = {}
             self._since = time.monotonic()
             self.create_timer(0.01, self._lockstep_watch)
@@ -158,7 +169,7 @@ class PlantNode(Node):
                 if any(v.rejected for v in verdicts):
                     self._reject(intake, "supply",
                                  f"refused: {verdicts[0].value}, {verdicts[1].value}")  # fmt: skip
-        if self.lockstep and self._phase == "command":
+        if self.lockstep and self._phase is Phase.COMMAND:
             self._lockstep_advance()
 
     def _reject(self, intake: TopicIntake, reason: str, why: str) -> None:
@@ -182,7 +193,7 @@ class PlantNode(Node):
             return
         if self.lockstep and self.cfg.current.lockstep_sync_inputs:
             self._forces[round(msg.t * 1e9)] = force
-            if self._phase == "input":
+            if self._phase is Phase.INPUT:
                 self._lockstep_measure()
             return
         self.plant.set_inputs(external_force=force)
@@ -259,17 +270,17 @@ class PlantNode(Node):
     def _lockstep_watch(self) -> None:
         """Start once the controller (and the input player, and the acknowledging readers)
         listen; resend a tick that may have been missed; complain when a period takes long."""
-        if self._phase == "start":
+        if self._phase is Phase.START:
             if self.gate is not None and self.gate.open():
                 self.get_logger().info("lockstep: controller found, starting the clock")
                 self._lockstep_period()
             return
         waited = time.monotonic() - self._since
-        if self._phase == "input" and waited > 0.2:
+        if self._phase is Phase.INPUT and waited > 0.2:
             self._publish_clock()
         if waited > self.cfg.current.lockstep_timeout:
             self.get_logger().error(
-                f"lockstep: waiting for {self._phase} at t = {self.plant.t:.3f} s",
+                f"lockstep: waiting for {self._phase.value} at t = {self.plant.t:.3f} s",
                 throttle_duration_sec=5.0,
             )
 
@@ -286,7 +297,7 @@ class PlantNode(Node):
         ns = self._k_ns
         self._since = time.monotonic()
         if self.cfg.current.lockstep_sync_inputs:
-            self._phase = "input"
+            self._phase = Phase.INPUT
             if ns in self._forces:
                 self._lockstep_measure()
         else:
@@ -301,17 +312,17 @@ class PlantNode(Node):
             self.plant.set_inputs(external_force=self._forces.pop(ns))
             for old in [k for k in self._forces if k < ns]:
                 del self._forces[old]
-        self._phase = "command"
+        self._phase = Phase.COMMAND
         self._publish_measurement(self.plant.t)
 
     def _lockstep_advance(self) -> None:
         if self.periods["published"] == self._periods_to_run:
-            self._phase = "done"
+            self._phase = Phase.DONE
             self._finish_run()
             return
         self.plant.step(self.period)
         if self._acks_behind():
-            self._phase = "ack"
+            self._phase = Phase.ACK
             self._since = time.monotonic()
             return
         self._lockstep_period()
@@ -330,7 +341,7 @@ class PlantNode(Node):
     def _on_ack(self, msg: Header) -> None:
         ns = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
         self._acked[msg.frame_id] = max(ns, self._acked.get(msg.frame_id, -1))
-        if self.lockstep and self._phase == "ack" and not self._acks_behind():
+        if self.lockstep and self._phase is Phase.ACK and not self._acks_behind():
             self._lockstep_period()
 
     # --- outputs ---------------------------------------------------------------------------
