@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -130,6 +130,11 @@ class Feed:
         if self.stamp == "now":
             self.last_t = t
 
+    def stop(self) -> None:
+        """No message from now on (a cancelled timer's pending call is a no-op too)."""
+        self.on = False
+        self.timer.cancel()
+
     def resume(self) -> None:
         self.on, self.resumed_t = True, None
 
@@ -189,11 +194,13 @@ def test_controller_bad_measurements_stamps_and_dropout(ros: Ros) -> None:
                    "'ok' again after the bad measurements")  # fmt: skip
     burst = Feed(ros, rate=10.0 * RT_RATE_HZ)  # a second source at 10x the rate
     sent_before = feed.sent
-    inject(ros, 1.0, burst.timer.cancel)
+    inject(ros, 1.0, burst.stop)
     ros.check_alive()
     assert burst.sent > 2.0 * (feed.sent - sent_before), "the burst was not faster"
     assert_volts_safe(cmds, "bad measurements and burst")
-    reaction_ms, received_ms = measure_dropout(ros, feed, cmds, diags)
+    # the burst's own last messages count: under load its timer can starve the feed's, so its
+    # last stamps are the newest measurements the controller saw
+    reaction_ms, received_ms = measure_dropout(ros, feed, cmds, diags, stopped=(burst,))
     timeout = 0.05  # stale_timeout default [s]
     assert reaction_ms <= (timeout + 0.1) * 1e3, f"0 V {reaction_ms:.0f} ms after the last one"
     print(
@@ -219,24 +226,27 @@ def stale_stamp(diags: list[Any], since: int) -> float:
     return stamp
 
 
-def measure_dropout(ros: Ros, feed: Feed, cmds: Received, diags: list[Any]) -> tuple[float, float]:
-    """Stop the feed for 150 ms: the times [ms] from its last message to the controller's
-    stale report (0 V commanded) and to the first [0, 0] command received here; the stale
-    report (ERROR), the 0 V hold and the 'ok' report on the first fresh measurement (not at
-    the next 1 Hz one) are checked."""
+def measure_dropout(
+    ros: Ros, feed: Feed, cmds: Received, diags: list[Any], stopped: Sequence[Feed] = ()
+) -> tuple[float, float]:
+    """Stop the feed for 150 ms: the times [ms] from the last measurement sent (by it or by the
+    ``stopped`` sources) to the controller's stale report (0 V commanded) and to the first
+    [0, 0] command received here; the stale report (ERROR), the 0 V hold and the 'ok' report
+    on the first fresh measurement (not at the next 1 Hz one) are checked."""
     n_cmd, n_diag, n_arrays = len(cmds), len(statuses(diags, CONTROL)), len(diags)
     feed.on = False
-    stopped = feed.last_sent_wall
+    last_wall = max(f.last_sent_wall for f in (feed, *stopped))  # the last measurement sent
+    last_t = max(f.last_t for f in (feed, *stopped))
     ros.spin_until(lambda: any(list(m.data) == [0.0, 0.0] for m in cmds[n_cmd:]), 2.0,
                    "voltage_command [0, 0] after the measurements stopped")  # fmt: skip
     first_zero = next(i for i in range(n_cmd, len(cmds)) if list(cmds[i].data) == [0.0, 0.0])
     expect_fault(ros, diags, "measurements stale", n_diag)
     stale = [s for s in statuses(diags, CONTROL)[n_diag:] if "stale" in s.message]
     assert stale[0].level == DiagnosticStatus.ERROR, stale[0]
-    ros.spin_for(max(0.0, 0.15 - (time.monotonic() - stopped)))
+    ros.spin_for(max(0.0, 0.15 - (time.monotonic() - last_wall)))
     assert all(list(m.data) == [0.0, 0.0] for m in cmds[first_zero:]), "non-zero while stale"
-    received = (cmds.wall[first_zero] - stopped) * 1e3
-    reaction = (stale_stamp(diags, n_arrays) - feed.last_t) * 1e3
+    received = (cmds.wall[first_zero] - last_wall) * 1e3
+    reaction = (stale_stamp(diags, n_arrays) - last_t) * 1e3
     n_arrays = len(diags)
     feed.resume()
     ros.spin_until(lambda: max(cmds[-1].data) > 0.0, 5.0, "commands again after the dropout")
