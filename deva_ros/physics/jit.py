@@ -5,6 +5,9 @@ are plain Python functions of floats, named tuples and arrays. When numba is imp
 are compiled on first use and cached on disk (``cache=True``: later processes load the
 machine code instead of compiling it); without numba they run as ordinary Python, same
 algorithm. Set ``DEVA_ROS_JIT=0`` to force the Python versions (e.g. to compare them).
+numba checks a cached kernel against its own file only, not against the kernels it calls in
+other modules; so the cache lives in ``deva_ros/__pycache__/numba-<key>``, the key a hash of
+every module kernels are built from (KERNEL_SOURCES): editing any of them compiles afresh.
 Arithmetic follows IEEE (``error_model="numpy"``: a division by zero gives inf or nan, which
 the callers' finiteness checks catch, as they catch an overflow).
 """
@@ -12,12 +15,38 @@ the callers' finiteness checks catch, as they catch an overflow).
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 from collections.abc import Callable
 from contextlib import AbstractContextManager
+from pathlib import Path
 from typing import TypeVar
 
 F = TypeVar("F", bound=Callable[..., object])
+PACKAGE = Path(__file__).resolve().parents[1]
+KERNEL_SOURCES = ("physics", "control", "sim", "params.py", "scenarios.py")  # under PACKAGE
+
+
+def cache_key(package: Path = PACKAGE) -> str:
+    """A hash of the kernels' source modules (KERNEL_SOURCES, every .py file in them)."""
+    digest = hashlib.sha256()
+    for entry in KERNEL_SOURCES:
+        path = package / entry
+        for source in sorted(path.glob("*.py")) if path.is_dir() else [path]:
+            digest.update(source.relative_to(package).as_posix().encode() + b"\0")
+            digest.update(source.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _use_keyed_cache() -> None:
+    """Point numba's cache at deva_ros/__pycache__/numba-<cache_key()> (a user's own
+    NUMBA_CACHE_DIR is kept as the base); where it cannot be written, numba falls back to its
+    usual places (an installed package, whose sources do not change)."""
+    from numba.core import config
+
+    base = Path(config.CACHE_DIR) if config.CACHE_DIR else PACKAGE / "__pycache__"
+    config.CACHE_DIR = str(base / f"numba-{cache_key()}")
+
 
 try:
     if os.environ.get("DEVA_ROS_JIT", "1") == "0":
@@ -25,6 +54,8 @@ try:
     from numba import njit as _njit
     from numba import prange
     from numba.np.unsafe.ndarray import to_fixed_tuple
+
+    _use_keyed_cache()
 except ImportError:
     _njit = None
     prange = range
@@ -34,7 +65,10 @@ except ImportError:
 
 
 ENABLED = _njit is not None  # kernels are compiled
-__all__ = ["ENABLED", "direct", "kernel", "parallel_kernel", "prange", "shared", "to_fixed_tuple"]
+__all__ = [
+    "ENABLED", "cache_key", "direct", "kernel", "parallel_kernel", "prange", "shared",
+    "to_fixed_tuple",
+]  # fmt: skip
 
 
 def kernel(fn: F) -> F:
