@@ -40,6 +40,13 @@ SPEC = SweepSpec(
     record_every=5,
 )  # fmt: skip
 CHUNKS = 8
+# Ctrl-C after the first chunk must land while others still run: 6 chunks of one 120 s
+# member each (~0.3-3 s apiece here), where SPEC's chunks take milliseconds after the first
+RESUME_SPEC = SweepSpec(
+    "fig10", sets=("duration=120", "plant.initial_delta=0.002"), grids=("b.offset=100,200",),
+    spreads=("plant.films.C1=0.1",), samples=3, seed=7, record_every=50,
+)  # fmt: skip
+RESUME_CHUNKS = 6
 RUN_TIMEOUT = 240.0
 
 
@@ -54,17 +61,20 @@ def spec_flags(spec: SweepSpec = SPEC) -> list[str]:
     return flags
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory: pytest.TempPathFactory) -> pa.Table:
+def in_process_table(spec: SweepSpec, folder: ResultsFolder, batches: int) -> pa.Table:
     """The table of the in-process batch: each batch whole, one run_batch call, here."""
-    sweep = build(SPEC)
-    folder = ResultsFolder(tmp_path_factory.mktemp("in_process"))
+    sweep = build(spec)
     plan = plan_chunks(sweep.members, chunk_size=sweep.size)
-    assert len(plan) == 4
+    assert len(plan) == batches
     for i, members in enumerate(plan):
-        result = run_chunk([sweep.members[m] for m in members], SPEC.record_every)
+        result = run_chunk([sweep.members[m] for m in members], spec.record_every)
         folder.write_chunk(i, chunk_table(sweep, members, result.columns))
     return folder.assemble(plan)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> pa.Table:
+    return in_process_table(SPEC, ResultsFolder(tmp_path_factory.mktemp("in_process")), 4)
 
 
 def assert_same_table(table: pa.Table, expected: pa.Table) -> None:
@@ -295,11 +305,10 @@ def test_dask_scheduler_and_workers_with_one_killed_mid_sweep(
 
 
 @pytest.mark.slow
-def test_resume_after_ctrl_c_runs_only_the_missing_chunks(
-    reference: pa.Table, tmp_path: Path
-) -> None:
+def test_resume_after_ctrl_c_runs_only_the_missing_chunks(tmp_path: Path) -> None:
     out = tmp_path / "out"
-    sweep = Sweep([*spec_flags(), "--out", str(out), "--workers", "1"], tmp_path / "first.log")
+    flags = [*spec_flags(RESUME_SPEC), "--chunk-size", "1", "--out", str(out)]
+    sweep = Sweep([*flags, "--workers", "1"], tmp_path / "first.log")
     try:
         wait_for(lambda: list((out / "chunks").glob("*.parquet")), 120.0, "a chunk")
         sweep.watch()
@@ -311,12 +320,14 @@ def test_resume_after_ctrl_c_runs_only_the_missing_chunks(
     record = json.loads((out / "sweep.json").read_text())
     assert record["status"] == "interrupted"
     done = len(list((out / "chunks").glob("*.parquet")))
-    assert 1 <= done < CHUNKS and not (out / "sweep.parquet").exists()
+    assert 1 <= done < RESUME_CHUNKS and not (out / "sweep.parquet").exists()
 
     status, text = run_sweep(["--resume", "--out", str(out), "--workers", "2"], tmp_path, "2nd")
     assert status == 0, text
-    assert f"resuming: {done} of {CHUNKS} chunks done, running {CHUNKS - done}" in text
+    left = RESUME_CHUNKS - done
+    assert f"resuming: {done} of {RESUME_CHUNKS} chunks done, running {left}" in text
     record = json.loads((out / "sweep.json").read_text())
-    assert [r["chunks_run"] for r in record["runs"]] == [done, CHUNKS - done]
+    assert [r["chunks_run"] for r in record["runs"]] == [done, left]
     assert record["status"] == "complete"
-    assert_same_table(table_of(out), reference)
+    expected = in_process_table(RESUME_SPEC, ResultsFolder(tmp_path / "in_process"), 2)
+    assert_same_table(table_of(out), expected)

@@ -188,7 +188,7 @@ def _sigterm_interrupts() -> Iterator[None]:
 
 
 class ReportedInterruptError(Exception):
-    """Ctrl-C or SIGTERM during the chunks (already reported)."""
+    """Ctrl-C or SIGTERM during the chunks or the assembly (already reported)."""
 
 
 @dataclass
@@ -344,8 +344,13 @@ def run_sweep(args: argparse.Namespace) -> int:
                 record = new_record(sweep, plan_chunks(sweep.members, size), size)
                 folder.write_record(record)
             _Chunks(folder, sweep, record, run).execute(cluster)
-    table = folder.assemble(record["chunks"])
-    figures = draw(table, sweep, folder.path)
+    try:
+        table = folder.assemble(record["chunks"])
+        figures = draw(table, sweep, folder.path)
+    except KeyboardInterrupt:
+        print(f"\nsweep: interrupted: every chunk is in {folder.chunks}; `sweep --resume "
+              f"--out {folder.path}` writes the table and figures", file=sys.stderr)  # fmt: skip
+        raise ReportedInterruptError from None
     summary = summarise(table)
     record["summary"] = summary.to_json()
     record["status"] = "complete"
