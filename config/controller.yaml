@@ -16,6 +16,7 @@
     dob_enabled: false  # disturbance observer on (Eq 33-39)
     dob_gain: 100.0  # disturbance observer bandwidth L (Eq 37) [1/s]; > 0
     dob_variant: momentum  # momentum: MODEL.md §6 (binding); paper_eq38: Eq 38 verbatim (counts F_dist twice); one of momentum, paper_eq38
+    dob_predict: true  # the law and the state observer use the DOB estimate predicted one period ahead (matches the continuous L/(s+L) DOB); false: the estimate of t_k held over the period, the observer blind to it
     observer: kalman  # kalman: steady-state Kalman gain (default: robust to model mismatch); luenberger: pole placement (fast exact-model convergence, fragile under mismatch); open_loop: gamma copy driven by measured delta (baseline); exact: plant truth (offline only); one of kalman, luenberger, open_loop, exact
     observer_bandwidth: 30.0  # luenberger: slowest error pole; the others up to twice as fast [1/s]; > 0
     position_noise: 1e-06  # observer: position measurement noise std (R) [m]; > 0

@@ -494,6 +494,11 @@ class ControllerParams(Validated):
         DobVariant.MOMENTUM,
         "momentum: MODEL.md §6 (binding); paper_eq38: Eq 38 verbatim (counts F_dist twice)",
     )
+    dob_predict: bool = param(
+        True, "", "the law and the state observer use the DOB estimate predicted one period "
+        "ahead (matches the continuous L/(s+L) DOB); false: the estimate of t_k held over the "
+        "period, the observer blind to it",
+    )  # fmt: skip
     observer: str = mode_param(
         ObserverMode.KALMAN,
         "kalman: steady-state Kalman gain (default: robust to model mismatch); luenberger: "

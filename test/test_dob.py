@@ -26,7 +26,7 @@ class DisturbanceObserver:
 
     def __init__(self, *, gain: float, period: float, variant: str = "momentum") -> None:
         self.constants = kernels.dob_constants(gain, period, DobVariant.of(variant))
-        self.state = kernels.DobState(0.0, 0.0, 0.0, False)
+        self.state = kernels.dob_idle()
 
     def start_period(self, momentum: float, known: float) -> None:
         self.state = kernels.dob_start(self.state, momentum, known)

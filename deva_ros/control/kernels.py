@@ -92,6 +92,7 @@ class Dob(NamedTuple):
     gain: float  # 1/s, L
     period: float  # s, T
     phi: float  # exp(-L T)
+    predict: float  # 1: the law and the observer use the estimate one period ahead
 
 
 class ControllerConstants(NamedTuple):
@@ -103,9 +104,11 @@ class ControllerConstants(NamedTuple):
     dob: Dob
 
 
-def dob_constants(gain: float, period: float, variant: DobVariant, *, on: bool = True) -> Dob:
+def dob_constants(
+    gain: float, period: float, variant: DobVariant, *, on: bool = True, predict: bool = True
+) -> Dob:
     """The kernels' :class:`Dob`."""
-    return Dob(float(on), float(variant), gain, period, math.exp(-gain * period))
+    return Dob(float(on), float(variant), gain, period, math.exp(-gain * period), float(predict))
 
 
 def controller_constants(p: ControllerParams) -> ControllerConstants:
@@ -115,7 +118,8 @@ def controller_constants(p: ControllerParams) -> ControllerConstants:
               float(Admissibility.of(p.admissibility)))  # fmt: skip
     control = Control(p.period, p.v_max, p.field_limit, p.travel_limit,
                       float(ObserverMode.of(p.observer)))  # fmt: skip
-    dob = dob_constants(p.dob_gain, p.period, DobVariant.of(p.dob_variant), on=p.dob_enabled)
+    dob = dob_constants(p.dob_gain, p.period, DobVariant.of(p.dob_variant), on=p.dob_enabled,
+                        predict=p.dob_predict)  # fmt: skip
     return ControllerConstants(film, law, control, dob)
 
 
@@ -142,7 +146,8 @@ class ObserverState(NamedTuple):
 class DobState(NamedTuple):
     """The DOB between periods."""
 
-    estimate: float  # N, F_dist_hat
+    estimate: float  # N, F_dist_hat at the last sample t_k (reported)
+    applied: float  # N, what the law and the observer use until the next sample
     p0: float  # kg m/s, momentum at the start of the open period
     known0: float  # N, F_known there
     started: bool  # a period is open
@@ -204,11 +209,17 @@ Report = NamedTuple("Report", [(name, float) for name in STATE_FIELDS])  # type:
 
 
 @kernel
+def dob_idle() -> DobState:
+    """No estimate, no period open (the DOB starts or restarts)."""
+    return DobState(0.0, 0.0, 0.0, 0.0, False)
+
+
+@kernel
 def initial_state(S_d: float, b: float) -> ControlState:
     """No estimate, no DOB period, 0 V, impedance (S_d, b)."""
     z = Estimate(0.0, 0.0, 0.0, 0.0, 0.0)
-    return ControlState(ObserverState(z, False, 0.0, 0.0, 0.0), DobState(0.0, 0.0, 0.0, False),
-                        0.0, 0.0, 0.0, 0.0, 0.0, -math.inf, S_d, b)  # fmt: skip
+    return ControlState(ObserverState(z, False, 0.0, 0.0, 0.0), dob_idle(), 0.0, 0.0, 0.0, 0.0,
+                        0.0, -math.inf, S_d, b)  # fmt: skip
 
 
 # --- observer (Eq 22-24) --------------------------------------------------------------------
@@ -395,15 +406,21 @@ def input_caps(delta: float, control: Control, film: Film) -> tuple[float, float
 #     p_hat' = F_known + F_dist_hat,  F_dist_hat = -L (p_hat - p),
 # with F_known = F_int - F_ve_hat - F_em(delta_hat, u_applied), so that
 # dF_dist_hat/dt = L (F_dist - F_dist_hat), i.e. F_dist_hat = L / (s + L) F_dist (Eq 36-37).
-# Sampled every T, the filter is discretised exactly for the period-average of its input
-# F_dist ~ (p_k - p_{k-1}) / T - mean(F_known):
-#     F_dist_hat_k = phi F_dist_hat_{k-1} + (1 - phi) [(p_k - p_{k-1}) / T - mean(F_known)],
-# phi = exp(-L T). Its half-sample phase lead cancels the half-sample delay of the average, so
-# the sampled estimate follows L / (s + L) closely up to and beyond s = jL. The DOB's state
-# is DobState, its constants Dob; dob_start / dob_end are all the period uses of it.
+# Sampled every T, the filter is discretised exactly for the period-average of its input,
+#     x_k = (p_k - p_{k-1}) / T - mean(F_known) (the mean F_dist over the period ending at t_k):
+#     F_dist_hat_k = phi F_dist_hat_{k-1} + (1 - phi) x_k,  phi = exp(-L T),
+# which is L / (s + L) F_dist sampled at t_k (reported as F_dist_hat). The law holds its
+# output over the next period, so holding F_dist_hat_k there lags the continuous estimate;
+# and the state observer, blind to F_dist, lags the true velocity while F_dist moves (b e' and
+# p both use it). With ``predict`` (the default) both use the estimate one period ahead with
+# x held, F_dist_hat_{k+1|k} = phi F_dist_hat_k + (1 - phi) x_k, and the observer predicts the
+# motion with it. On fig10 with a 20 % film mismatch (test/test_dob_continuous.py) this
+# brings RMS(delta - delta_ideal) from 28 % to 5 % above the continuous-time DOB (22.7 um).
 # The paper_eq38 variant uses Eq 38 verbatim, F_known = m delta_d'' - b e' - S_d e + F_int.
 # While F_dist_hat is also fed back in Eq 25 that counts the compensation twice:
 # dF_dist_hat/dt = L (F_dist - 2 F_dist_hat), so only about half the disturbance is removed.
+# The DOB's state is DobState, its constants Dob; dob_idle / dob_start / dob_end are all the
+# period uses of it.
 
 
 @kernel
@@ -422,18 +439,20 @@ def known_force(
 @kernel
 def dob_update(
     estimate: float, p0: float, known0: float, momentum: float, known: float, h: float,
-    phi: float,
-) -> float:  # fmt: skip
+    phi: float, phi_ahead: float,
+) -> tuple[float, float]:  # fmt: skip
     """F_dist_hat after a period of h [s] from p0, F_known0 to p, F_known (Eq 37, exact
-    discretisation of L / (s + L) with phi = exp(-L h))."""
+    discretisation of L / (s + L) with phi = exp(-L h)), and its prediction one period ahead
+    with the period's mean F_dist held (phi_ahead = exp(-L T))."""
     observed = (momentum - p0) / h - 0.5 * (known + known0)
-    return phi * estimate + (1.0 - phi) * observed
+    new = phi * estimate + (1.0 - phi) * observed
+    return new, phi_ahead * new + (1.0 - phi_ahead) * observed
 
 
 @kernel
 def dob_start(s: DobState, momentum: float, known: float) -> DobState:
     """Open a period with p [kg m/s] and F_known [N] (with the inputs just chosen)."""
-    return DobState(s.estimate, momentum, known, True)
+    return DobState(s.estimate, s.applied, momentum, known, True)
 
 
 @kernel
@@ -442,8 +461,8 @@ def dob_end(s: DobState, momentum: float, known: float, h: float, dob: Dob) -> D
     if not s.started:
         return s
     phi = dob.phi if h == dob.period else math.exp(-dob.gain * h)
-    return DobState(dob_update(s.estimate, s.p0, s.known0, momentum, known, h, phi), 0.0, 0.0,
-                    False)  # fmt: skip
+    new, ahead = dob_update(s.estimate, s.p0, s.known0, momentum, known, h, phi, dob.phi)
+    return DobState(new, ahead if dob.predict != 0.0 else new, 0.0, 0.0, False)
 
 
 # --- the control period (Controller.step) ---------------------------------------------------
@@ -482,7 +501,7 @@ def coast(
         o = observer_reset(0.0, c.film)
     elif not math.isnan(h) and int(c.control.observer) != ObserverMode.EXACT:
         o = observer_predict(o, s.u1, s.u2, s.f_int, h, c.law.mass, c.control.observer, c.film)
-    s = ControlState(o, DobState(0.0, 0.0, 0.0, False), s.V1, s.V2, s.u1, s.u2, s.f_int,
+    s = ControlState(o, dob_idle(), s.V1, s.V2, s.u1, s.u2, s.f_int,
                      s.t_last, s.S_d, s.b)  # fmt: skip
     fve = f_ve_hat(o.z.gamma1, o.z.gamma2, o.z.delta, c.film)
     return s, _report(s, o.z, o.z.delta, fve, s.S_d, 0.0, False, r_delta, c), fault
@@ -524,7 +543,7 @@ def control_period(
     o, dob_s, h = s.observer, s.dob, t - s.t_last
     if h > MAX_GAP * ctl.period:  # the first measurement, or after a gap: restart
         o = ObserverState(o.z, False, o.last_delta, o.prior1, o.prior2)
-        dob_s, h = DobState(0.0, 0.0, 0.0, False), math.nan
+        dob_s, h = dob_idle(), math.nan
     s = ControlState(o, dob_s, s.V1, s.V2, s.u1, s.u2, s.f_int, t, S_d, b)
     if not (math.isfinite(delta) and math.isfinite(force)):
         return coast(s, h, r_delta, Fault.MEASUREMENT.value, c)
@@ -536,8 +555,10 @@ def control_period(
         z = Estimate(truth.delta, truth.velocity, truth.gamma1, truth.gamma2, 0.0)
         o = ObserverState(z, True, o.last_delta, o.prior1, o.prior2)
     else:
-        if o.valid:  # the inputs held since the last measurement
-            o = observer_predict(o, s.u1, s.u2, s.f_int, h, law_c.mass, ctl.observer, film)
+        if o.valid:  # the inputs held since the last measurement (and the DOB's estimate)
+            fed = dob_s.applied if c.dob.on != 0.0 and c.dob.predict != 0.0 else 0.0
+            o = observer_predict(o, s.u1, s.u2, s.f_int + fed, h, law_c.mass, ctl.observer,
+                                 film)  # fmt: skip
         o = observer_correct(o, delta, h, ctl.period, ctl.observer, gains, film)
     z = o.z
     if not (math.isfinite(z.delta) and math.isfinite(z.velocity) and math.isfinite(z.gamma1)
@@ -557,7 +578,7 @@ def control_period(
         out = LawOutput(0.0, 0.0, 0.0, S_d, 0.0, 0.0, enabled)
     else:
         cap1, cap2 = input_caps(delta, ctl, film)
-        f_hat = dob_s.estimate if c.dob.on != 0.0 else 0.0
+        f_hat = dob_s.applied if c.dob.on != 0.0 else 0.0
         out = law(delta, delta - r_delta, z.velocity - ref[1], ref[2], fve, f_hat, S_d, b,
                   cap1, cap2, law_c)  # fmt: skip
     if not (math.isfinite(out.u1) and math.isfinite(out.u2)):
