@@ -5,21 +5,21 @@ c0 = 0.80, c1 = 0.25, c2 = -0.05, alpha x 0.9). The reference is written here fr
 alone, not from the project's kernels: the plant (Eq 6, 14-21 and the HV supply's first-order
 lag and slew limit of §8), the controller evaluated continuously (the open-loop gamma copy of
 Eq 14 driven by delta, the true delta', the law of §5 with co-contraction, the DOB of §6 in its
-momentum form, L = 100 1/s), integrated by LSODA; delta_ideal is Eq 28 integrated the same way.
+momentum form, L = 100 1/s), integrated by LSODA; delta_ideal is Eq 28 integrated the same way
+(test_ideal_response.eq28).
 The project's default DOB must give RMS(delta - delta_ideal) within 10 % of the reference and
 max |delta - delta_ideal| within 15 %.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from typing import Any
 
 import numpy as np
 import pytest
 from numpy.typing import NDArray
-from scipy.integrate import solve_ivp
+from test_ideal_response import eq28, piecewise
 
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.closed_loop import run_closed_loop
@@ -71,30 +71,6 @@ class Films:
         return self.alpha * D * (u2 - u1) - self.alpha * delta * (u1 + u2)
 
 
-def segments(keys: Arr) -> list[tuple[int, int]]:
-    """Index ranges over which every column of keys (n, k) is constant."""
-    change = np.flatnonzero(np.any(np.diff(keys, axis=0) != 0.0, axis=1)) + 1
-    bounds = [0, *change.tolist(), len(keys)]
-    return list(itertools.pairwise(bounds))
-
-
-def piecewise(rhs: Any, y0: list[float], t: Arr, keys: Arr) -> Arr:
-    """Integrate y' = rhs(t, y, *keys[i]) with LSODA, the inputs held between their changes
-    (at samples of t); returns y at every t, shape (n, len(y0))."""
-    y, h = np.array(y0, dtype=float), float(t[1] - t[0])
-    out = np.empty((len(t), len(y0)))
-    for a, b in segments(keys):
-        end = float(t[b]) if b < len(t) else float(t[-1]) + h
-        grid = np.append(t[a:b], end)
-        args = tuple(float(v) for v in keys[a])
-        sol = solve_ivp(rhs, (float(t[a]), end), y, method="LSODA", t_eval=grid, args=args,
-                        rtol=1e-9, atol=1e-12, max_step=h)  # fmt: skip
-        assert sol.success, sol.message
-        out[a:b] = sol.y[:, :-1].T
-        y = sol.y[:, -1]
-    return out
-
-
 def continuous_loop(columns: dict[str, Arr], plant: Films, model: Films, dob: bool) -> Arr:
     """delta [m] of the continuous-time loop for the run's reference, S_d, b and F_int.
 
@@ -129,18 +105,6 @@ def continuous_loop(columns: dict[str, Arr], plant: Films, model: Films, dob: bo
     return piecewise(rhs, [0.0] * 9, columns["t"], keys)[:, 0]
 
 
-def eq28_ideal(columns: dict[str, Arr], delta0: float = 0.0, velocity0: float = 0.0) -> Arr:
-    """delta of m e'' + b e' + S_d e = F_int (Eq 28) from (delta0, velocity0), for a reference
-    that is constant between its steps."""
-
-    def rhs(_t: float, y: Arr, r: float, f: float, S_d: float, b: float) -> list[float]:
-        return [y[1], (f - b * y[1] - S_d * (y[0] - r)) / MASS]
-
-    keys = np.stack([columns[n] for n in ("delta_d", "plant_F_int", "S_d_command", "b_command")],
-                    axis=1)  # fmt: skip
-    return piecewise(rhs, [delta0, velocity0], columns["t"], keys)[:, 0]
-
-
 def fig10(**extra: Any) -> dict[str, Arr]:
     scenario = load_scenario("fig10", {**OVERRIDES, **extra})
     assert isinstance(scenario, ClosedLoopScenario)
@@ -158,7 +122,7 @@ def test_without_dob_the_reference_and_the_project_agree() -> None:
     """The reference's plant and law are the project's: with the DOB off the two loops agree to
     0.2 % of their (large) deviation from Eq 28, so what differs with it is the DOB."""
     c = fig10(**{"controller.dob_enabled": False, "duration": 10.0})
-    ideal = eq28_ideal(c)
+    ideal = eq28(c, MASS, 0.0, 0.0)
     reference = continuous_loop(c, Films(**PLANT), Films(**NOMINAL), dob=False)
     deviation = rms_max(reference - ideal)[0]
     agreement = rms_max(c["plant_delta"] - reference)[0]
@@ -172,7 +136,7 @@ def dob_runs() -> dict[str, tuple[float, float]]:
     """RMS and max of delta - delta_ideal [m]: the continuous reference, the default DOB and
     the DOB without prediction (dob_predict false)."""
     c = fig10()
-    ideal = eq28_ideal(c)
+    ideal = eq28(c, MASS, 0.0, 0.0)
     reference = continuous_loop(c, Films(**PLANT), Films(**NOMINAL), dob=True)
     held = fig10(**{"controller.dob_predict": False})
     return {

@@ -612,7 +612,8 @@ def kept_columns(src: Sources, dob: bool) -> list[str]:
     """The columns a run's retained samples need (figures, loops, percentiles)."""
     names = ["t", *SEGMENT_SIGNALS, "controller_S_c", "controller_S", "V1_command",
              "V2_command", "plant_F_ve", "controller_F_ve_hat", "controller_F_dist_hat",
-             "plant_delta", "delta_measured", "plant_F_int", "force_measured"]  # fmt: skip
+             "plant_delta", "plant_delta_dot", "delta_measured", "plant_F_int",
+             "force_measured"]  # fmt: skip
     return names + (["F_dist"] if dob else [])
 
 

@@ -44,12 +44,15 @@ def _plot_columns(analysis: Analysis) -> dict[str, Array]:
     out = {name: kept[name] for name in names}
     for truth, measured in (("plant_delta", "delta_measured"), ("plant_F_int", "force_measured")):
         out[truth] = kept[truth] if has_values(kept, truth) else kept[measured]
+    if has_values(kept, "plant_delta_dot"):  # (the ideal response starts from it)
+        out["plant_delta_dot"] = kept["plant_delta_dot"]
     return out | ({"F_dist": kept["F_dist"]} if "F_dist" in kept else {})
 
 
 def _ideal(analysis: Analysis, columns: dict[str, Array]) -> Array | None:
-    """delta of the ideal Eq 28 response, for short uniformly sampled runs with a reference
-    (every sample retained)."""
+    """delta of the ideal Eq 28 response from the plant's first retained state (delta, and
+    delta' when recorded), for short uniformly sampled runs with a reference (every sample
+    retained)."""
     from deva_ros.sim.closed_loop import ideal_response
 
     needed = ("delta_d", "delta_d_dot", "delta_d_ddot", "S_d_command", "b_command", "plant_F_int")

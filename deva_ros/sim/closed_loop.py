@@ -239,15 +239,40 @@ def expm_stack(a: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def plant_start(columns: dict[str, NDArray[np.float64]]) -> tuple[float, float]:
+    """(delta, delta') [m, m/s] of the plant at a run's first sample: ``plant_delta`` (else
+    ``delta_measured``) and ``plant_delta_dot`` (else 0: every run starts at rest)."""
+    for name in ("plant_delta", "delta_measured"):
+        if name in columns and len(columns[name]) and math.isfinite(columns[name][0]):
+            delta0 = float(columns[name][0])
+            break
+    else:
+        raise ValueError("ideal_response: no plant_delta or delta_measured: pass delta0")
+    velocity = columns.get("plant_delta_dot")
+    if velocity is not None and len(velocity) and math.isfinite(velocity[0]):
+        return delta0, float(velocity[0])
+    return delta0, 0.0
+
+
 def ideal_response(
-    columns: dict[str, NDArray[np.float64]], *, mass: float, delta0: float | None = None
+    columns: dict[str, NDArray[np.float64]],
+    *,
+    mass: float,
+    delta0: float | None = None,
+    velocity0: float | None = None,
 ) -> NDArray[np.float64]:
     """delta_ideal [m]: the output that obeys m e'' + b e' + S_d e = F_int (Eq 28) exactly,
-    for the reference, impedance and F_int of a run (held between samples).
+    for the reference, impedance and F_int of a run (held between samples), starting from
+    the plant's delta0 [m] and velocity0 [m/s] at the first sample (None: the run's own,
+    :func:`plant_start`), not from the reference's.
 
     The error dynamics are integrated exactly per period (matrix exponential); delta and
     delta' stay continuous across abrupt reference steps, so e jumps there as it must.
     """
+    if delta0 is None or velocity0 is None:
+        start = plant_start(columns)
+        delta0 = start[0] if delta0 is None else delta0
+        velocity0 = start[1] if velocity0 is None else velocity0
     t = columns["t"]
     h = float(t[1] - t[0])
     ref = (columns["delta_d"], columns["delta_d_dot"], columns["delta_d_ddot"])
@@ -260,8 +285,7 @@ def ideal_response(
     a[:, 1, 0], a[:, 1, 1], a[:, 1, 2] = -keys[:, 0] / mass, -keys[:, 1] / mass, 1.0 / mass
     phi = expm_stack(a * h)[:, :2, :].tolist()  # rows of (e, e', F_int) -> (e, e')
     out = np.empty_like(t)
-    pos = float(ref[0][0]) if delta0 is None else delta0
-    vel = float(ref[1][0])
+    pos, vel = float(delta0), float(velocity0)
     for k, (d, v, acc, f) in enumerate(zip(*(x.tolist() for x in (*ref, f_int)), strict=True)):
         out[k] = pos
         (p00, p01, p02), (p10, p11, p12) = phi[index[k]]

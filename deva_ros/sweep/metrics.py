@@ -51,20 +51,24 @@ def _by(
 
 
 def _ideal_deviation(
-    members: Sequence[ClosedLoopScenario], cols: dict[str, Arr], delta: Arr
+    members: Sequence[ClosedLoopScenario], cols: dict[str, Arr], delta: Arr, velocity: Arr
 ) -> Arr:
-    """delta - delta_ideal (N, n): one ideal response per distinct (model m, constant
-    force, initial delta)."""
+    """delta - delta_ideal (N, n), each from its plant's recorded state at t = 0 (delta,
+    velocity: (N, n)): one ideal response per distinct (model m, constant force, initial
+    state)."""
     dev = np.full(delta.shape, np.nan)
     if len(cols["t"]) < 2:
         return dev
-
-    def key(m: ClosedLoopScenario) -> Hashable:
-        return m.controller.mass, m.plant.environment.external_force, m.plant.initial_delta
-
-    for (mass, force, delta0), idx in _by(members, key).items():  # type: ignore[misc]
+    start = [(float(delta[i, 0]), float(velocity[i, 0])) for i in range(len(members))]
+    keys = [(m.controller.mass, m.plant.environment.external_force, *start[i])
+            for i, m in enumerate(members)]  # fmt: skip
+    groups: dict[tuple[float, ...], list[int]] = {}
+    for i, k in enumerate(keys):
+        groups.setdefault(k, []).append(i)
+    for (mass, force, delta0, velocity0), idx in groups.items():
         f_int = cols["external_force"] + force
-        ideal = ideal_response({**cols, "plant_F_int": f_int}, mass=mass, delta0=delta0)
+        ideal = ideal_response({**cols, "plant_F_int": f_int}, mass=mass, delta0=delta0,
+                               velocity0=velocity0)  # fmt: skip
         dev[idx] = delta[idx] - ideal
     return dev
 
@@ -157,6 +161,7 @@ def member_metrics(
     t = result.t
     cols = _profiles(first, t)
     delta, V1, V2, S_c = (_rows(x) for x in (result.delta, result.V1, result.V2, result.S_c))
+    velocity = _rows(result.velocity)
     infeasible = _rows(result.infeasible)
 
     def column(values: Sequence[float]) -> Arr:
@@ -164,7 +169,7 @@ def member_metrics(
 
     with np.errstate(invalid="ignore"):
         e = delta - cols["delta_d"]
-        dev = _ideal_deviation(members, cols, delta)
+        dev = _ideal_deviation(members, cols, delta, velocity)
         finite = np.isfinite(delta) & np.isfinite(V1) & np.isfinite(V2)
         lost = ~finite | (np.abs(delta) >= column([m.plant.films.d for m in members]))
     diverged_at = _diverged_at(t, infeasible, lost)
