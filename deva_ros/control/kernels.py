@@ -415,7 +415,9 @@ def input_caps(delta: float, control: Control, film: Film) -> tuple[float, float
 # p both use it). With ``predict`` (the default) both use the estimate one period ahead with
 # x held, F_dist_hat_{k+1|k} = phi F_dist_hat_k + (1 - phi) x_k, and the observer predicts the
 # motion with it. On fig10 with a 20 % film mismatch (test/test_dob_continuous.py) this
-# brings RMS(delta - delta_ideal) from 28 % to 5 % above the continuous-time DOB (22.7 um).
+# brings RMS(delta - delta_ideal) from 28 % to 5 % above the continuous-time DOB (22.7 um);
+# the lead doubles the weight of the newest (noisy) sample, so position noise shakes the
+# voltages about twice as much from period to period.
 # The paper_eq38 variant uses Eq 38 verbatim, F_known = m delta_d'' - b e' - S_d e + F_int.
 # While F_dist_hat is also fed back in Eq 25 that counts the compensation twice:
 # dF_dist_hat/dt = L (F_dist - 2 F_dist_hat), so only about half the disturbance is removed.
