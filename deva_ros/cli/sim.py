@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from deva_ros.errors import BagError, DevaError
+from deva_ros.errors import BagError, ConfigError, DevaError
 
 if TYPE_CHECKING:
     from deva_ros.scenarios import ClosedLoopScenario, ForcePositionScenario, ImposedMotionScenario
@@ -41,6 +41,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--list", action="store_true", help="list the shipped scenarios")
     parser.add_argument("--no-csv", action="store_true", help="with a bag: skip NAME.csv")
     parser.add_argument("--no-plots", action="store_true", help="with a bag: skip NAME.png")
+    parser.add_argument(
+        "--allow-unstable",
+        action="store_true",
+        help="closed loop: run even where the stability check (deva_ros.control.margins) "
+        "predicts the sampled loop diverges (it is refused otherwise, exit 2)",
+    )
     return parser
 
 
@@ -61,10 +67,28 @@ def run_force_position_case(scenario: ForcePositionScenario, out: Path, name: st
     return f"{table}\nwrote {out / name}.csv and {name}.png"
 
 
+def check_margin(scenario: ClosedLoopScenario, *, allow_unstable: bool = False) -> str:
+    """The stability check of a closed-loop scenario (deva_ros.control.margins), as a line;
+    a loop predicted to diverge is refused (ConfigError) unless ``allow_unstable``; a small
+    margin is warned about on stderr."""
+    from deva_ros.control.margins import scenario_margin
+
+    margin = scenario_margin(scenario)
+    if not margin.stable and not allow_unstable:
+        raise ConfigError(f"refused: the loop would diverge, {margin.text}; lower b or raise "
+                          "m or the control rate (--allow-unstable runs it anyway)")  # fmt: skip
+    if not margin.stable or margin.small:
+        print(f"sim: warning: {margin.text}", file=sys.stderr)
+    return f"margin: {margin.text}"
+
+
 def run_closed_loop_case(
-    scenario: ClosedLoopScenario, out: Path, name: str, *, csv: bool = True, png: bool = True
-) -> str:
-    """Run a closed-loop scenario into ``out`` (bag, CSV, PNG); return a summary."""
+    scenario: ClosedLoopScenario, out: Path, name: str, *, csv: bool = True, png: bool = True,
+    allow_unstable: bool = False,
+) -> str:  # fmt: skip
+    """Run a closed-loop scenario into ``out`` (bag, CSV, PNG); return a summary (with the
+    stability margin and the findings)."""
+    from deva_ros.analysis.findings import findings, findings_text
     from deva_ros.sim.closed_loop import run_closed_loop, summary
     from deva_ros.sim.loop import run_periods
     from deva_ros.sim.output import write_outputs
@@ -73,10 +97,14 @@ def run_closed_loop_case(
     bag = out / f"{name}_bag"
     if bag.exists():
         raise BagError(f"{bag}: already exists; remove it or choose another --out")
+    margin = check_margin(scenario, allow_unstable=allow_unstable)
     note_compiling(run_periods, "sim")
     result = run_closed_loop(scenario, progress_bar(f"sim {name}"))
     paths = write_outputs(result, out, name, csv=csv, png=png)
-    return summary(result) + "\nwrote " + ", ".join(str(p) for p in paths)
+    p = scenario.controller
+    found = findings(result.columns, d=p.films.d, v_max=p.v_max, mass=p.mass)
+    return "\n".join([summary(result), margin, findings_text(found),
+                      "wrote " + ", ".join(str(p) for p in paths)])  # fmt: skip
 
 
 def run_imposed_motion_case(
@@ -127,7 +155,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
         files = {"csv": not args.no_csv, "png": not args.no_plots}
         if isinstance(scenario, ClosedLoopScenario):
-            report = run_closed_loop_case(scenario, args.out, name, **files)
+            report = run_closed_loop_case(scenario, args.out, name, **files,
+                                          allow_unstable=args.allow_unstable)  # fmt: skip
         elif isinstance(scenario, ImposedMotionScenario):
             report = run_imposed_motion_case(scenario, args.out, name, **files)
         else:

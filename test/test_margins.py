@@ -1,0 +1,121 @@
+"""The stability check before a run (deva_ros.control.margins): the sampled-data closed loop's
+spectral radius against the rule of thumb, against simulation, and in ``sim``."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deva_ros.cli import sim
+from deva_ros.control import margins
+from deva_ros.params import ControllerParams, with_overrides
+from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_names
+from deva_ros.sim.closed_loop import run_closed_loop
+
+T = 1e-3  # s, the default control period
+
+
+def _margin(m: float, b: float, bandwidth_hz: float, **overrides: object) -> margins.Margin:
+    p = with_overrides(ControllerParams(), {"mass": m, **overrides})
+    return margins.check(p, (50.0, 50.0), (b, b), bandwidth_hz)
+
+
+def boundary(b: float, bandwidth_hz: float) -> float:
+    """The smallest stable m [kg] at damping b (bisection on the check)."""
+    lo, hi = 1e-4, 0.1
+    for _ in range(22):  # (to 1e-4 relative)
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if _margin(mid, b, bandwidth_hz).stable else (mid, hi)
+    return hi
+
+
+def test_ideal_supply_gives_the_rule_of_thumb() -> None:
+    """With an ideal supply the damping term's sampled-data bound is b T / m < 2 (MODEL.md
+    §5): the check's boundary is within 2 % of it (the films' stiffness and the observer move
+    it a little), for b from 5 to 50 N s/m."""
+    for b in (5.0, 10.0, 50.0):
+        bound = b * T / boundary(b, math.inf)
+        assert bound == pytest.approx(2.0, rel=0.02), b
+
+
+def test_supply_lag_widens_the_bound() -> None:
+    """The default 500 Hz supply lag keeps the loop stable beyond b T / m = 2 (to ~3.7): at
+    b T / m = 2.2 the ideal supply diverges, the real one does not."""
+    m = 10.0 * T / 2.2
+    assert not _margin(m, 10.0, math.inf).stable
+    lagged = _margin(m, 10.0, 500.0)
+    assert lagged.stable and not lagged.small
+    assert 3.4 < 10.0 * T / boundary(10.0, 500.0) < 4.0
+
+
+def test_refuses_m_0001_on_fig8(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """m = 0.001 kg on fig8 (b T / m = 10): refused with the reason, exit 2, nothing run."""
+    sc = load_scenario("fig8", {"controller.mass": 0.001, "plant.mass": 0.001})
+    margin = margins.scenario_margin(sc)
+    assert not margin.stable and margin.radius > 2.0
+    assert margin.b_T_over_m == pytest.approx(10.0)
+    out = tmp_path / "out"
+    status = sim.main(["--scenario", "fig8", "--out", str(out), "--set", "controller.mass=0.001",
+                       "--set", "plant.mass=0.001", "--no-plots"])  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert status == 2
+    assert len(err.splitlines()) == 1, err
+    assert "diverge" in err and "b T / m = 10" in err and "--allow-unstable" in err, err
+    assert not (out / "fig8_bag").exists()
+
+
+def test_warns_near_the_bound(capsys: pytest.CaptureFixture[str]) -> None:
+    """Near b T / m = 2 with an ideal supply, and near the lagged bound with the default
+    supply, the check warns (stable, radius > 0.98) and gives b T / m; 10 % away it does
+    not."""
+    near = _margin(10.0 * T / 1.99, 10.0, math.inf)
+    assert near.stable and near.small, near.text
+    assert "small stability margin" in near.text and "b T / m = 1.99" in near.text
+    assert not _margin(10.0 * T / 1.8, 10.0, math.inf).small
+    m_star = boundary(10.0, 500.0)
+    assert _margin(1.002 * m_star, 10.0, 500.0).small
+    assert not _margin(1.1 * m_star, 10.0, 500.0).small
+    sc = load_scenario("fig8", {"controller.mass": 1.002 * m_star, "plant.mass": 1.002 * m_star})
+    line = sim.check_margin(sc)
+    err = capsys.readouterr().err
+    assert "sim: warning: small stability margin" in err and "b T / m = 3.6" in err, err
+    assert line.startswith("margin: small stability margin")
+
+
+def test_accepts_the_shipped_scenarios() -> None:
+    """Every shipped closed-loop scenario is stable with margin (radius <= 0.98)."""
+    for name in scenario_names():
+        sc = load_scenario(name)
+        if isinstance(sc, ClosedLoopScenario):
+            margin = margins.scenario_margin(sc)
+            assert margin.stable and not margin.small, f"{name}: {margin.text}"
+            sim.check_margin(sc)  # no ConfigError
+
+
+def _simulated_stable(m: float, b: float) -> bool:
+    """A short fig8-like run (0.5 mm step at 0.1 s) settles: no infeasible period and the
+    commands steady (< 10 V per period) over the last 0.3 s."""
+    sc = load_scenario("fig8", {
+        "controller.mass": m, "plant.mass": m, "duration": 1.0, "b.offset": b,
+        "delta_d.step_times": [0.1], "delta_d.step_values": [0.0005],
+        "external_force.step_times": [], "external_force.step_values": [],
+    })  # fmt: skip
+    c = run_closed_loop(sc).columns
+    tail = c["t"] > 0.7
+    steps = np.abs(np.diff(np.column_stack([c["V1_command"], c["V2_command"]])[tail], axis=0))
+    return bool(c["controller_infeasible"].sum() == 0 and steps.max() < 10.0)
+
+
+def test_prediction_agrees_with_simulation() -> None:
+    """Over a grid of m and b (m from 0.6 to 1.6 times the predicted boundary m*, none within
+    2 % of it): predicted stable <=> the simulated loop settles."""
+    for b in (5.0, 20.0):
+        m_star = boundary(b, 500.0)
+        for factor in (0.6, 0.9, 0.97, 1.03, 1.1, 1.6):
+            m = factor * m_star
+            predicted = _margin(m, b, 500.0).stable
+            assert predicted == (factor > 1.0)
+            assert _simulated_stable(m, b) == predicted, (b, m, factor)
