@@ -44,6 +44,8 @@
     lockstep_sync_setpoints: false  # lockstep: wait each period for the reference stamped with that period and one impedance message (set when a reference node plays a scenario)
     stale_timeout: 0.05  # measurements older than this: 0 V and a report [s]; > 0
     enabled: true  # start enabled (disabled commands 0 V)
+    supply_bandwidth_hz: 500.0  # the HV supplies' first-order corner the stability check assumes (the plant's supply.bandwidth_hz; deva_ros.control.margins) [Hz]; > 0
+    allow_unstable: false  # accept a start or run-time impedance the stability check predicts to diverge (refused otherwise: start fails, the change is refused with the reason)
     start_gate: false  # wait for start_subscribers matched readers of the node's topics before its first message, so that nothing is lost to DDS matching (bringup: on; a lockstep plant always waits)
     start_subscribers: 1  # readers the start gate waits for: this many on voltage_command and one less on controller_state (all but the plant; bringup: 2, the plant and the recorder); the measurements are subscribed only then; >= 1, <= 64
     executor: events  # rclpy executor: events (rclpy.experimental.EventsExecutor, about a third of the CPU per message) or single (SingleThreadedExecutor); one of events, single

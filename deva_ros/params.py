@@ -616,6 +616,14 @@ class ControllerNodeParams(ControllerParams):
     )  # fmt: skip
     stale_timeout: float = positive(0.05, "s", "measurements older than this: 0 V and a report")
     enabled: bool = param(True, "", "start enabled (disabled commands 0 V)")
+    supply_bandwidth_hz: float = positive(
+        500.0, "Hz", "the HV supplies' first-order corner the stability check assumes (the "
+        "plant's supply.bandwidth_hz; deva_ros.control.margins)",
+    )  # fmt: skip
+    allow_unstable: bool = param(
+        False, "", "accept a start or run-time impedance the stability check predicts to "
+        "diverge (refused otherwise: start fails, the change is refused with the reason)",
+    )  # fmt: skip
     start_gate: bool = start_gate_param()
     start_subscribers: int = start_subscribers_param(
         "this many on voltage_command and one less on controller_state (all but the plant; "

@@ -119,3 +119,80 @@ def test_prediction_agrees_with_simulation() -> None:
             predicted = _margin(m, b, 500.0).stable
             assert predicted == (factor > 1.0)
             assert _simulated_stable(m, b) == predicted, (b, m, factor)
+
+
+# --- the controller node: start and run-time impedance changes, over DDS ----------------------
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(150)
+def test_controller_refuses_a_destabilising_impedance(ros: object) -> None:
+    """Plant and controller over DDS (m = 0.1 kg): b = 1000 N s/m (b T / m >= 10) refused as
+    a parameter (with the reason) and on the impedance topic (counted, in /diagnostics);
+    b = 20 accepted; the loop keeps tracking with the last valid impedance, e = F / S_d."""
+    pytest.importorskip("rclpy")
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rclpy.parameter import Parameter, parameter_value_to_python
+    from ros_harness import (
+        KIT,
+        NS,
+        RT_CONTROLLER,
+        RT_PLANT,
+        force_publisher,
+        plant_state,
+        wait_settled,
+    )
+    from std_msgs.msg import Float64MultiArray
+
+    from deva_ros import contract as c
+    from deva_ros.nodes.common import to_qos
+
+    def set_b(value: float) -> object:
+        msg = Parameter("b", Parameter.Type.DOUBLE, value).to_parameter_msg()
+        request = SetParameters.Request(parameters=[msg])
+        return ros.call(SetParameters, f"{NS}/controller/set_parameters", request).results[0]
+
+    def get_b() -> float:
+        request = GetParameters.Request(names=["b"])
+        values = ros.call(GetParameters, f"{NS}/controller/get_parameters", request).values
+        return parameter_value_to_python(values[0])
+
+    force = [0.0]
+    ps = plant_state(ros)
+    diags = ros.messages(DiagnosticArray, "/diagnostics", 10)
+    pub = force_publisher(ros, force)
+    imp = ros.node.create_publisher(Float64MultiArray, "impedance", to_qos(c.SETPOINT_QOS))
+    ros.start_node("plant", RT_PLANT)
+    ros.start_node("controller", {**RT_CONTROLLER, "S_d": 50.0, "b": 10.0})
+    ros.wait_matched(pub, "the plant's external_force subscription")
+    ros.wait_matched(imp, "the controller's impedance subscription")
+    force[0] = 0.1
+    wait_settled(ros, ps, 0.1, 50.0, 30.0)
+
+    bad = set_b(1000.0)
+    assert not bad.successful, "b = 1000 N s/m was accepted"
+    assert "diverge" in bad.reason and "b T / m" in bad.reason, bad.reason
+    assert get_b() == 10.0
+    good = set_b(20.0)
+    assert good.successful, good.reason
+    assert get_b() == 20.0
+
+    imp.publish(c.float_array(KIT, [50.0, 1000.0]))
+
+    def control_values() -> dict[str, str]:
+        for array in reversed(diags):
+            for status in array.status:
+                if status.name.endswith("controller: control"):
+                    return {kv.key: kv.value for kv in status.values}
+        return {}
+
+    ros.spin_until(lambda: int(control_values().get("unstable_refused", 0)) >= 2, 15.0,
+                   "/diagnostics to count the refused impedances",
+                   lambda: str(control_values()))  # fmt: skip
+    values = control_values()
+    assert "b = 1000 refused: the loop would diverge" in values["last_unstable_refused"]
+    refused_at = ps.t[-1]
+    ros.spin_until(lambda: ps.t[-1] > refused_at + 1.0, 15.0, "plant_state after the refusal")
+    e = wait_settled(ros, ps, 0.1, 50.0, 15.0)  # still tracking, b = 20 in force
+    print(f"refused: {bad.reason!r}; e after {e * 1e3:.4f} mm (target 2)")

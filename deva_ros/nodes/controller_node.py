@@ -28,7 +28,9 @@ from collections.abc import Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
@@ -36,6 +38,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from deva_ros import cdr
 from deva_ros import contract as c
+from deva_ros.control import margins
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
 from deva_ros.control.trajectory import Trajectory, TrajectoryPoint
 from deva_ros.errors import ConfigError
@@ -54,7 +57,7 @@ from deva_ros.nodes.common import (
     traffic_status,
 )
 from deva_ros.nodes.intake import RefusalLog, TopicIntake, subscribe_raw
-from deva_ros.params import ControllerNodeParams
+from deva_ros.params import ControllerNodeParams, with_overrides
 from deva_ros.physics.plant import Measurement
 
 KIT = c.RclpyKit()
@@ -74,6 +77,12 @@ class ControllerNode(Node):
         p: ControllerNodeParams = self.cfg.current
         if p.observer == "exact":
             raise ConfigError("observer: 'exact' needs the plant's ground truth (offline only)")
+        self.unstable_refused = 0  # impedances refused by the stability check
+        self._last_unstable = ""
+        self._margins: dict[tuple[float, float], margins.Margin] = {}  # of self.cfg.current
+        start = self._margin(p, p.S_d, p.b)
+        if not start.stable and not p.allow_unstable:
+            raise ConfigError(f"S_d, b: refused, the loop would diverge: {start.text}")
         self.controller = Controller(p)
         for k in range(2):  # load the compiled kernels now, not in the first control periods
             self.controller.step(Measurement(k * p.period, 0.0, 0.0), Reference(0.0),
@@ -113,6 +122,7 @@ class ControllerNode(Node):
                       self.intake["reference"])  # fmt: skip
         subscribe_raw(self, Float64MultiArray, "impedance", setpoint, self._on_impedance,
                       self.intake["impedance"])  # fmt: skip
+        self.add_on_set_parameters_callback(self._check_params)  # (runs before cfg's)
         self.create_service(SetBool, "~/enable", self._on_enable)
         self.create_timer(1.0, self._publish_diagnostics)
         self.gate: StartGate | None = None
@@ -152,8 +162,49 @@ class ControllerNode(Node):
 
     # --- parameters and services -----------------------------------------------------------
 
+    def _margin(self, p: ControllerNodeParams, S_d: float, b: float) -> margins.Margin:
+        """The stability check of impedance (S_d, b) with the model p (cached for the
+        current parameters)."""
+        if p is not self.cfg.current:
+            return margins.check(p, (S_d, S_d), (b, b), p.supply_bandwidth_hz, points=1)
+        if (S_d, b) not in self._margins:
+            self._margins[(S_d, b)] = margins.check(p, (S_d, S_d), (b, b),
+                                                    p.supply_bandwidth_hz, points=1)  # fmt: skip
+        return self._margins[(S_d, b)]
+
+    def _stable(self, p: ControllerNodeParams, S_d: float, b: float) -> str:
+        """'' when impedance (S_d, b) passes the stability check (or allow_unstable), else
+        the reason; a small margin is logged as a warning."""
+        if not (math.isfinite(S_d) and math.isfinite(b) and min(S_d, b) >= 0.0):
+            return ""  # (refused by the controller, with its own reason)
+        margin = self._margin(p, S_d, b)
+        if margin.small:
+            self.get_logger().warning(margin.text, throttle_duration_sec=5.0)
+        if margin.stable or p.allow_unstable:
+            return ""
+        self.unstable_refused += 1
+        self._last_unstable = f"S_d = {S_d:g}, b = {b:g} refused: the loop would diverge: " + (
+            margin.text)  # fmt: skip
+        return self._last_unstable
+
+    def _check_params(self, changes: list[Parameter]) -> SetParametersResult:
+        """A parameter change is refused with the reason when the stability check predicts
+        the loop with the new parameters diverges; the last valid ones stay in force."""
+        updates = {p.name: p.value for p in changes if p.name in self.cfg.specs}
+        try:
+            candidate = with_overrides(self.cfg.current, updates)
+        except ConfigError:
+            return SetParametersResult(successful=True)  # (cfg refuses it, with the reason)
+        reason = self._stable(candidate, candidate.S_d, candidate.b)
+        if reason:
+            self.get_logger().error(reason)
+            self._publish_diagnostics()
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
     def _on_params(self, params: ControllerNodeParams) -> None:
         old = self.controller.params
+        self._margins.clear()
         self.controller.reconfigure(params)
         if (params.S_d, params.b) != (old.S_d, old.b):
             self.impedance = Impedance(params.S_d, params.b)
@@ -196,6 +247,10 @@ class ControllerNode(Node):
             self._refuse("impedance", f"need [S_d, b], got {cdr.describe_values(values)}")
             return
         impedance = Impedance(values[0], values[1])  # validated by the controller
+        reason = self._stable(self.cfg.current, impedance.S_d, impedance.b)
+        if reason:  # the last valid impedance stays in force
+            self._refuse("impedance", reason, "unstable")
+            impedance = self.impedance
         if self.lockstep and self.cfg.current.lockstep_sync_setpoints:
             self._impedances.append(impedance)
             self._try_lockstep()
@@ -324,6 +379,11 @@ class ControllerNode(Node):
                 "infeasible": s.infeasible,
                 "e_m": f"{s.e:.6g}" if math.isfinite(s.e) else "nan",
             }
+        values["unstable_refused"] = self.unstable_refused
+        if self._last_unstable:
+            values["last_unstable_refused"] = self._last_unstable
+            if level == OK:
+                level, msg = WARN, self._last_unstable
         values["kind"] = "control"
         status = diagnostic(name, level, msg, values, self.get_namespace())
         self.refusals.flush()
