@@ -72,3 +72,29 @@ def test_divergence_near_the_stroke_and_growth() -> None:
     grow, stroke = found
     assert "error envelope grew" in grow.detail and grow.t_end <= 1.6
     assert stroke.t_start == pytest.approx(1.5, abs=2e-3) and "19.00 mm" in stroke.detail
+
+
+def test_analyze_marks_saturated_segments(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """analyze of a sim bag at S_d = 500 N/m: every settled segment of the e_ss table is
+    marked saturated (no clean e_ss figure, none in the worst error) and the finding is
+    printed; at S_d = 50 (fig8) the segments carry their e_ss and no finding."""
+    from deva_ros.cli import analyze
+
+    for s_d, name in ((500.0, "sat"), (50.0, "ok")):
+        out = tmp_path / name
+        assert sim.main(["--scenario", "fig8", "--out", str(out), "--set", "duration=15",
+                         "--set", f"S_d.offset={s_d}", "--no-plots", "--no-csv"]) == 0  # fmt: skip
+        capsys.readouterr()
+        assert analyze.main([str(out / "fig8_bag"), "--scenario", "fig8"]) == 0
+        text = capsys.readouterr().out
+        rows = [line for line in text.splitlines() if "-" in line and "  0.000 " in line]
+        assert len(rows) == 3, text  # the segments 0-5, 5-12, 12-15 s
+        if s_d == 500.0:
+            assert all("saturated on 100.0 %" in row for row in rows), rows
+            assert "settled, unsaturated segments: n/a" in text
+            assert "saturation from 0.200 s to 14.999 s" in text
+        else:
+            assert not any("saturated" in row for row in rows), rows
+            assert "findings: none" in text

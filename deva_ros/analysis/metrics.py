@@ -25,6 +25,7 @@ from deva_ros.params import ControllerParams
 Array = NDArray[np.float64]
 
 RAISE_TOLERANCE = 1e-6  # S_c > S_d (1 + this) counts as a raised stiffness
+SATURATED_FRACTION = 0.01  # a settled segment saturated beyond this has no clean e_ss
 SETTLE_TIME_CONSTANTS = 10.0  # settling = 10 slowest time constants of Eq 28 (e^-10 = 5e-5)
 MIN_WINDOW = 10  # samples of a settled window
 SEGMENT_SIGNALS = ("delta_d", "delta_d_dot", "delta_d_ddot", "S_d_command", "b_command")
@@ -159,6 +160,17 @@ class Sources:
     def desired_stiffness(self) -> str:
         """S_d [N/m] the controller used (its report), else the impedance command."""
         return "controller_S_d" if self.has("controller_S_d") else "S_d_command"
+
+
+def saturated(w: Window, src: Sources, v_max: float) -> NDArray[np.bool_]:
+    """Core rows where the inputs were saturated: the controller's infeasible flag (no
+    admissible input, MODEL.md §5), else (no controller_state) a command at V_max."""
+    if src.has("controller_infeasible"):
+        return np.nan_to_num(w.core("controller_infeasible")) > 0.5
+    if not src.has("V1_command"):
+        return np.zeros(w.size, dtype=bool)
+    cap = v_max * (1.0 - 1e-6)
+    return (w.core("V1_command") >= cap) | (w.core("V2_command") >= cap)
 
 
 def raised(w: Window, src: Sources) -> NDArray[np.bool_]:
@@ -469,13 +481,15 @@ class _Segment:
     e_sum: float = 0.0
     f_sum: float = 0.0
     raised: int = 0
+    saturated: int = 0
     count: int = 0
     errors: list[Array] = field(default_factory=list)  # e since settled, every `stride`-th
     kept: int = 0
     stride: int = 1
 
-    def add(self, t: Array, e: Array, force: Array, up: NDArray[np.bool_]) -> None:
-        """The segment's next rows."""
+    def add(self, t: Array, e: Array, force: Array, up: NDArray[np.bool_],
+            sat: NDArray[np.bool_]) -> None:  # fmt: skip
+        """The segment's next rows (``up``: raised, ``sat``: saturated)."""
         self.rows += len(t)
         self.t_end = float(t[-1])
         j = int(np.searchsorted(t, self.settle_at, side="left"))
@@ -487,6 +501,7 @@ class _Segment:
         self.e_sum += float(np.sum(e))
         self.f_sum += float(np.sum(force))
         self.raised += int(np.count_nonzero(up))
+        self.saturated += int(np.count_nonzero(sat[j:]))
         first = self.count
         self.count += len(e)
         picked = e[(-first) % self.stride :: self.stride].copy()  # (not a view: frees e)
@@ -513,6 +528,8 @@ class _Segment:
             "F_int_over_S_d": expected, "error": e_ss - expected, "rel_error": rel,
             "drift": drift, "settled": abs(drift) <= 0.01 * abs(expected) + 1e-7,
             "raised_fraction": _f(self.raised / self.count),
+            "saturated_fraction": self.saturated / self.count,
+            "saturated": self.saturated > SATURATED_FRACTION * self.count,
         }  # fmt: skip
 
 
@@ -525,7 +542,9 @@ class SteadyState:
     sample to the next or stops being finite; segments under 2 MIN_WINDOW samples are not
     segments. It settles SETTLE_TIME_CONSTANTS time constants after its start; its drift
     (mean e of the second half of the settled part minus that of the first) tells whether it
-    had settled (to 1 % of F_int / S_d)."""
+    had settled (to 1 % of F_int / S_d). A segment whose settled part is saturated (the
+    inputs clipped, :func:`saturated`) on more than SATURATED_FRACTION of its samples is marked
+    ``saturated``: its e_ss is not Eq 28's and stays out of the worst error."""
 
     src: Sources
     model: Model
@@ -555,6 +574,7 @@ class SteadyState:
         x = self._signals(w)
         e = w.core(self.src.position) - w.core("delta_d")
         force, up = w.core(self.src.force), raised(w, self.src)
+        sat = saturated(w, self.src, self.model.v_max)
         bad = ~np.isfinite(x).all(axis=1)
         before = x[:1] if self._last is None else self._last[None, :]
         both = np.concatenate((before, x))
@@ -565,14 +585,14 @@ class SteadyState:
             change[0] = True
         bounds = [*np.flatnonzero(change).tolist(), len(t)]
         if bounds[0] != 0:  # the open segment goes on
-            self._extend(t, e, force, up, 0, bounds[0])
+            self._extend(t, e, force, up, sat, 0, bounds[0])
         for a, b in pairwise(bounds):
             self._close()
             self._open = None
             if b - a < 2 * MIN_WINDOW and b < len(t):
                 continue  # complete and short: not a segment (nor counted as one)
             self._begin(w, x, bad, t, a)
-            self._extend(t, e, force, up, a, b)
+            self._extend(t, e, force, up, sat, a, b)
         self._last, self._last_bad = x[-1], bool(bad[-1])
 
     def _begin(self, w: Window, x: Array, bad: NDArray[np.bool_], t: Array, a: int) -> None:
@@ -581,10 +601,10 @@ class SteadyState:
         self._open = _Segment(w.first + a, float(t[a]), bool(bad[a]), float(x[a, 0]), S_d,
                               damping, float(t[a]) + settle)  # fmt: skip
 
-    def _extend(self, t: Array, e: Array, force: Array, up: NDArray[np.bool_], a: int,
-                b: int) -> None:  # fmt: skip
+    def _extend(self, t: Array, e: Array, force: Array, up: NDArray[np.bool_],
+                sat: NDArray[np.bool_], a: int, b: int) -> None:  # fmt: skip
         if self._open is not None and b > a:
-            self._open.add(t[a:b], e[a:b], force[a:b], up[a:b])
+            self._open.add(t[a:b], e[a:b], force[a:b], up[a:b], sat[a:b])
 
     def _close(self) -> None:
         """Finish the open segment (if it is one)."""
@@ -603,7 +623,7 @@ class SteadyState:
         self._close()
         self._open = None
         rel = [abs(s["rel_error"]) for s in self.segments
-               if s["settled"] and s["rel_error"] is not None]  # fmt: skip
+               if s["settled"] and not s["saturated"] and s["rel_error"] is not None]  # fmt: skip
         return {"segments": self.segments, "too_short": self.too_short,
                 "worst_rel_error": max(rel, default=None)}  # fmt: skip
 
@@ -612,7 +632,8 @@ def kept_columns(src: Sources, dob: bool) -> list[str]:
     """The columns a run's retained samples need (figures, loops, percentiles)."""
     names = ["t", *SEGMENT_SIGNALS, "controller_S_c", "controller_S", "V1_command",
              "V2_command", "plant_F_ve", "controller_F_ve_hat", "controller_F_dist_hat",
-             "plant_delta", "delta_measured", "plant_F_int", "force_measured"]  # fmt: skip
+             "plant_delta", "delta_measured", "plant_F_int", "force_measured",
+             "controller_infeasible"]  # fmt: skip
     return names + (["F_dist"] if dob else [])
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros import contract as c
-from deva_ros.analysis import cycles, events, losses, metrics
+from deva_ros.analysis import cycles, events, findings, losses, metrics
 from deva_ros.analysis.metrics import Model, Sources
 from deva_ros.analysis.rates import TopicRates
 from deva_ros.analysis.stream import WINDOW, Aligner, Window
@@ -234,6 +234,10 @@ def _finish(path: Path, info: dict[str, Any], s: _Sections, rates: TopicRates,
         "diagnostics": lambda: events.diagnostic_events(diagnostics, t0),
         "topics": rates.rates,
         "losses": rates.losses,
+        "findings": lambda: [
+            vars(f)
+            for f in findings.findings(kept, d=s.model.d, v_max=s.model.v_max, mass=s.model.mass)
+        ],
     }
     analysis.metrics = info | {
         "samples": s.samples, "start_time": t0, "duration": (s.t_last or t0) - t0,
@@ -278,15 +282,19 @@ def _steady_lines(ss: dict[str, Any]) -> list[str]:
     for s in ss["segments"]:
         rel = "n/a" if s["rel_error"] is None else f"{100 * s['rel_error']:+.3f}%"
         flag = "" if s["settled"] else "  (not settled)"
+        e_ss = f"{s['e_ss'] * 1e3:>10.5f}"
+        if s.get("saturated"):  # no clean figure: the inputs were clipped
+            e_ss, rel = f"{'saturated':>10}", f"{100 * s['saturated_fraction']:.0f}% sat"
+            flag = f"  (saturated on {100 * s['saturated_fraction']:.1f} %: e_ss not Eq 28's)"
         lines.append(
             f"  {s['settled_from']:>6.2f}-{s['t_end']:<6.2f} {s['delta_d'] * 1e3:>12.3f} "
-            f"{s['S_d']:>9.4g} {s['b']:>6.4g} {s['F_int']:>10.4g} {s['e_ss'] * 1e3:>10.5f} "
+            f"{s['S_d']:>9.4g} {s['b']:>6.4g} {s['F_int']:>10.4g} {e_ss} "
             f"{s['F_int_over_S_d'] * 1e3:>10.5f} {rel:>9} {100 * s['raised_fraction']:>6.1f}%"
             + flag
         )
     worst = ss["worst_rel_error"]
     lines.append(
-        f"  worst |e_ss - F_int/S_d| / |F_int/S_d| over settled segments: "
+        f"  worst |e_ss - F_int/S_d| / |F_int/S_d| over settled, unsaturated segments: "
         f"{_num(worst, 100, '.3f')} %; {ss['too_short']} segment(s) too short to settle"
     )
     return lines
@@ -437,5 +445,7 @@ def format_table(m: dict[str, Any]) -> str:
         lines.append(
             "other topics: " + ", ".join(f"{k} ({v})" for k, v in m["other_topics"].items())
         )
+    found = [findings.Finding(**f) for f in m.get("findings") or []]
+    lines += findings.findings_text(found).splitlines()
     lines += [f"note: {n}" for n in m["notes"]]
     return "\n".join(lines)
