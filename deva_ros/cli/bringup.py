@@ -98,7 +98,8 @@ def node_params(
     )
     controller = ControllerNodeParams(
         **vars(scenario.controller), time_mode=mode, lockstep_sync_setpoints=lockstep,
-        realtime_priority=priority, **gate,
+        realtime_priority=priority, supply_bandwidth_hz=scenario.plant.supply.bandwidth_hz,
+        **gate,
     )  # fmt: skip
     header = "Written by bringup from the scenario; see config/ for the documented defaults.\n"
     texts = {
@@ -219,6 +220,7 @@ def _report(bag_path: Path, out: Path, name: str, scenario: ClosedLoopScenario, 
     """The CSV, the figure, what was recorded and lost; 1 if strict and anything was."""
     import numpy as np
 
+    from deva_ros.analysis.findings import findings, findings_text
     from deva_ros.analysis.losses import loss_report
     from deva_ros.bag.reader import aligned_columns, read_topics
     from deva_ros.plotting import plot_closed_loop
@@ -235,6 +237,8 @@ def _report(bag_path: Path, out: Path, name: str, scenario: ClosedLoopScenario, 
     plot_closed_loop(columns, out / f"{name}.png", scenario.description + " (over ROS)", ideal)
     losses = loss_report(bag_path, ns)
     print(losses.table())
+    p = scenario.controller
+    print(findings_text(findings(columns, d=p.films.d, v_max=p.v_max, mass=p.mass)))
     for line in losses.findings:
         print(f"WARNING: {line}", file=sys.stderr)
     print(f"wrote {bag_path}, {out / name}.csv, {out / name}.png")
