@@ -19,6 +19,11 @@ class Metric:
 
 METRICS = (
     Metric("stable", "", "not diverged (see diverged_at)"),
+    Metric("predicted_stable", "", "the stability check before the run predicts a stable "
+           "sampled loop (deva_ros.control.margins: the controller's model, the plant's supply "
+           "lag, over the S_d and b profiles' range)"),
+    Metric("spectral_radius", "1", "the check's fast spectral radius (< 1: stable; > 0.98: "
+           "a small margin)"),
     Metric("diverged_at", "s", "first time the loop lost control: half of the samples of a "
            f"{DIVERGE_WINDOW:g} s window infeasible (no admissible input: saturated), |delta| "
            ">= d, or a non-finite value; empty when stable"),

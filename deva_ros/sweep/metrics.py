@@ -123,6 +123,17 @@ def _diverged_at(t: Arr, infeasible: NDArray[np.bool_], lost: NDArray[np.bool_])
     return first
 
 
+def _margins(members: Sequence[ClosedLoopScenario]) -> Arr:
+    """The stability check's fast spectral radius per member (one check per distinct
+    controller model and supply bandwidth; the members share their profiles)."""
+    from deva_ros.control.margins import scenario_margin
+
+    out = np.empty(len(members))
+    for idx in _by(members, lambda m: (m.controller, m.plant.supply.bandwidth_hz)).values():
+        out[idx] = scenario_margin(members[idx[0]], points=3).fast_radius
+    return out
+
+
 def _field_max(members: Sequence[ClosedLoopScenario], delta: Arr, V1: Arr, V2: Arr) -> Arr:
     """Largest V / t of either film [V/m] (t at the sampled delta; x1 = d + delta carries V1,
     x2 = d - delta carries V2); arrays (N, n)."""
@@ -183,8 +194,11 @@ def member_metrics(
     b_max = float(np.max(cols["b_command"]))
     with np.errstate(divide="ignore"):  # m = 0: inf
         bT_over_m = b_max / (mass * first.controller.control_rate_hz)
+    radius = _margins(members)
     out: dict[str, NDArray[np.generic]] = {
         "stable": np.isnan(diverged_at),
+        "predicted_stable": radius < 1.0,
+        "spectral_radius": radius,
         "diverged_at": diverged_at,
         "rms_error": np.sqrt(np.mean(e * e, axis=1)),
         "max_error": np.max(np.abs(e), axis=1),

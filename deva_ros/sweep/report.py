@@ -41,6 +41,8 @@ class Summary:
     worst_rank: float | None  # RMS(delta - delta_ideal) of the worst stable member [m]
     worst_member: int | None
     worst_rows: list[dict[str, Any]]
+    predicted_unstable: int = 0  # members the stability check predicted to diverge
+    mispredicted: int = 0  # members whose simulated stability differs from the prediction
 
     def to_json(self) -> dict[str, Any]:
         """JSON-ready (NaN becomes null)."""
@@ -55,8 +57,10 @@ class Summary:
             f"(member {self.worst_member})" if self.worst_rank is not None else ""
         )  # fmt: skip
         failed = f" ({self.failed} could not run: see column {FAILURE})" if self.failed else ""
+        check = (f" ({self.predicted_unstable} predicted unstable by the check, "
+                 f"{self.mispredicted} simulated otherwise)")  # fmt: skip
         return (f"sweep: {self.members} members in {seconds:.1f} s on {where}: {stable} stable, "
-                f"{self.diverged} diverged{failed}{worst_text}; wrote {files}")  # fmt: skip
+                f"{self.diverged} diverged{check}{failed}{worst_text}; wrote {files}")  # fmt: skip
 
 
 def _json(value: Any) -> Any:
@@ -72,10 +76,13 @@ def summarise(table: pa.Table) -> Summary:
     rank = np.where(stable, column(table, RANK_BY), np.nan)
     top = int(np.nanargmax(rank)) if np.isfinite(rank).any() else None
     rows = table.take(worst(table)).to_pylist()
+    predicted = (column(table, "predicted_stable").astype(bool)
+                 if "predicted_stable" in table.column_names else stable)  # fmt: skip
     return Summary(
         members=table.num_rows, diverged=int((~stable).sum()),
         failed=int(sum(1 for f in failed if f)),
         worst_rank=float(rank[top]) if top is not None else None,
         worst_member=int(column(table, "member")[top]) if top is not None else None,
-        worst_rows=rows,
+        worst_rows=rows, predicted_unstable=int((~predicted).sum()),
+        mispredicted=int((predicted != stable).sum()),
     )  # fmt: skip
