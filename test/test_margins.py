@@ -4,6 +4,8 @@ spectral radius against the rule of thumb, against simulation, and in ``sim``.""
 from __future__ import annotations
 
 import math
+import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -196,3 +198,39 @@ def test_controller_refuses_a_destabilising_impedance(ros: object) -> None:
     ros.spin_until(lambda: ps.t[-1] > refused_at + 1.0, 15.0, "plant_state after the refusal")
     e = wait_settled(ros, ps, 0.1, 50.0, 15.0)  # still tracking, b = 20 in force
     print(f"refused: {bad.reason!r}; e after {e * 1e3:.4f} mm (target 2)")
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_controller_refuses_to_start_unstable(domain: int, tmp_path: Path) -> None:
+    """The controller node with m = 0.001 kg (b T / m = 10) exits 2 with one line giving the
+    reason; with allow_unstable it starts."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    cmd = [sys.executable, "-m", "deva_ros.nodes.controller_node", "--ros-args", "-p",
+           "mass:=0.001"]  # fmt: skip
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60, check=False)
+    lines = [x for x in proc.stderr.splitlines() if x.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith("controller: error:"), proc.stderr
+    assert "the loop would diverge" in lines[0] and "b T / m = 10" in lines[0], lines[0]
+    log = tmp_path / "allowed.log"
+    with open(log, "w") as out:
+        started = subprocess.Popen([*cmd, "-p", "allow_unstable:=true"], env=env, stdout=out,
+                                   stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 40.0
+        while "controller up" not in log.read_text() and time.monotonic() < deadline:
+            assert started.poll() is None, log.read_text()
+            time.sleep(0.1)
+        assert "controller up" in log.read_text(), log.read_text()
+    finally:
+        os.killpg(started.pid, signal.SIGINT)
+        try:
+            started.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(started.pid, signal.SIGKILL)
+            started.wait(timeout=10)
