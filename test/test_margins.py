@@ -1,0 +1,236 @@
+"""The stability check before a run (deva_ros.control.margins): the sampled-data closed loop's
+spectral radius against the rule of thumb, against simulation, and in ``sim``."""
+
+from __future__ import annotations
+
+import math
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deva_ros.cli import sim
+from deva_ros.control import margins
+from deva_ros.params import ControllerParams, with_overrides
+from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_names
+from deva_ros.sim.closed_loop import run_closed_loop
+
+T = 1e-3  # s, the default control period
+
+
+def _margin(m: float, b: float, bandwidth_hz: float, **overrides: object) -> margins.Margin:
+    p = with_overrides(ControllerParams(), {"mass": m, **overrides})
+    return margins.check(p, (50.0, 50.0), (b, b), bandwidth_hz)
+
+
+def boundary(b: float, bandwidth_hz: float) -> float:
+    """The smallest stable m [kg] at damping b (bisection on the check)."""
+    lo, hi = 1e-4, 0.1
+    for _ in range(22):  # (to 1e-4 relative)
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if _margin(mid, b, bandwidth_hz).stable else (mid, hi)
+    return hi
+
+
+def test_ideal_supply_gives_the_rule_of_thumb() -> None:
+    """With an ideal supply the damping term's sampled-data bound is b T / m < 2 (MODEL.md
+    §5): the check's boundary is within 2 % of it (the films' stiffness and the observer move
+    it a little), for b from 5 to 50 N s/m."""
+    for b in (5.0, 10.0, 50.0):
+        bound = b * T / boundary(b, math.inf)
+        assert bound == pytest.approx(2.0, rel=0.02), b
+
+
+def test_supply_lag_widens_the_bound() -> None:
+    """The default 500 Hz supply lag keeps the loop stable beyond b T / m = 2 (to ~3.7): at
+    b T / m = 2.2 the ideal supply diverges, the real one does not."""
+    m = 10.0 * T / 2.2
+    assert not _margin(m, 10.0, math.inf).stable
+    lagged = _margin(m, 10.0, 500.0)
+    assert lagged.stable and not lagged.small
+    assert 3.4 < 10.0 * T / boundary(10.0, 500.0) < 4.0
+
+
+def test_refuses_m_0001_on_fig8(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """m = 0.001 kg on fig8 (b T / m = 10): refused with the reason, exit 2, nothing run."""
+    sc = load_scenario("fig8", {"controller.mass": 0.001, "plant.mass": 0.001})
+    margin = margins.scenario_margin(sc)
+    assert not margin.stable and margin.radius > 2.0
+    assert margin.b_T_over_m == pytest.approx(10.0)
+    out = tmp_path / "out"
+    status = sim.main(["--scenario", "fig8", "--out", str(out), "--set", "controller.mass=0.001",
+                       "--set", "plant.mass=0.001", "--no-plots"])  # fmt: skip
+    err = capsys.readouterr().err.strip()
+    assert status == 2
+    assert len(err.splitlines()) == 1, err
+    assert "diverge" in err and "b T / m = 10" in err and "--allow-unstable" in err, err
+    assert not (out / "fig8_bag").exists()
+
+
+def test_warns_near_the_bound(capsys: pytest.CaptureFixture[str]) -> None:
+    """Near b T / m = 2 with an ideal supply, and near the lagged bound with the default
+    supply, the check warns (stable, radius > 0.98) and gives b T / m; 10 % away it does
+    not."""
+    near = _margin(10.0 * T / 1.99, 10.0, math.inf)
+    assert near.stable and near.small, near.text
+    assert "small stability margin" in near.text and "b T / m = 1.99" in near.text
+    assert not _margin(10.0 * T / 1.8, 10.0, math.inf).small
+    m_star = boundary(10.0, 500.0)
+    assert _margin(1.002 * m_star, 10.0, 500.0).small
+    assert not _margin(1.1 * m_star, 10.0, 500.0).small
+    sc = load_scenario("fig8", {"controller.mass": 1.002 * m_star, "plant.mass": 1.002 * m_star})
+    line = sim.check_margin(sc)
+    err = capsys.readouterr().err
+    assert "sim: warning: small stability margin" in err and "b T / m = 3.6" in err, err
+    assert line.startswith("margin: small stability margin")
+
+
+def test_accepts_the_shipped_scenarios() -> None:
+    """Every shipped closed-loop scenario is stable with margin (radius <= 0.98)."""
+    for name in scenario_names():
+        sc = load_scenario(name)
+        if isinstance(sc, ClosedLoopScenario):
+            margin = margins.scenario_margin(sc)
+            assert margin.stable and not margin.small, f"{name}: {margin.text}"
+            sim.check_margin(sc)  # no ConfigError
+
+
+def _simulated_stable(m: float, b: float) -> bool:
+    """A short fig8-like run (0.5 mm step at 0.1 s) settles: no infeasible period and the
+    commands steady (< 10 V per period) over the last 0.3 s."""
+    sc = load_scenario("fig8", {
+        "controller.mass": m, "plant.mass": m, "duration": 1.0, "b.offset": b,
+        "delta_d.step_times": [0.1], "delta_d.step_values": [0.0005],
+        "external_force.step_times": [], "external_force.step_values": [],
+    })  # fmt: skip
+    c = run_closed_loop(sc).columns
+    tail = c["t"] > 0.7
+    steps = np.abs(np.diff(np.column_stack([c["V1_command"], c["V2_command"]])[tail], axis=0))
+    return bool(c["controller_infeasible"].sum() == 0 and steps.max() < 10.0)
+
+
+def test_prediction_agrees_with_simulation() -> None:
+    """Over a grid of m and b (m from 0.6 to 1.6 times the predicted boundary m*, none within
+    2 % of it): predicted stable <=> the simulated loop settles."""
+    for b in (5.0, 20.0):
+        m_star = boundary(b, 500.0)
+        for factor in (0.6, 0.9, 0.97, 1.03, 1.1, 1.6):
+            m = factor * m_star
+            predicted = _margin(m, b, 500.0).stable
+            assert predicted == (factor > 1.0)
+            assert _simulated_stable(m, b) == predicted, (b, m, factor)
+
+
+# --- the controller node: start and run-time impedance changes, over DDS ----------------------
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(150)
+def test_controller_refuses_a_destabilising_impedance(ros: object) -> None:
+    """Plant and controller over DDS (m = 0.1 kg): b = 1000 N s/m (b T / m >= 10) refused as
+    a parameter (with the reason) and on the impedance topic (counted, in /diagnostics);
+    b = 20 accepted; the loop keeps tracking with the last valid impedance, e = F / S_d."""
+    pytest.importorskip("rclpy")
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rclpy.parameter import Parameter, parameter_value_to_python
+    from ros_harness import (
+        KIT,
+        NS,
+        RT_CONTROLLER,
+        RT_PLANT,
+        force_publisher,
+        plant_state,
+        wait_settled,
+    )
+    from std_msgs.msg import Float64MultiArray
+
+    from deva_ros import contract as c
+    from deva_ros.nodes.common import to_qos
+
+    def set_b(value: float) -> object:
+        msg = Parameter("b", Parameter.Type.DOUBLE, value).to_parameter_msg()
+        request = SetParameters.Request(parameters=[msg])
+        return ros.call(SetParameters, f"{NS}/controller/set_parameters", request).results[0]
+
+    def get_b() -> float:
+        request = GetParameters.Request(names=["b"])
+        values = ros.call(GetParameters, f"{NS}/controller/get_parameters", request).values
+        return parameter_value_to_python(values[0])
+
+    force = [0.0]
+    ps = plant_state(ros)
+    diags = ros.messages(DiagnosticArray, "/diagnostics", 10)
+    pub = force_publisher(ros, force)
+    imp = ros.node.create_publisher(Float64MultiArray, "impedance", to_qos(c.SETPOINT_QOS))
+    ros.start_node("plant", RT_PLANT)
+    ros.start_node("controller", {**RT_CONTROLLER, "S_d": 50.0, "b": 10.0})
+    ros.wait_matched(pub, "the plant's external_force subscription")
+    ros.wait_matched(imp, "the controller's impedance subscription")
+    force[0] = 0.1
+    wait_settled(ros, ps, 0.1, 50.0, 30.0)
+
+    bad = set_b(1000.0)
+    assert not bad.successful, "b = 1000 N s/m was accepted"
+    assert "diverge" in bad.reason and "b T / m" in bad.reason, bad.reason
+    assert get_b() == 10.0
+    good = set_b(20.0)
+    assert good.successful, good.reason
+    assert get_b() == 20.0
+
+    imp.publish(c.float_array(KIT, [50.0, 1000.0]))
+
+    def control_values() -> dict[str, str]:
+        for array in reversed(diags):
+            for status in array.status:
+                if status.name.endswith("controller: control"):
+                    return {kv.key: kv.value for kv in status.values}
+        return {}
+
+    ros.spin_until(lambda: int(control_values().get("unstable_refused", 0)) >= 2, 15.0,
+                   "/diagnostics to count the refused impedances",
+                   lambda: str(control_values()))  # fmt: skip
+    values = control_values()
+    assert "b = 1000 refused: the loop would diverge" in values["last_unstable_refused"]
+    refused_at = ps.t[-1]
+    ros.spin_until(lambda: ps.t[-1] > refused_at + 1.0, 15.0, "plant_state after the refusal")
+    e = wait_settled(ros, ps, 0.1, 50.0, 15.0)  # still tracking, b = 20 in force
+    print(f"refused: {bad.reason!r}; e after {e * 1e3:.4f} mm (target 2)")
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_controller_refuses_to_start_unstable(domain: int, tmp_path: Path) -> None:
+    """The controller node with m = 0.001 kg (b T / m = 10) exits 2 with one line giving the
+    reason; with allow_unstable it starts."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    cmd = [sys.executable, "-m", "deva_ros.nodes.controller_node", "--ros-args", "-p",
+           "mass:=0.001"]  # fmt: skip
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60, check=False)
+    lines = [x for x in proc.stderr.splitlines() if x.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith("controller: error:"), proc.stderr
+    assert "the loop would diverge" in lines[0] and "b T / m = 10" in lines[0], lines[0]
+    log = tmp_path / "allowed.log"
+    with open(log, "w") as out:
+        started = subprocess.Popen([*cmd, "-p", "allow_unstable:=true"], env=env, stdout=out,
+                                   stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 40.0
+        while "controller up" not in log.read_text() and time.monotonic() < deadline:
+            assert started.poll() is None, log.read_text()
+            time.sleep(0.1)
+        assert "controller up" in log.read_text(), log.read_text()
+    finally:
+        os.killpg(started.pid, signal.SIGINT)
+        try:
+            started.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(started.pid, signal.SIGKILL)
+            started.wait(timeout=10)
