@@ -25,12 +25,12 @@ def _margin(m: float, b: float, bandwidth_hz: float, **overrides: object) -> mar
     return margins.check(p, (50.0, 50.0), (b, b), bandwidth_hz)
 
 
-def boundary(b: float, bandwidth_hz: float) -> float:
+def boundary(b: float, bandwidth_hz: float, **overrides: object) -> float:
     """The smallest stable m [kg] at damping b (bisection on the check)."""
     lo, hi = 1e-4, 0.1
     for _ in range(22):  # (to 1e-4 relative)
         mid = math.sqrt(lo * hi)
-        lo, hi = (lo, mid) if _margin(mid, b, bandwidth_hz).stable else (mid, hi)
+        lo, hi = (lo, mid) if _margin(mid, b, bandwidth_hz, **overrides).stable else (mid, hi)
     return hi
 
 
@@ -97,13 +97,14 @@ def test_accepts_the_shipped_scenarios() -> None:
             sim.check_margin(sc)  # no ConfigError
 
 
-def _simulated_stable(m: float, b: float) -> bool:
+def _simulated_stable(m: float, b: float, **controller: object) -> bool:
     """A short fig8-like run (0.5 mm step at 0.1 s) settles: no infeasible period and the
     commands steady (< 10 V per period) over the last 0.3 s."""
     sc = load_scenario("fig8", {
         "controller.mass": m, "plant.mass": m, "duration": 1.0, "b.offset": b,
         "delta_d.step_times": [0.1], "delta_d.step_values": [0.0005],
         "external_force.step_times": [], "external_force.step_values": [],
+        **{f"controller.{k}": v for k, v in controller.items()},
     })  # fmt: skip
     c = run_closed_loop(sc).columns
     tail = c["t"] > 0.7
@@ -111,16 +112,26 @@ def _simulated_stable(m: float, b: float) -> bool:
     return bool(c["controller_infeasible"].sum() == 0 and steps.max() < 10.0)
 
 
-def test_prediction_agrees_with_simulation() -> None:
-    """Over a grid of m and b (m from 0.6 to 1.6 times the predicted boundary m*, none within
-    2 % of it): predicted stable <=> the simulated loop settles."""
-    for b in (5.0, 20.0):
-        m_star = boundary(b, 500.0)
-        for factor in (0.6, 0.9, 0.97, 1.03, 1.1, 1.6):
-            m = factor * m_star
-            predicted = _margin(m, b, 500.0).stable
-            assert predicted == (factor > 1.0)
-            assert _simulated_stable(m, b) == predicted, (b, m, factor)
+DOB_ON = {"dob_enabled": True, "dob_gain": 100.0}
+
+
+@pytest.mark.parametrize(
+    ("b", "controller"),
+    [(5.0, {}), (20.0, {}), (5.0, DOB_ON), (20.0, DOB_ON), (5.0, DOB_ON | {"dob_predict": False})],
+    ids=["b5", "b20", "b5-dob", "b20-dob", "b5-dob-held"],
+)
+def test_prediction_agrees_with_simulation(b: float, controller: dict[str, object]) -> None:
+    """Over a grid of m (0.6 to 1.6 times the predicted boundary m*, none within 2 % of it),
+    DOB off and on (its estimate predicted one period ahead, and held): predicted stable <=>
+    the simulated loop settles. The 500 Hz supply lag moves m* by ~45 % and the DOB's
+    prediction by ~6 % (b T / m* = 3.46 with it, 3.69 held, b = 5): a model without either
+    mispredicts a point."""
+    m_star = boundary(b, 500.0, **controller)
+    for factor in (0.6, 0.9, 0.97, 1.03, 1.1, 1.6):
+        m = factor * m_star
+        predicted = _margin(m, b, 500.0, **controller).stable
+        assert predicted == (factor > 1.0)
+        assert _simulated_stable(m, b, **controller) == predicted, (b, m, factor)
 
 
 # --- the controller node: start and run-time impedance changes, over DDS ----------------------

@@ -12,7 +12,9 @@ V, so on q, to first order. Per control period T, from the state just after peri
 - observer: RK4 prediction over T with its own linearised model (``control.observer``), the
   correction with the one-period gain (``kalman`` / ``luenberger``; ``open_loop``: gamma by
   the first-order-hold copy of Eq 14; ``exact``: the plant's state);
-- DOB (when on): :func:`dob_rows`, the same update as ``control.kernels.dob_update``;
+- DOB (when on): :func:`dob_rows`, ``control.kernels.dob_update`` itself on the rows; with
+  ``dob_predict`` the law adds the estimate predicted one period ahead and the observer's next
+  prediction adds it to F_int (the kernels' ``DobState.applied``), else the estimate of t_k;
 - the law (Eq 25 + F_dist_hat).
 
 The spectral radius of that discrete map decides: < 1 stable, >= 1 the loop diverges (until
@@ -35,6 +37,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
+from deva_ros.control import kernels
 from deva_ros.params import ControllerParams, DobVariant, ObserverMode
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.kernels import gamma_hold
@@ -125,17 +128,20 @@ def rk4_map(a: NDArray[np.float64], g: NDArray[np.float64], h: float) -> tuple[
 
 def dob_rows(
     estimate: Rows, p0: Rows, known0: Rows, momentum: Rows, known: Rows, period: float,
-    gain: float,
-) -> Rows:  # fmt: skip
-    """F_dist_hat after one period, as a row over the loop's state (the linear form of
-    ``control.kernels.dob_update``: the DOB's one place in this model)."""
+    gain: float, predict: bool,
+) -> tuple[Rows, Rows]:  # fmt: skip
+    """(F_dist_hat after one period, what the law and the observer use until the next), as
+    rows over the loop's state: ``control.kernels.dob_update`` (its Python form, linear in its
+    inputs) and ``dob_end``'s choice (the prediction one period ahead with ``predict``)."""
     phi = math.exp(-gain * period)
-    observed = (momentum - p0) / period - 0.5 * (known + known0)
-    return phi * estimate + (1.0 - phi) * observed
+    update = getattr(kernels.dob_update, "py_func", kernels.dob_update)  # (numba's original)
+    new, ahead = update(estimate, p0, known0, momentum, known, period, phi, phi)
+    return new, (ahead if predict else new)
 
 
-# indices of the loop's state just after period k's decisions
-X, Z, QC, DOB_EST, DOB_P0, DOB_KNOWN0, N = 0, 5, 10, 11, 12, 13, 14
+# indices of the loop's state just after period k's decisions (DOB_APPLIED: the kernels'
+# DobState.applied)
+X, Z, QC, DOB_EST, DOB_P0, DOB_KNOWN0, DOB_APPLIED, N = 0, 5, 10, 11, 12, 13, 14, 15
 
 
 def closed_loop_matrix(
@@ -161,7 +167,8 @@ def closed_loop_matrix(
         a_o, _ = linear_model(films, m, S_c)
         g_o = np.array([0.0, -1.0 / m, 0.0, 0.0, 0.0])  # F_em(delta, u) = q_c - S_c delta
         p_o, q_o = rk4_map(a_o, g_o, T)
-        z_pred = p_o @ z + np.outer(q_o, q_c)
+        fed = eye[DOB_APPLIED] if p.dob_enabled and p.dob_predict else np.zeros(N)
+        z_pred = p_o @ z + np.outer(q_o, q_c - fed)  # F_int + F_dist_hat: -F_em's sign
         if mode == ObserverMode.OPEN_LOOP:  # gamma: first-order-hold copy of Eq 14
             for i, (v, bi) in enumerate(zip(films.v_rates, films.B, strict=True)):
                 ph, b0, b1 = gamma_hold(v, bi, T)
@@ -179,10 +186,11 @@ def closed_loop_matrix(
                 return -b * z_next[1] - S_d * y
             return -f_ve_hat - (q - S_c * y)
 
-        estimate = dob_rows(eye[DOB_EST], eye[DOB_P0], eye[DOB_KNOWN0], momentum, known(q_c),
-                            T, p.dob_gain)  # fmt: skip
-        law = law + estimate
+        estimate, applied = dob_rows(eye[DOB_EST], eye[DOB_P0], eye[DOB_KNOWN0], momentum,
+                                     known(q_c), T, p.dob_gain, p.dob_predict)  # fmt: skip
+        law = law + applied
         rows[DOB_EST], rows[DOB_P0], rows[DOB_KNOWN0] = estimate, momentum, known(law)
+        rows[DOB_APPLIED] = applied
     rows[QC] = law
     return rows
 
