@@ -3,6 +3,7 @@ spectral radius against the rule of thumb, against simulation, and in ``sim``.""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import time
@@ -134,6 +135,38 @@ def test_prediction_agrees_with_simulation(b: float, controller: dict[str, objec
         assert _simulated_stable(m, b, **controller) == predicted, (b, m, factor)
 
 
+def test_cache_checks_a_sine_impedance_once_per_cell() -> None:
+    """The controller node's per-message check (MarginCache) on a sine S_d of 25-50 N/m at
+    1 kHz (2 000 messages, 0.5 Hz over 2 s): every one accepted, with a check per 1 % cell
+    visited (ln 2 / ln 1.01 = 70 cells), not per message; kept results are bounded."""
+    p = with_overrides(ControllerParams(), {"mass": 0.1})
+    cache = margins.MarginCache(p, 500.0)
+    t = np.arange(2000) * T
+    for s in 37.5 + 12.5 * np.sin(2.0 * math.pi * 0.5 * t):
+        assert cache(float(s), 10.0).stable
+    assert 60 <= cache.checks <= 72 and len(cache) == cache.checks
+    small = margins.MarginCache(p, 500.0, size=8)
+    for s in np.geomspace(1.0, 1e3, 50):
+        small(float(s), 10.0)
+    assert len(small) == 8 and small.checks == 50
+
+
+def test_cache_is_exact_near_the_bound() -> None:
+    """Within 0.5 % of the bound in b (m = 0.1 kg, 500 Hz supply) the cached check gives the
+    exact check's verdict: the 1 % cell around a stable b below the bound holds unstable
+    corners, so that b is checked alone."""
+    p = with_overrides(ControllerParams(), {"mass": 0.1})
+    lo, hi = 100.0, 1000.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _margin(0.1, mid, 500.0).stable else (lo, mid)
+    assert 3.4 < lo * T / 0.1 < 3.5  # (3.46)
+    cache = margins.MarginCache(p, 500.0)
+    for factor in (0.98, 0.995, 0.999, 1.001, 1.005, 1.02):
+        assert cache(50.0, factor * lo).stable == (factor < 1.0), factor
+    assert not cache(50.0, 1.001 * lo).stable  # (kept)
+
+
 # --- the controller node: start and run-time impedance changes, over DDS ----------------------
 
 
@@ -144,7 +177,7 @@ def test_controller_refuses_a_destabilising_impedance(ros: object) -> None:
     a parameter (with the reason) and on the impedance topic (counted, in /diagnostics);
     b = 20 accepted; the loop keeps tracking with the last valid impedance, e = F / S_d."""
     pytest.importorskip("rclpy")
-    from diagnostic_msgs.msg import DiagnosticArray
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rcl_interfaces.srv import GetParameters, SetParameters
     from rclpy.parameter import Parameter, parameter_value_to_python
     from ros_harness import (
@@ -193,18 +226,27 @@ def test_controller_refuses_a_destabilising_impedance(ros: object) -> None:
 
     imp.publish(c.float_array(KIT, [50.0, 1000.0]))
 
-    def control_values() -> dict[str, str]:
+    def control_status() -> tuple[object, dict[str, str]]:
         for array in reversed(diags):
             for status in array.status:
                 if status.name.endswith("controller: control"):
-                    return {kv.key: kv.value for kv in status.values}
-        return {}
+                    return status.level, {kv.key: kv.value for kv in status.values}
+        return None, {}
+
+    def control_values() -> dict[str, str]:
+        return control_status()[1]
 
     ros.spin_until(lambda: int(control_values().get("unstable_refused", 0)) >= 2, 15.0,
                    "/diagnostics to count the refused impedances",
                    lambda: str(control_values()))  # fmt: skip
-    values = control_values()
+    level, values = control_status()
     assert "b = 1000 refused: the loop would diverge" in values["last_unstable_refused"]
+    assert level == DiagnosticStatus.WARN, (level, values)
+    imp.publish(c.float_array(KIT, [50.0, 20.0]))  # accepted: the status clears, the count stays
+    ros.spin_until(lambda: control_status()[0] == DiagnosticStatus.OK, 15.0,
+                   "the control status to clear", lambda: str(control_status()))  # fmt: skip
+    values = control_values()
+    assert values["unstable_refused"] == "2" and "b = 1000" in values["last_unstable_refused"]
     refused_at = ps.t[-1]
     ros.spin_until(lambda: ps.t[-1] > refused_at + 1.0, 15.0, "plant_state after the refusal")
     e = wait_settled(ros, ps, 0.1, 50.0, 15.0)  # still tracking, b = 20 in force
@@ -238,10 +280,12 @@ def test_controller_refuses_to_start_unstable(domain: int, tmp_path: Path) -> No
             assert started.poll() is None, log.read_text()
             time.sleep(0.1)
         assert "controller up" in log.read_text(), log.read_text()
-    finally:
-        os.killpg(started.pid, signal.SIGINT)
+    finally:  # (the node may have died already: the assertion above says why)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(started.pid, signal.SIGINT)
         try:
             started.wait(timeout=30)
         except subprocess.TimeoutExpired:
-            os.killpg(started.pid, signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(started.pid, signal.SIGKILL)
             started.wait(timeout=10)

@@ -30,6 +30,8 @@ while a period's voltage step stays below slew_rate / (2 pi f_s) (``Margin.slew_
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -47,6 +49,10 @@ if TYPE_CHECKING:
 
 SMALL_MARGIN = 0.98  # fast radius above which the margin is reported as small
 SLOW_MODE = 0.1  # |lambda - 1| below this: a slow mode (rate < ~0.1 / T), not a margin
+RANGE_POINTS = 5  # grid points per axis over a scenario's S_d and b ranges (sim, sweep)
+CELL = 0.01  # MarginCache: relative width of the impedance cells accepted whole
+POINT = 1e-3  # MarginCache: relative rounding of the impedances checked alone
+CACHE_SIZE = 1024  # MarginCache: results kept (least recently used dropped)
 Rows = NDArray[np.float64]
 
 
@@ -206,7 +212,7 @@ def radii(matrix: NDArray[np.float64]) -> tuple[float, float]:
 
 def check(
     p: ControllerParams, S_d: tuple[float, float], b: tuple[float, float],
-    supply_bandwidth_hz: float, slew_rate: float = math.inf, points: int = 5,
+    supply_bandwidth_hz: float, slew_rate: float = math.inf, points: int = RANGE_POINTS,
 ) -> Margin:  # fmt: skip
     """The margin over S_d in [S_d[0], S_d[1]] and b in [b[0], b[1]] (a grid of ``points``
     values each, ends included), for the model ``p`` and the supply's corner [Hz] (inf: an
@@ -226,6 +232,61 @@ def check(
                   supply_bandwidth_hz, step)  # fmt: skip
 
 
+def _index(x: float, width: float) -> int | None:
+    """The log cell of x >= 0 of relative width ``width`` (None: x = 0)."""
+    return None if x <= 0.0 else math.floor(math.log(x) / math.log1p(width))
+
+
+def _cell(index: int | None, width: float) -> tuple[float, float]:
+    """(low, high) ends of a cell of :func:`_index`."""
+    if index is None:
+        return 0.0, 0.0
+    return (1.0 + width) ** index, (1.0 + width) ** (index + 1)
+
+
+class MarginCache:
+    """The check of single impedances (S_d, b) of one model, per message (the controller node):
+    cheap on repeats and on a slowly varying impedance (a sine S_d at 1 kHz). An impedance is
+    accepted with its cell, the CELL-wide log cell around S_d and b, when the cell's corners
+    check stable (the cell's margin is returned); else it is checked alone (within POINT
+    relative: the first one seen there). Finite S_d, b >= 0. Up to ``size`` results are kept,
+    the least recently used dropped; ``checks`` counts the checks run."""
+
+    def __init__(
+        self, p: ControllerParams, supply_bandwidth_hz: float, size: int = CACHE_SIZE
+    ) -> None:
+        self.p, self.supply_bandwidth_hz, self.size = p, supply_bandwidth_hz, size
+        self._kept: OrderedDict[tuple[object, ...], Margin] = OrderedDict()
+        self.checks = 0
+
+    def __len__(self) -> int:
+        return len(self._kept)
+
+    def __call__(self, S_d: float, b: float) -> Margin:
+        cs, cb = _index(S_d, CELL), _index(b, CELL)
+        cell = self._get(
+            ("cell", cs, cb),
+            lambda: check(
+                self.p, _cell(cs, CELL), _cell(cb, CELL), self.supply_bandwidth_hz, points=2
+            ),
+        )
+        if cell.stable:
+            return cell
+        key = ("point", _index(S_d, POINT), _index(b, POINT))
+        return self._get(key, lambda: check(self.p, (S_d, S_d), (b, b),
+                                            self.supply_bandwidth_hz, points=1))  # fmt: skip
+
+    def _get(self, key: tuple[object, ...], compute: Callable[[], Margin]) -> Margin:
+        if key in self._kept:
+            self._kept.move_to_end(key)
+            return self._kept[key]
+        margin = self._kept[key] = compute()
+        self.checks += 1
+        if len(self._kept) > self.size:
+            self._kept.popitem(last=False)
+        return margin
+
+
 def profile_range(offset: float, step_values: tuple[float, ...], sine_amplitude: float) -> tuple[
     float, float
 ]:  # fmt: skip
@@ -235,7 +296,7 @@ def profile_range(offset: float, step_values: tuple[float, ...], sine_amplitude:
             offset + max(levels) + abs(sine_amplitude))  # fmt: skip
 
 
-def scenario_margin(scenario: ClosedLoopScenario, *, points: int = 5) -> Margin:
+def scenario_margin(scenario: ClosedLoopScenario, *, points: int = RANGE_POINTS) -> Margin:
     """The margin of a closed-loop scenario: its controller's model, its plant's supply, over
     the ranges of its S_d and b profiles."""
     sc = scenario

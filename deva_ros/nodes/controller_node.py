@@ -78,8 +78,9 @@ class ControllerNode(Node):
         if p.observer == "exact":
             raise ConfigError("observer: 'exact' needs the plant's ground truth (offline only)")
         self.unstable_refused = 0  # impedances refused by the stability check
-        self._last_unstable = ""
-        self._margins: dict[tuple[float, float], margins.Margin] = {}  # of self.cfg.current
+        self._last_unstable = ""  # the last refusal's reason (kept in /diagnostics values)
+        self._refusing = False  # the last impedance asked for was refused (status WARN)
+        self._margins = margins.MarginCache(p, p.supply_bandwidth_hz)  # of self.cfg.current
         start = self._margin(p, p.S_d, p.b)
         if not start.stable and not p.allow_unstable:
             raise ConfigError(f"S_d, b: refused, the loop would diverge: {start.text}")
@@ -163,14 +164,11 @@ class ControllerNode(Node):
     # --- parameters and services -----------------------------------------------------------
 
     def _margin(self, p: ControllerNodeParams, S_d: float, b: float) -> margins.Margin:
-        """The stability check of impedance (S_d, b) with the model p (cached for the
-        current parameters)."""
+        """The stability check of impedance (S_d, b) with the model p (margins.MarginCache:
+        kept for the current parameters, bounded)."""
         if p is not self.cfg.current:
-            return margins.check(p, (S_d, S_d), (b, b), p.supply_bandwidth_hz, points=1)
-        if (S_d, b) not in self._margins:
-            self._margins[(S_d, b)] = margins.check(p, (S_d, S_d), (b, b),
-                                                    p.supply_bandwidth_hz, points=1)  # fmt: skip
-        return self._margins[(S_d, b)]
+            return margins.MarginCache(p, p.supply_bandwidth_hz, size=2)(S_d, b)
+        return self._margins(S_d, b)
 
     def _stable(self, p: ControllerNodeParams, S_d: float, b: float) -> str:
         """'' when impedance (S_d, b) passes the stability check (or allow_unstable), else
@@ -181,8 +179,10 @@ class ControllerNode(Node):
         if margin.small:
             self.get_logger().warning(margin.text, throttle_duration_sec=5.0)
         if margin.stable or p.allow_unstable:
+            self._refusing = False
             return ""
         self.unstable_refused += 1
+        self._refusing = True
         self._last_unstable = f"S_d = {S_d:g}, b = {b:g} refused: the loop would diverge: " + (
             margin.text)  # fmt: skip
         return self._last_unstable
@@ -191,10 +191,14 @@ class ControllerNode(Node):
         """A parameter change is refused with the reason when the stability check predicts
         the loop with the new parameters diverges; the last valid ones stay in force."""
         updates = {p.name: p.value for p in changes if p.name in self.cfg.specs}
+        if not updates:
+            return SetParametersResult(successful=True)
         try:
             candidate = with_overrides(self.cfg.current, updates)
         except ConfigError:
             return SetParametersResult(successful=True)  # (cfg refuses it, with the reason)
+        if candidate == self.cfg.current:
+            return SetParametersResult(successful=True)
         reason = self._stable(candidate, candidate.S_d, candidate.b)
         if reason:
             self.get_logger().error(reason)
@@ -204,7 +208,7 @@ class ControllerNode(Node):
 
     def _on_params(self, params: ControllerNodeParams) -> None:
         old = self.controller.params
-        self._margins.clear()
+        self._margins = margins.MarginCache(params, params.supply_bandwidth_hz)
         self.controller.reconfigure(params)
         if (params.S_d, params.b) != (old.S_d, old.b):
             self.impedance = Impedance(params.S_d, params.b)
@@ -248,10 +252,11 @@ class ControllerNode(Node):
             return
         impedance = Impedance(values[0], values[1])  # validated by the controller
         reason = self._stable(self.cfg.current, impedance.S_d, impedance.b)
-        if reason:  # the last valid impedance stays in force
+        sync = self.lockstep and self.cfg.current.lockstep_sync_setpoints
+        if reason:  # the last valid impedance stays in force (lockstep: the last queued)
             self._refuse("impedance", reason, "unstable")
-            impedance = self.impedance
-        if self.lockstep and self.cfg.current.lockstep_sync_setpoints:
+            impedance = self._impedances[-1] if sync and self._impedances else self.impedance
+        if sync:
             self._impedances.append(impedance)
             self._try_lockstep()
         else:
@@ -382,7 +387,7 @@ class ControllerNode(Node):
         values["unstable_refused"] = self.unstable_refused
         if self._last_unstable:
             values["last_unstable_refused"] = self._last_unstable
-            if level == OK:
+            if level == OK and self._refusing:  # until a later impedance is accepted
                 level, msg = WARN, self._last_unstable
         values["kind"] = "control"
         status = diagnostic(name, level, msg, values, self.get_namespace())
