@@ -54,6 +54,14 @@ def test_supply_lag_widens_the_bound() -> None:
     assert 3.4 < 10.0 * T / boundary(10.0, 500.0) < 4.0
 
 
+def test_modes_at_the_unit_circle() -> None:
+    """A slow mode at |lambda| = 1 to rounding (an integrator) is no margin; one just outside
+    (1 + 1e-6) or a fast one outside counts."""
+    assert margins.radii(np.diag([1.0 + 1e-15, 0.5]))[1] == pytest.approx(0.5)
+    assert margins.radii(np.diag([1.0 + 1e-6, 0.5]))[1] == pytest.approx(1.0 + 1e-6)
+    assert margins.radii(np.diag([1.0, -1.0]))[1] == pytest.approx(1.0)
+
+
 def test_refuses_m_0001_on_fig8(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     """m = 0.001 kg on fig8 (b T / m = 10): refused with the reason, exit 2, nothing run."""
     sc = load_scenario("fig8", {"controller.mass": 0.001, "plant.mass": 0.001})
@@ -165,6 +173,30 @@ def test_cache_is_exact_near_the_bound() -> None:
     for factor in (0.98, 0.995, 0.999, 1.001, 1.005, 1.02):
         assert cache(50.0, factor * lo).stable == (factor < 1.0), factor
     assert not cache(50.0, 1.001 * lo).stable  # (kept)
+
+
+def test_sweep_member_reruns_a_member_predicted_unstable(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``sweep --member`` re-runs a member the check predicts unstable (fig8 at b = 60 N s/m,
+    m = 0.01 kg: b T / m = 6) as the sweep ran it: exit 0, the bag written, the margin warned
+    about (no refusal pointing to a flag sweep lacks)."""
+    from deva_ros.cli import sweep as sweep_cli
+    from deva_ros.sweep.spec import SweepSpec, build, plan_chunks
+    from deva_ros.sweep.store import ResultsFolder, new_record
+
+    spec = SweepSpec("fig8", sets=("duration=0.3", "controller.mass=0.01", "plant.mass=0.01"),
+                     grids=("b.offset=10,60",), record_every=5)  # fmt: skip
+    built = build(spec)
+    assert [margins.scenario_margin(m).stable for m in built.members] == [True, False]
+    ResultsFolder(tmp_path / "sw").write_record(
+        new_record(built, plan_chunks(built.members, 2), 2)
+    )
+    status = sweep_cli.main(["--member", str(tmp_path / "sw"), "1", "--out", str(tmp_path / "m")])
+    out, err = capsys.readouterr()
+    assert status == 0, err
+    assert "sim: warning: unstable" in err and "b T / m = 6" in err, err
+    assert (tmp_path / "m" / "fig8_member1_bag").is_dir() and "margin: unstable" in out
 
 
 # --- the controller node: start and run-time impedance changes, over DDS ----------------------

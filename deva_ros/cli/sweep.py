@@ -54,7 +54,8 @@ of the samples recorded every --record-every periods), sweep.json (the spec, the
 metrics:{metrics}
 
 Ctrl-C stops cleanly: finished chunks stay; `sweep --resume --out DIR` runs only the others.
-`sweep --member DIR ROW` re-runs one member as a normal `sim` run (bag, CSV, PNG).
+`sweep --member DIR ROW` re-runs one member as a normal `sim` run (bag, CSV, PNG), even one
+predicted unstable (as the sweep ran it).
 
 exit status: 0 done; 1 the cluster failed the sweep (unreachable, no workers, a chunk
 failed): finished chunks stay, --resume continues; 2 usage error or invalid spec;
@@ -390,7 +391,7 @@ def run_member(args: argparse.Namespace) -> int:
     out = args.out or folder.path / f"member_{row:05d}"
     out.mkdir(parents=True, exist_ok=True)
     name = f"{Path(sweep.spec.scenario).stem}_member{row}"
-    print(run_closed_loop_case(scenario, out, name))
+    print(run_closed_loop_case(scenario, out, name, allow_unstable=True))  # (as it ran)
     return EXIT_OK
 
 

@@ -49,6 +49,7 @@ if TYPE_CHECKING:
 
 SMALL_MARGIN = 0.98  # fast radius above which the margin is reported as small
 SLOW_MODE = 0.1  # |lambda - 1| below this: a slow mode (rate < ~0.1 / T), not a margin
+UNIT = 1.0 + 1e-9  # |lambda| above this: outside the unit circle (not rounding at 1)
 RANGE_POINTS = 5  # grid points per axis over a scenario's S_d and b ranges (sim, sweep)
 CELL = 0.01  # MarginCache: relative width of the impedance cells accepted whole
 POINT = 1e-3  # MarginCache: relative rounding of the impedances checked alone
@@ -203,10 +204,10 @@ def closed_loop_matrix(
 
 def radii(matrix: NDArray[np.float64]) -> tuple[float, float]:
     """(spectral radius, fast radius): max |eigenvalue| over all modes, and over the modes
-    the sampling acts on (|lambda - 1| > SLOW_MODE, or outside the unit circle)."""
+    the sampling acts on (|lambda - 1| > SLOW_MODE, or |lambda| > UNIT, or NaN)."""
     ev = np.linalg.eigvals(matrix)
     size = np.abs(ev)
-    fast = size[(np.abs(ev - 1.0) > SLOW_MODE) | ~(size < 1.0)]
+    fast = size[(np.abs(ev - 1.0) > SLOW_MODE) | (size > UNIT) | np.isnan(size)]
     return float(np.max(size)), float(np.max(fast, initial=0.0))
 
 

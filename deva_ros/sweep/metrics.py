@@ -134,7 +134,7 @@ def _margins(members: Sequence[ClosedLoopScenario]) -> Arr:
 
     out = np.empty(len(members))
     for idx in _by(members, lambda m: (m.controller, m.plant.supply.bandwidth_hz)).values():
-        out[idx] = scenario_margin(members[idx[0]], points=3).fast_radius
+        out[idx] = scenario_margin(members[idx[0]]).fast_radius
     return out
 
 
