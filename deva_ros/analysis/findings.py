@@ -24,14 +24,21 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from deva_ros.analysis.metrics import (
+    CAP_TOLERANCE,
+    SATURATED_FRACTION,
+    SEGMENT_SIGNALS,
+    constant_segments,
+    saturated_periods,
+    settle_time,
+)
+
 Array = NDArray[np.float64]
 
 WINDOW = 0.1  # s, analysis window
 STROKE_FRACTION = 0.9
 GROWTH, GROWTH_WINDOWS, MIN_GROWN = 3.0, 4, 1e-3  # -, windows, m
 CYCLE_STEP, CYCLE_WINDOWS = 0.02, 3  # fraction of V_max, windows
-SATURATED_FRACTION = 0.01
-CAP_TOLERANCE = 1e-6  # relative: a command within this of V_max is at the cap
 
 
 @dataclass(frozen=True)
@@ -113,27 +120,15 @@ def limit_cycles(t: Array, volts: Array, v_max: float, size: int) -> list[Findin
     return out
 
 
-def saturated(columns: Mapping[str, Array], v_max: float) -> NDArray[np.bool_]:
-    """Per period: the inputs were saturated (the controller's infeasible flag, else a
-    command at V_max)."""
-    flag = columns.get("controller_infeasible")
-    if flag is not None and np.isfinite(flag).any():
-        return np.nan_to_num(flag) > 0.5
-    volts = np.column_stack([columns["V1_command"], columns["V2_command"]])
-    return (volts >= v_max * (1.0 - CAP_TOLERANCE)).any(axis=1)
-
-
 def saturation(columns: Mapping[str, Array], mass: float, v_max: float) -> list[Finding]:
     """Settled segments saturated on more than SATURATED_FRACTION of their periods (adjacent
     ones merged)."""
-    from deva_ros.analysis.metrics import SEGMENT_SIGNALS, constant_segments, settle_time
-
     t = columns["t"]
     if not all(n in columns for n in SEGMENT_SIGNALS):
         return []
     force = columns.get("plant_F_int", columns.get("force_measured"))
     signals = [columns[n] for n in SEGMENT_SIGNALS] + ([force] if force is not None else [])
-    sat = saturated(columns, v_max)
+    sat = saturated_periods(columns, v_max)
     hits: list[tuple[int, int]] = []
     for a, b in constant_segments(signals, 20):
         b_a, S_a = float(columns["b_command"][a]), float(columns["S_d_command"][a])

@@ -26,6 +26,7 @@ Array = NDArray[np.float64]
 
 RAISE_TOLERANCE = 1e-6  # S_c > S_d (1 + this) counts as a raised stiffness
 SATURATED_FRACTION = 0.01  # a settled segment saturated beyond this has no clean e_ss
+CAP_TOLERANCE = 1e-6  # relative: a command within this of V_max is at the cap
 SETTLE_TIME_CONSTANTS = 10.0  # settling = 10 slowest time constants of Eq 28 (e^-10 = 5e-5)
 MIN_WINDOW = 10  # samples of a settled window
 SEGMENT_SIGNALS = ("delta_d", "delta_d_dot", "delta_d_ddot", "S_d_command", "b_command")
@@ -162,15 +163,23 @@ class Sources:
         return "controller_S_d" if self.has("controller_S_d") else "S_d_command"
 
 
+def saturated_periods(columns: Mapping[str, Array], v_max: float) -> NDArray[np.bool_]:
+    """Per row: the inputs were saturated: the controller's infeasible flag (no admissible
+    input, MODEL.md §5), else (no controller_state) a command at V_max (the one rule of
+    ``analyze`` and ``analysis.findings``)."""
+    flag = columns.get("controller_infeasible")
+    if flag is not None and np.isfinite(flag).any():
+        return np.nan_to_num(flag) > 0.5
+    if "V1_command" not in columns:
+        return np.zeros(len(columns["t"]), dtype=bool)
+    volts = np.column_stack([columns["V1_command"], columns["V2_command"]])
+    return (volts >= v_max * (1.0 - CAP_TOLERANCE)).any(axis=1)
+
+
 def saturated(w: Window, src: Sources, v_max: float) -> NDArray[np.bool_]:
-    """Core rows where the inputs were saturated: the controller's infeasible flag (no
-    admissible input, MODEL.md §5), else (no controller_state) a command at V_max."""
-    if src.has("controller_infeasible"):
-        return np.nan_to_num(w.core("controller_infeasible")) > 0.5
-    if not src.has("V1_command"):
-        return np.zeros(w.size, dtype=bool)
-    cap = v_max * (1.0 - 1e-6)
-    return (w.core("V1_command") >= cap) | (w.core("V2_command") >= cap)
+    """Core rows of a window where the inputs were saturated (:func:`saturated_periods`)."""
+    names = [n for n in ("controller_infeasible", "V1_command", "V2_command") if src.has(n)]
+    return saturated_periods({"t": w.core("t"), **{n: w.core(n) for n in names}}, v_max)
 
 
 def raised(w: Window, src: Sources) -> NDArray[np.bool_]:
