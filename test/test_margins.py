@@ -96,6 +96,23 @@ def test_warns_near_the_bound(capsys: pytest.CaptureFixture[str]) -> None:
     assert line.startswith("margin: small stability margin")
 
 
+def test_stable_beyond_2_warns_of_the_slew_limit(capsys: pytest.CaptureFixture[str]) -> None:
+    """fig10 at b T / m = 2.5 from a 2 mm offset: predicted stable (the lag holds it) but it
+    diverges in simulation (slew-limited steps): the check says so; at 1.5 it does not."""
+    sc = load_scenario("fig10", {"b.offset": 250.0, "plant.initial_delta": 0.002,
+                                 "duration": 0.2})  # fmt: skip
+    margin = margins.scenario_margin(sc)
+    assert margin.stable and margin.slew_caveat
+    assert margin.slew_step == pytest.approx(2e6 / (2.0 * math.pi * 500.0))
+    line = sim.check_margin(sc)
+    assert "637 V per period (slew limit)" in line and "can diverge" in capsys.readouterr().err
+    assert run_closed_loop(sc).columns["controller_infeasible"].mean() > 0.5
+    calm = load_scenario("fig10", {"b.offset": 150.0})
+    assert not margins.scenario_margin(calm).slew_caveat
+    sim.check_margin(calm)
+    assert capsys.readouterr().err == ""
+
+
 def test_accepts_the_shipped_scenarios() -> None:
     """Every shipped closed-loop scenario is stable with margin (radius <= 0.98)."""
     for name in scenario_names():

@@ -70,14 +70,15 @@ def run_force_position_case(scenario: ForcePositionScenario, out: Path, name: st
 def check_margin(scenario: ClosedLoopScenario, *, allow_unstable: bool = False) -> str:
     """The stability check of a closed-loop scenario (deva_ros.control.margins), as a line;
     a loop predicted to diverge is refused (ConfigError) unless ``allow_unstable``; a small
-    margin is warned about on stderr."""
+    margin, or one beyond b T / m = 2 that only the supply's lag holds (the slew limit can
+    defeat it on large steps), is warned about on stderr."""
     from deva_ros.control.margins import scenario_margin
 
     margin = scenario_margin(scenario)
     if not margin.stable and not allow_unstable:
         raise ConfigError(f"refused: the loop would diverge, {margin.text}; lower b or raise "
                           "m or the control rate (--allow-unstable runs it anyway)")  # fmt: skip
-    if not margin.stable or margin.small:
+    if not margin.stable or margin.small or margin.slew_caveat:
         print(f"sim: warning: {margin.text}", file=sys.stderr)
     return f"margin: {margin.text}"
 

@@ -80,6 +80,13 @@ class Margin:
         return SMALL_MARGIN < self.fast_radius < 1.0
 
     @property
+    def slew_caveat(self) -> bool:
+        """Stable beyond the ideal supply's b T / m = 2 thanks to the supply's lag, which the
+        slew limit (not modelled) defeats for voltage steps above slew_step per period: a
+        large transient can diverge inside this bound."""
+        return self.stable and self.b_T_over_m > 2.0 and math.isfinite(self.slew_step)
+
+    @property
     def b_T_over_m(self) -> float:
         """The rule of thumb's b T / m at the worst point (< 2 for an ideal supply)."""
         return self.b * self.period / self.mass
@@ -89,10 +96,13 @@ class Margin:
         """One line: the verdict, the radius and where, b T / m."""
         verdict = ("unstable" if not self.stable else
                    "small stability margin" if self.small else "stable")  # fmt: skip
+        caveat = (f"; linear: beyond b T / m = 2 only the supply's lag holds it, for voltage "
+                  f"steps up to {self.slew_step:.0f} V per period (slew limit): a larger "
+                  f"transient can diverge" if self.slew_caveat else "")  # fmt: skip
         return (f"{verdict}: spectral radius {self.fast_radius:.4f} of the sampled closed loop at "
                 f"S_d = {self.S_d:g} N/m, b = {self.b:g} N s/m (b T / m = "
                 f"{self.b_T_over_m:.3g}; m = {self.mass:g} kg, T = {self.period * 1e3:g} ms, "
-                f"supply {self.supply_bandwidth_hz:g} Hz)")  # fmt: skip
+                f"supply {self.supply_bandwidth_hz:g} Hz){caveat}")  # fmt: skip
 
 
 def plant_map(
