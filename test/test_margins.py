@@ -96,21 +96,26 @@ def test_warns_near_the_bound(capsys: pytest.CaptureFixture[str]) -> None:
     assert line.startswith("margin: small stability margin")
 
 
-def test_stable_beyond_2_warns_of_the_slew_limit(capsys: pytest.CaptureFixture[str]) -> None:
-    """fig10 at b T / m = 2.5 from a 2 mm offset: predicted stable (the lag holds it) but it
-    diverges in simulation (slew-limited steps): the check says so; at 1.5 it does not."""
-    sc = load_scenario("fig10", {"b.offset": 250.0, "plant.initial_delta": 0.002,
+def test_a_loop_only_the_lag_holds_warns_of_the_slew_limit(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """fig10 (DOB predicted) at b T / m = 2 from a 2 mm offset: predicted stable with the
+    500 Hz lag, unstable with an ideal supply, and it diverges in simulation (slew-limited
+    steps): the check says so; at b T / m = 1.5 it does not (and that run settles)."""
+    sc = load_scenario("fig10", {"b.offset": 200.0, "plant.initial_delta": 0.002,
                                  "duration": 0.2})  # fmt: skip
     margin = margins.scenario_margin(sc)
-    assert margin.stable and margin.slew_caveat
+    assert margin.stable and margin.lag_held and margin.slew_caveat
     assert margin.slew_step == pytest.approx(2e6 / (2.0 * math.pi * 500.0))
     line = sim.check_margin(sc)
     assert "637 V per period (slew limit)" in line and "can diverge" in capsys.readouterr().err
     assert run_closed_loop(sc).columns["controller_infeasible"].mean() > 0.5
-    calm = load_scenario("fig10", {"b.offset": 150.0})
+    calm = load_scenario("fig10", {"b.offset": 150.0, "plant.initial_delta": 0.002,
+                                   "duration": 0.2})  # fmt: skip
     assert not margins.scenario_margin(calm).slew_caveat
     sim.check_margin(calm)
     assert capsys.readouterr().err == ""
+    assert run_closed_loop(calm).columns["controller_infeasible"].sum() == 0
 
 
 def test_accepts_the_shipped_scenarios() -> None:

@@ -69,6 +69,7 @@ class Margin:
     mass: float  # kg, the model's m
     supply_bandwidth_hz: float  # Hz, inf: an ideal supply
     slew_step: float  # V, largest voltage step per period the lag describes exactly
+    lag_held: bool = False  # stable, but a point of the range diverges with an ideal supply
 
     @property
     def stable(self) -> bool:
@@ -81,10 +82,10 @@ class Margin:
 
     @property
     def slew_caveat(self) -> bool:
-        """Stable beyond the ideal supply's b T / m = 2 thanks to the supply's lag, which the
-        slew limit (not modelled) defeats for voltage steps above slew_step per period: a
-        large transient can diverge inside this bound."""
-        return self.stable and self.b_T_over_m > 2.0 and math.isfinite(self.slew_step)
+        """Stable only thanks to the supply's lag (beyond the ideal supply's bound, b T / m
+        ~ 2), which the slew limit (not modelled) defeats for voltage steps above slew_step
+        per period: a large transient can diverge inside this bound."""
+        return self.stable and self.lag_held and math.isfinite(self.slew_step)
 
     @property
     def b_T_over_m(self) -> float:
@@ -96,7 +97,7 @@ class Margin:
         """One line: the verdict, the radius and where, b T / m."""
         verdict = ("unstable" if not self.stable else
                    "small stability margin" if self.small else "stable")  # fmt: skip
-        caveat = (f"; linear: beyond b T / m = 2 only the supply's lag holds it, for voltage "
+        caveat = (f"; linear: only the supply's lag holds it (an ideal one diverges), for voltage "
                   f"steps up to {self.slew_step:.0f} V per period (slew limit): a larger "
                   f"transient can diverge" if self.slew_caveat else "")  # fmt: skip
         return (f"{verdict}: spectral radius {self.fast_radius:.4f} of the sampled closed loop at "
@@ -227,20 +228,26 @@ def check(
 ) -> Margin:  # fmt: skip
     """The margin over S_d in [S_d[0], S_d[1]] and b in [b[0], b[1]] (a grid of ``points``
     values each, ends included), for the model ``p`` and the supply's corner [Hz] (inf: an
-    ideal supply) and slew rate [V/s]; the worst point is that of the largest fast radius."""
+    ideal supply) and slew rate [V/s]; the worst point is that of the largest fast radius.
+    With a finite slew rate the range is also checked with an ideal supply
+    (``Margin.lag_held``)."""
     from deva_ros.control.controller import controller_kernel
 
     gains = controller_kernel(p)[1]
     worst = (-1.0, -1.0, 0.0, 0.0)
+    lag_held = False
     for s in np.unique(np.linspace(S_d[0], S_d[1], points)):
         for d in np.unique(np.linspace(b[0], b[1], points)):
             r, fast = radii(closed_loop_matrix(p, gains, float(s), float(d),
                                                supply_bandwidth_hz))  # fmt: skip
             if not fast <= worst[1]:  # (NaN counts as the worst)
                 worst = (r, fast, float(s), float(d))
+            if math.isfinite(slew_rate) and math.isfinite(supply_bandwidth_hz) and not lag_held:
+                ideal = radii(closed_loop_matrix(p, gains, float(s), float(d), math.inf))[1]
+                lag_held = not ideal < 1.0
     step = slew_rate / (2.0 * math.pi * supply_bandwidth_hz)
     return Margin(worst[0], worst[1], worst[2], worst[3], p.period, p.mass,
-                  supply_bandwidth_hz, step)  # fmt: skip
+                  supply_bandwidth_hz, step, lag_held)  # fmt: skip
 
 
 def _index(x: float, width: float) -> int | None:
