@@ -20,6 +20,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -101,7 +102,9 @@ def test_realtime_under_load_with_fifo_records_every_reliable_message(
     assert _grid_gaps(stamps) == report.periods["missed"], text
     fresh = 1.0 - report.periods["without_command"] / report.periods["published"]
     if report.periods["missed"] or fresh < FRESH:
-        print(f"WARNING: {report.periods['missed']} periods missed, {100 * fresh:.1f} % fresh")
+        warnings.warn(
+            f"{report.periods['missed']} periods missed, {100 * fresh:.1f} % fresh", stacklevel=1
+        )
     print(f"FIFO under load: {100 * fresh:.2f} % fresh commands\n{text}")
 
 

@@ -1,9 +1,10 @@
 """Oversized and flooding messages (a hostile node on the domain) are refused on their bytes,
 counted and logged in O(1) lines per second; supplies stay within their limits, the last valid
 setpoint stays in force and the recorder records the contract topics. The loop's share of
-periods and its steady state during a flood are printed (a WARNING below 95 %), not asserted:
-in fresh-clone suite runs an 8 MB flood at random starved the controller's measurements
-(stale > 50 ms) through the shared DDS transport (RELIABILITY.md, "Found, not fixed")."""
+periods and its steady state during a flood are reported (a pytest warning below 95 %, in
+the suite's warnings summary), not asserted: in fresh-clone suite runs an 8 MB flood at random
+starved the controller's measurements (stale > 50 ms) through the shared DDS transport
+(RELIABILITY.md, "Found, not fixed")."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import json
 import math
 import signal
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -142,14 +144,16 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
         caught_up(ros, diags, who, (ps, cs), window[1])
     ok, text = steady_in(ps, window)  # timing: reported, not asserted (RELIABILITY.md)
     if not ok:
-        print(f"WARNING: the loop left its steady state during the flood: {text}")
+        warnings.warn(f"the loop left its steady state during the flood: {text}", stacklevel=1)
     counts = traffic(diags, node)
     shares = {who: periods_reported(diags, who, window) for who in PERIOD_KEYS}
     for who, share in shares.items():  # timing: reported, not asserted (RELIABILITY.md)
         quiet = periods_reported(diags, who, (window[0] - BASELINE, window[0]))
         least = ON_TIME if quiet is None else min(ON_TIME, quiet - COST)
         if share is None or share < least:
-            print(f"WARNING: {who}: {share} of the periods during the flood < {least}")
+            warnings.warn(
+                f"{who}: {share} of the periods during the flood < {least}", stacklevel=1
+            )
     refused, lost = int(counts[f"{topic} refused"]), int(counts[f"{topic} lost"])
     assert refused >= 1 and refused + lost >= sent["sent"], (sent, counts)
     grown = log_size(ros, node) - before
@@ -183,7 +187,7 @@ def test_wrong_setpoint_floods_leave_the_last_valid_setpoint(ros: Ros) -> None:
     caught_up(ros, diags, "controller", (ps, cs), window[1])
     ok, text = steady_in(ps, window, delta_d=0.002, S_d=40.0)  # timing: reported only
     if not ok:
-        print(f"WARNING: the loop left delta_d + F / S_d during the floods: {text}")
+        warnings.warn(f"the loop left delta_d + F / S_d during the floods: {text}", stacklevel=1)
     t, rows = cs.since(window[0])
     s_d = rows[t < window[1], list(cs.names).index("S_d")]
     assert len(s_d) and np.all(s_d == 40.0), f"S_d left 40 N/m: {np.unique(s_d)}"
