@@ -1,10 +1,11 @@
 """Oversized and flooding messages (a hostile node on the domain) are refused on their bytes,
 counted and logged in O(1) lines per second; supplies stay within their limits, the last valid
-setpoint stays in force and the recorder records the contract topics. The loop's share of
-periods and its steady state during a flood are reported (a pytest warning below 95 %, in
-the suite's warnings summary), not asserted: in fresh-clone suite runs an 8 MB flood at random
-starved the controller's measurements (stale > 50 ms) through the shared DDS transport
-(RELIABILITY.md, "Found, not fixed")."""
+setpoint stays in force and the recorder keeps the contract topics (the reliable ones whole;
+a best-effort one's losses counted). The loop's share of periods and its steady state during
+a flood are reported (a pytest warning below 95 %, in the suite's warnings summary), not
+asserted: in fresh-clone suite runs an 8 MB flood at random starved the controller's
+measurements (stale > 50 ms) through the shared DDS transport (RELIABILITY.md, "Found, not
+fixed")."""
 
 from __future__ import annotations
 
@@ -154,8 +155,18 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
             warnings.warn(
                 f"{who}: {share} of the periods during the flood < {least}", stacklevel=1
             )
-    refused, lost = int(counts[f"{topic} refused"]), int(counts[f"{topic} lost"])
-    assert refused >= 1 and refused + lost >= sent["sent"], (sent, counts)
+
+    def accounted() -> tuple[int, int]:  # (refused, lost) in the node's latest report
+        now = traffic(diags, node)
+        return int(now.get(f"{topic} refused", 0)), int(now.get(f"{topic} lost", 0))
+
+    # the node may still be reading the flood's last messages when the flood ends: its 1 Hz
+    # reports must account for every message sent within a few of them
+    ros.spin_until(lambda: sum(accounted()) >= sent["sent"], 10.0,
+                   f"{node} to count each of the {sent['sent']} flood messages",
+                   lambda: f"{sent}, {traffic(diags, node)}")  # fmt: skip
+    refused, lost = accounted()
+    assert refused >= 1, (sent, counts)
     grown = log_size(ros, node) - before
     assert grown < LOG_LIMIT, f"{node}'s log grew by {grown} bytes over the flood"
     v = np.array(ps.rows)[:, [PLANT_IDX["V1"], PLANT_IDX["V2"]]]
@@ -197,7 +208,7 @@ def test_wrong_setpoint_floods_leave_the_last_valid_setpoint(ros: Ros) -> None:
 
 def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_path: Path) -> None:
     from test_recorder import FLOOD as CONTRACT_FLOOD
-    from test_recorder import sequences, start_recorder
+    from test_recorder import assert_recorded, start_recorder
 
     bag = tmp_path / "flood_bag"
     start_recorder(ros, bag)
@@ -211,10 +222,7 @@ def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_pa
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=60) == 0, ros.log_tail("recorder")
     summary = (ros.logs / "recorder.err").read_text()
-    seqs = sequences(bag)
-    for topic, n in published.items():  # (the 10 MB messages are refused: not in the bag)
-        got = seqs.get(topic, [])
-        assert got == [float(k) for k in range(n)], f"{topic}: {len(got)} of {n} in order"
+    assert_recorded(bag, published)  # (the 10 MB messages are refused: not in the bag)
     assert "refused (over max_message_bytes)" in summary and " 0 dropped" in summary, summary
     assert big["bytes"] > 10_000_000
     print(f"recorder under {big['sent']} x {big['bytes']} B: {summary.strip().splitlines()[-1]}")

@@ -57,6 +57,22 @@ def run_flood(ros: Ros, rate: float, duration: float) -> dict[str, int]:
     return result["published"]
 
 
+def assert_recorded(bag: Path, published: dict[str, int]) -> None:
+    """Every reliable topic complete and in order; a best-effort one (sensor data) in order,
+    and what is missing is what the recorder counted as lost or late (metadata custom_data)."""
+    seqs = sequences(bag)
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    report = json.loads(info["custom_data"]["deva_ros.recorder"])["topics"]
+    for topic, n in published.items():
+        got = seqs.get(topic, [])
+        if c.TOPICS[topic].qos.reliable:
+            assert got == [float(k) for k in range(n)], f"{topic}: {len(got)} of {n} recorded"
+        else:
+            assert got == sorted(set(got)), f"{topic}: out of order or repeated"
+            counted = report[c.full_name(topic)]
+            assert len(got) + counted["lost"] + counted["late"] == n, (topic, len(got), counted)
+
+
 def sequences(bag: Path) -> dict[str, list[float]]:
     """The k of every message per contract topic (relative name), in bag order."""
     seqs: dict[str, list[float]] = {}
@@ -91,17 +107,9 @@ def test_all_topics_at_1khz_lose_nothing_reliable_and_count_the_rest(
     assert "0 dropped" in err, err
     seqs = sequences(bag)
     assert set(seqs) == set(c.TOPICS)
+    assert set(published.values()) == {10000}
+    assert_recorded(bag, published)
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    report = json.loads(info["custom_data"]["deva_ros.recorder"])["topics"]
-    for topic, n in published.items():
-        assert n == 10000
-        got = seqs[topic]
-        if c.TOPICS[topic].qos.reliable:
-            assert got == [float(k) for k in range(n)], f"{topic}: {len(got)} of {n} recorded"
-        else:
-            assert got == sorted(set(got)), f"{topic}: out of order or repeated"
-            counted = report[c.full_name(topic)]
-            assert len(got) + counted["lost"] + counted["late"] == n, (topic, len(got), counted)
     # the same bag through the independent mcap reader, and the recorded QoS
     total = 0
     for path in bag.glob("*.mcap"):
