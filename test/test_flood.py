@@ -208,7 +208,7 @@ def test_wrong_setpoint_floods_leave_the_last_valid_setpoint(ros: Ros) -> None:
 
 def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_path: Path) -> None:
     from test_recorder import FLOOD as CONTRACT_FLOOD
-    from test_recorder import assert_recorded, start_recorder
+    from test_recorder import assert_recorded, recorder_report, start_recorder
 
     bag = tmp_path / "flood_bag"
     start_recorder(ros, bag)
@@ -222,7 +222,12 @@ def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_pa
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=60) == 0, ros.log_tail("recorder")
     summary = (ros.logs / "recorder.err").read_text()
-    assert_recorded(bag, published)  # (the 10 MB messages are refused: not in the bag)
+    # (the 10 MB messages are refused: not in the bag); the flood holds the recorder up for
+    # more than a millisecond at times, so the latched topics' 1 kHz writers (depth 1) may
+    # overwrite a message before it reads it: counted, as for best effort
+    assert_recorded(bag, published, latched_whole=False)
+    missed = {t: (v["lost"], v["late"]) for t, v in recorder_report(bag).items() if v["lost"]}
+    print(f"recorder: lost (counted) {missed}")
     assert "refused (over max_message_bytes)" in summary and " 0 dropped" in summary, summary
     assert big["bytes"] > 10_000_000
     print(f"recorder under {big['sent']} x {big['bytes']} B: {summary.strip().splitlines()[-1]}")

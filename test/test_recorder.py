@@ -57,20 +57,28 @@ def run_flood(ros: Ros, rate: float, duration: float) -> dict[str, int]:
     return result["published"]
 
 
-def assert_recorded(bag: Path, published: dict[str, int]) -> None:
+def assert_recorded(bag: Path, published: dict[str, int], *, latched_whole: bool = True) -> None:
     """Every reliable topic complete and in order; a best-effort one (sensor data) in order,
-    and what is missing is what the recorder counted as lost or late (metadata custom_data)."""
-    seqs = sequences(bag)
-    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    report = json.loads(info["custom_data"]["deva_ros.recorder"])["topics"]
+    and what is missing is what the recorder counted as lost or late (metadata custom_data).
+    ``latched_whole=False``: a latched topic (reliable, but its writer keeps only the newest,
+    depth 1) is held to the best-effort rule: a reader held up longer than one message
+    period misses the ones its writer overwrote, as DDS allows."""
+    seqs, report = sequences(bag), recorder_report(bag)
     for topic, n in published.items():
         got = seqs.get(topic, [])
-        if c.TOPICS[topic].qos.reliable:
+        qos = c.TOPICS[topic].qos
+        if qos.reliable and (latched_whole or qos.depth > 1):
             assert got == [float(k) for k in range(n)], f"{topic}: {len(got)} of {n} recorded"
         else:
             assert got == sorted(set(got)), f"{topic}: out of order or repeated"
             counted = report[c.full_name(topic)]
             assert len(got) + counted["lost"] + counted["late"] == n, (topic, len(got), counted)
+
+
+def recorder_report(bag: Path) -> dict[str, dict[str, int]]:
+    """The recorder's per-topic counts (full name -> lost, late, ...) in the bag's metadata."""
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    return json.loads(info["custom_data"]["deva_ros.recorder"])["topics"]
 
 
 def sequences(bag: Path) -> dict[str, list[float]]:
