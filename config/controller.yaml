@@ -43,7 +43,7 @@
       v2: 0.7  # relaxation rate v2 (Eq 4) [1/s]; > 0
     time_mode: realtime  # realtime: answer each measurement; lockstep: same, with sim time; one of realtime, lockstep
     lockstep_sync_setpoints: false  # lockstep: wait each period for the reference stamped with that period and one impedance message (set when a reference node plays a scenario)
-    stale_timeout: 0.05  # measurements older than this: 0 V and a report [s]; > 0
+    stale_timeout: 0.05  # no measurement for this long: 0 V and a report, held until one stamped within it [s]; > 0
     enabled: true  # start enabled (disabled commands 0 V)
     supply_bandwidth_hz: 500.0  # the HV supplies' first-order corner the stability check assumes (the plant's supply.bandwidth_hz; deva_ros.control.margins) [Hz]; > 0
     allow_unstable: false  # accept a start or run-time impedance the stability check predicts to diverge (refused otherwise: start fails, the change is refused with the reason)

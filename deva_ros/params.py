@@ -619,7 +619,10 @@ class ControllerNodeParams(ControllerParams):
         False, "", "lockstep: wait each period for the reference stamped with that period and "
         "one impedance message (set when a reference node plays a scenario)",
     )  # fmt: skip
-    stale_timeout: float = positive(0.05, "s", "measurements older than this: 0 V and a report")
+    stale_timeout: float = positive(
+        0.05, "s", "no measurement for this long: 0 V and a report, held until one stamped "
+        "within it",
+    )  # fmt: skip
     enabled: bool = param(True, "", "start enabled (disabled commands 0 V)")
     supply_bandwidth_hz: float = positive(
         500.0, "Hz", "the HV supplies' first-order corner the stability check assumes (the "

@@ -100,7 +100,8 @@ def assert_volts_safe(cmds: list[Any], what: str) -> None:
 
 class Feed:
     """The test node as the plant: load_cell then joint_states at ``rate`` Hz, stamped now;
-    ``delta``, ``force``, ``stamp`` ('now', 'duplicate', 'earlier') and ``on`` change it."""
+    ``delta``, ``force``, ``stamp`` ('now', 'duplicate', 'earlier', 'old': 200 ms ago) and
+    ``on`` change it."""
 
     def __init__(self, ros: Ros, rate: float = RT_RATE_HZ) -> None:
         qos = to_qos(c.SENSOR_QOS)
@@ -117,7 +118,8 @@ class Feed:
         if not self.on:
             return
         now = self.node.get_clock().now().nanoseconds * 1e-9
-        t = {"now": now, "duplicate": self.last_t, "earlier": self.last_t - 0.01}[self.stamp]
+        t = {"now": now, "duplicate": self.last_t, "earlier": self.last_t - 0.01,
+             "old": now - 0.2}[self.stamp]  # fmt: skip
         self.load.publish(c.load_cell(KIT, t, self.force))
         msg = c.joint_states(KIT, t, self.delta)
         if self.empty:
@@ -208,6 +210,34 @@ def test_controller_bad_measurements_stamps_and_dropout(ros: Ros) -> None:
         f"dropout: 0 V commanded {reaction_ms:.0f} ms after the last measurement, received "
         f"here after {received_ms:.0f} ms (stale_timeout {timeout * 1e3:g} ms)"
     )
+
+
+def test_controller_stale_holds_until_a_fresh_measurement(ros: Ros) -> None:
+    """Once stale, measurements stamped more than stale_timeout ago (as ones that waited in a
+    queue while the loop was starved) are refused and counted, 0 V holds; a fresh one ends
+    the hold (a fresh-clone CI run saw a late measurement revive the loop)."""
+    feed, cmds, diags = start_controller(ros)
+    n_cmd = len(cmds)
+    feed.on = False
+    ros.spin_until(lambda: any(list(m.data) == [0.0, 0.0] for m in cmds[n_cmd:]), 2.0,
+                   "voltage_command [0, 0] after the measurements stopped")  # fmt: skip
+    first_zero = next(i for i in range(n_cmd, len(cmds)) if list(cmds[i].data) == [0.0, 0.0])
+    ros.spin_for(0.3)  # (so that stamps 200 ms old are later than the last one)
+    feed.stamp = "old"
+    feed.resume()
+    traffic = f"{NS}/controller: traffic"
+
+    def refused_old() -> int:
+        found = statuses(diags, traffic)
+        return int(key_values(found[-1]).get("joint_states refused", 0)) if found else 0
+
+    ros.spin_until(lambda: refused_old() >= 50, 10.0, "50 old measurements refused",
+                   lambda: f"refused {refused_old()}, sent {feed.sent}")  # fmt: skip
+    assert all(list(m.data) == [0.0, 0.0] for m in cmds[first_zero:]), "old data revived it"
+    assert log_count(ros, "while stale") >= 1
+    feed.stamp = "now"
+    ros.spin_until(lambda: max(cmds[-1].data) > 0.0, 5.0, "commands on fresh measurements")
+    print(f"stale: {refused_old()} measurements stamped 200 ms ago refused, 0 V held")
 
 
 def report_stamp(diags: list[Any], since: int, text: str) -> float | None:

@@ -14,6 +14,8 @@ S_d, b, dob_gain (L), admissibility, u_min, dob_enabled change at run time, vali
 Service ~/enable (std_srvs/SetBool): disabled commands 0 V.
 
 Safety: measurements older than stale_timeout (real time) make it command 0 V and report;
+the 0 V holds until a measurement stamped within stale_timeout of now comes in (older ones,
+which waited in a queue, are refused and counted);
 non-finite measurements or references and references beyond the travel limit are handled by
 the controller (see deva_ros.control.controller).
 """
@@ -269,6 +271,8 @@ class ControllerNode(Node):
             self._refuse("joint_states", f"JointState of {len(data)} bytes: {err}", "shape")
             return
         if not self.lockstep:  # real time: step on each position with the latest load cell
+            if self._stale and self._too_old(t):
+                return
             if self._force is not None:
                 measurement = Measurement(t, delta, self._force)
                 self._step(measurement, self.trajectory.sample(t), self.impedance)
@@ -287,6 +291,18 @@ class ControllerNode(Node):
             ns = round(t * 1e9)
             self._load[ns] = self._force
             self._pair(ns)
+
+    def _too_old(self, t: float) -> bool:
+        """Stale: a measurement stamped more than stale_timeout ago (one that waited in a
+        queue while the loop was starved, then came in after the 0 V) is refused, counted,
+        so that only a fresh one ends the 0 V hold."""
+        timeout = self.cfg.current.stale_timeout
+        age = self.get_clock().now().nanoseconds * 1e-9 - t
+        if age <= timeout:
+            return False
+        self._refuse("joint_states", f"stamped {age * 1e3:.0f} ms ago while stale "
+                     f"(> {timeout * 1e3:g} ms): 0 V held", "stale")  # fmt: skip
+        return True
 
     def _pair(self, ns: int) -> None:
         """Lockstep: step when joint_states and load_cell of one stamp are both in (reliable
