@@ -32,6 +32,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from deva_ros import cdr
 from deva_ros import contract as c
 from deva_ros.contract import message_class
 from deva_ros.nodes.common import EXECUTORS, run_node, set_realtime_priority, to_qos
@@ -216,6 +217,9 @@ class ProbePlant(PlantNode):
         self.ticks: list[float] = []
         self.pubs: list[tuple[float, int]] = []  # (time, stamp ns)
         self.commands: list[tuple[float, float, float]] = []  # (arrival, V1, V2)
+
+    def _configure(self) -> None:  # (a managed node: the publishers come with configure)
+        super()._configure()
         publish = self.pub_joint.publish
 
         def timed_publish(msg: JointState) -> None:
@@ -231,9 +235,9 @@ class ProbePlant(PlantNode):
         if len(self.pubs) > published:  # (a tick with no physics step publishes nothing)
             self.ticks.append(start)
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
-        self.commands.append((time.monotonic(), *msg.data[:2]))
-        super()._on_command(msg)
+    def _on_command(self, data: bytes) -> None:  # (raw: the serialised message)
+        self.commands.append((time.monotonic(), *cdr.float_array("voltage_command", data)[:2]))
+        super()._on_command(data)
 
     def trace(self) -> dict[str, Any]:
         pubs = np.array(self.pubs, dtype=float).reshape(-1, 2)

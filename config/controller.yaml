@@ -49,5 +49,6 @@
     allow_unstable: false  # accept a start or run-time impedance the stability check predicts to diverge (refused otherwise: start fails, the change is refused with the reason)
     start_gate: false  # wait for start_subscribers matched readers of the node's topics before its first message, so that nothing is lost to DDS matching (bringup: on; a lockstep plant always waits)
     start_subscribers: 1  # readers the start gate waits for: this many on voltage_command and one less on controller_state (all but the plant; bringup: 2, the plant and the recorder); the measurements are subscribed only then; >= 1, <= 64
+    autostart: true  # configure and activate at start (a standalone node: ros2 run); false: start unconfigured and wait for a lifecycle manager (bringup, the launch file, ros2 lifecycle set)
     executor: events  # rclpy executor: events (rclpy.experimental.EventsExecutor, about a third of the CPU per message) or single (SingleThreadedExecutor); one of events, single
     realtime_priority: 10  # realtime mode (lockstep ignores it): SCHED_FIFO priority of the node's executor thread, its middleware threads one below (1-99; needs CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal scheduling; >= 0, <= 99

@@ -557,6 +557,15 @@ def start_subscribers_param(readers: str) -> Any:
     return param(1, "", f"readers the start gate waits for: {readers}", low=1, high=64)
 
 
+def autostart_param() -> Any:
+    """The ``autostart`` parameter of the managed (lifecycle) nodes."""
+    return param(
+        True, "", "configure and activate at start (a standalone node: ros2 run); false: "
+        "start unconfigured and wait for a lifecycle manager (bringup, the launch file, "
+        "ros2 lifecycle set)",
+    )  # fmt: skip
+
+
 def executor_param() -> Any:
     """The ``executor`` parameter of the nodes (see bench/RESULTS.md for the choice)."""
     return param(
@@ -603,6 +612,7 @@ class PlantNodeParams(PlantParams):
         "deadline", "", "realtime: deadline runs each period at absolute deadlines t0 + k T from "
         "the spin loop; timer uses an rclpy timer", choices=("deadline", "timer"),
     )  # fmt: skip
+    autostart: bool = autostart_param()
     executor: str = executor_param()
     realtime_priority: int = realtime_priority_param()
 
@@ -634,6 +644,7 @@ class ControllerNodeParams(ControllerParams):
         "this many on voltage_command and one less on controller_state (all but the plant; "
         "bringup: 2, the plant and the recorder); the measurements are subscribed only then"
     )
+    autostart: bool = autostart_param()
     executor: str = executor_param()
     realtime_priority: int = realtime_priority_param()
 

@@ -32,6 +32,8 @@ import pytest
 import rclpy
 import yaml
 from geometry_msgs.msg import WrenchStamped
+from lifecycle_msgs.msg import Transition, TransitionEvent
+from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -483,3 +485,49 @@ def claim_domain() -> tuple[int, Any]:
         busy.append(f"{number}: {', '.join(found[:3])}")
         lock.close()
     pytest.fail(f"no free ROS domain in {DOMAINS}; in use: {'; '.join(busy)}")
+
+
+# --- managed (lifecycle) nodes ----------------------------------------------------------------
+
+
+def change_state(ros: Ros, node: str, transition: str | int) -> bool:
+    """Ask ``node`` (e.g. 'plant') for a lifecycle transition, by label ('configure') or by
+    lifecycle_msgs/Transition id, through its ~/change_state service; whether it succeeded."""
+    wanted = (
+        Transition(label=transition) if isinstance(transition, str) else Transition(id=transition)
+    )
+    return ros.call(ChangeState, f"{NS}/{node}/change_state",
+                    ChangeState.Request(transition=wanted)).success  # fmt: skip
+
+
+def lifecycle_state(ros: Ros, node: str) -> str:
+    """The label of ``node``'s current state (~/get_state)."""
+    return ros.call(GetState, f"{NS}/{node}/get_state", GetState.Request()).current_state.label
+
+
+def available_transitions(ros: Ros, node: str) -> set[str]:
+    """The labels of the transitions ``node`` offers now (~/get_available_transitions)."""
+    answer = ros.call(GetAvailableTransitions, f"{NS}/{node}/get_available_transitions",
+                      GetAvailableTransitions.Request())  # fmt: skip
+    return {t.transition.label for t in answer.available_transitions}
+
+
+class TransitionEvents(list):
+    """(start, goal) state labels of a node's ~/transition_event messages, as they come;
+    ``matched()``: its subscription has the publisher (a volatile topic: what is published
+    before is not received)."""
+
+    sub: Any = None
+
+    def matched(self) -> bool:
+        return self.sub is not None and self.sub.get_publisher_count() > 0
+
+
+def transition_events(ros: Ros, node: str) -> TransitionEvents:
+    """Record ``node``'s ~/transition_event messages."""
+    events = TransitionEvents()
+    events.sub = ros.node.create_subscription(
+        TransitionEvent, f"{NS}/{node}/transition_event",
+        lambda m: events.append((m.start_state.label, m.goal_state.label)), 10,
+    )  # fmt: skip
+    return events

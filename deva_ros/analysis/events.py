@@ -10,9 +10,10 @@ from deva_ros.bag.reader import DiagnosticRow
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 MAX_LISTED = 20  # events listed in full (all are counted)
 # the kind of an event: the status's own `kind` value (deva_ros nodes set it: supply, refused,
-# control, recorder, traffic), refined for the states a user looks for; statuses of other
-# nodes (no kind) by their text
-KINDS = ("watchdog", "breakdown", "stale", "reject", "refused", "infeasible", "disabled")
+# control, recorder, traffic, lifecycle), refined for the states a user looks for; statuses of
+# other nodes (no kind) by their text
+KINDS = ("lifecycle", "watchdog", "breakdown", "stale", "reject", "refused", "infeasible",
+         "disabled")  # fmt: skip
 REFINED = {  # kind -> (word in the message, finer kind)
     "supply": (("watchdog", "watchdog"), ("breakdown", "breakdown")),
     "control": (("stale", "stale"), ("disabled", "disabled"), ("admissible", "infeasible")),
@@ -29,13 +30,16 @@ def _kind(row: DiagnosticRow) -> str:
 
 def diagnostic_events(rows: Sequence[DiagnosticRow], t0: float) -> dict[str, Any]:
     """Each status turning non-OK or changing its message while non-OK (per status name),
-    with its kind (watchdog, breakdown, stale, ...), counted by kind and level."""
+    and every change of a managed node's 'NODE: lifecycle' status (its transitions, OK ones
+    too), with its kind (lifecycle, watchdog, breakdown, stale, ...), counted by kind and
+    level."""
     last: dict[str, tuple[int, str]] = {}
     events = []
     for row in rows:
         before = last.get(row.name, (0, ""))
         last[row.name] = (row.level, row.message)
-        if row.level and (row.level, row.message) != before:
+        changed = (row.level, row.message) != before
+        if changed and (row.level or row.name.endswith(": lifecycle")):
             events.append({
                 "t": row.t - t0, "name": row.name, "level": LEVELS.get(row.level, str(row.level)),
                 "message": row.message, "kind": _kind(row),

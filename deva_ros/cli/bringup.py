@@ -8,11 +8,15 @@ DIR/NAME.png, DIR/params/*.yaml (the parameter files the nodes were started with
 DIR/logs/*.log, and prints per topic what was published, recorded and lost, with a WARNING line
 for each loss (and its cause) or an overload; ``--strict`` makes any of them exit 1.
 
+Plant and controller are managed (lifecycle) nodes started unconfigured (autostart false);
+bringup steps them through their transitions as a lifecycle manager does: configure the
+plant, then the controller, activate the plant, then the controller (deva_ros.nodes.
+lifecycle_client); a node that goes through error processing during the run ends it (exit 1).
 Nothing is lost to DDS matching: every node's start gate waits for its readers (the recorder
 among them) and the plant's period 0 for the recorder's ready message; in lockstep the plant
-also waits for the recorder's acknowledgements (reader_ack). bringup itself holds no DDS
-entity: it starts, watches and stops processes (each in a session of its own, ended with
-bringup: PR_SET_PDEATHSIG).
+also waits for the recorder's acknowledgements (reader_ack). Besides that client (its DDS
+teardown bounded as the nodes' are), bringup starts, watches and stops processes (each in a
+session of its own, ended with bringup: PR_SET_PDEATHSIG).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from pathlib import Path
 
 from deva_ros.contract import NAMESPACE
 from deva_ros.errors import BagError, DevaError, ProcessError
+from deva_ros.nodes.lifecycle_client import LifecycleClient
 from deva_ros.params import (
     ControllerNodeParams,
     PlantNodeParams,
@@ -40,6 +45,7 @@ from deva_ros.params import (
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
 
 START_ORDER = ("recorder", "controller", "reference", "plant")  # the plant (the clock) last
+MANAGED = ("plant", "controller")  # lifecycle nodes: bringup configures and activates them
 STOP_ORDER = (("plant",), ("reference", "controller"), ("recorder",))  # the recorder last
 STOP_GRACE = 60.0  # s a node gets to exit after SIGINT, then killed: above its own bounded
 # teardown (a recorder writing a backlog and closing its bag: 40 s, then 5 s per DDS step)
@@ -81,11 +87,12 @@ def node_params(
 ) -> dict[str, str]:
     """ROS params-file texts for the nodes from the scenario. With ``bag`` (bringup): a
     recorder writing it is among the readers every start gate waits for, the plant waits for
-    its acknowledgements and stops at the scenario's end. Without: plant, controller and
-    reference alone (the caller stops them)."""
+    its acknowledgements and stops at the scenario's end, plant and controller start
+    unconfigured (bringup steps them through their transitions). Without: plant, controller
+    and reference alone, configuring and activating themselves (the caller stops them)."""
     lockstep = mode == "lockstep"
     readers = READERS if bag is not None else 1
-    gate = {"start_gate": True, "start_subscribers": readers}
+    gate = {"start_gate": True, "start_subscribers": readers, "autostart": bag is None}
     plant = PlantNodeParams(
         **vars(scenario.plant),
         time_mode=mode,
@@ -159,21 +166,32 @@ def _stop(
                 proc.wait()
 
 
-def _wait_for_plant(procs: dict[str, subprocess.Popen], limit: float, logs: Path) -> None:
-    """Until the plant exits at the scenario's end; any node exiting first is an error."""
+def _check_processes(procs: dict[str, subprocess.Popen], logs: Path) -> bool:
+    """Whether the plant has exited 0 (the scenario's end); any other exit is an error."""
+    for name, proc in procs.items():
+        status = proc.poll()
+        if status is None:
+            continue
+        if name == "plant" and status == 0:
+            return True
+        raise ProcessError(f"{name} exited with status {status} (see {logs / name}.log)")
+    return False
+
+
+def _wait_for_plant(
+    procs: dict[str, subprocess.Popen], limit: float, logs: Path, client: LifecycleClient
+) -> None:
+    """Until the plant exits at the scenario's end; any node exiting first, or going through
+    error processing (its transition_event), is an error."""
     deadline = time.monotonic() + limit
-    while True:
-        for name, proc in procs.items():
-            status = proc.poll()
-            if status is None:
-                continue
-            if name == "plant" and status == 0:
-                return
-            raise ProcessError(f"{name} exited with status {status} (see {logs / name}.log)")
+    while not _check_processes(procs, logs):
+        if client.errors():
+            raise ProcessError(f"error processing: {'; '.join(client.errors())} "
+                               f"(see {logs}/*.log)")  # fmt: skip
         if time.monotonic() > deadline:
             raise ProcessError(f"the plant did not reach the scenario's end within {limit:g} s "
                             f"(see {logs}/*.log)")  # fmt: skip
-        time.sleep(0.1)
+        client.spin(0.1)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -199,16 +217,25 @@ def run(args: argparse.Namespace) -> int:
     extra = {"reference": ["-p", f"scenario:={played.resolve()}"]}
     procs: dict[str, subprocess.Popen] = {}
     interrupted = False
+    client = None
     try:
         for node in START_ORDER:
             procs[node] = _spawn(node, files[node], args.ns, extra.get(node, []),
                                  logs / f"{node}.log")  # fmt: skip
-        _wait_for_plant(procs, START_ALLOWANCE + 3.0 * scenario.duration, logs)
+        client = LifecycleClient("bringup", args.ns, MANAGED)
+        client.bring_up(time.monotonic() + START_ALLOWANCE,
+                        lambda: _check_processes(procs, logs),
+                        lambda line: print(f"bringup: {line}", file=sys.stderr))  # fmt: skip
+        _wait_for_plant(procs, START_ALLOWANCE + 3.0 * scenario.duration, logs, client)
     except KeyboardInterrupt:
         interrupted = True
         print("bringup: interrupted; stopping the nodes", file=sys.stderr)
-    finally:
-        _stop(procs)
+    finally:  # the client first, while the nodes it talks to are alive (teardown.py)
+        try:
+            if client is not None:
+                client.close(130 if interrupted else 1)
+        finally:
+            _stop(procs)
     if not bag_path.exists():
         raise ProcessError(f"the recorder wrote no bag (see {logs}/recorder.log)")
     status = _report(bag_path, out, name, scenario, args.ns, args.strict)

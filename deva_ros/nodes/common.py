@@ -1,4 +1,5 @@
-"""What every deva_ros node shares: QoS, parameters from the specs, diagnostics, main()."""
+"""What every deva_ros node shares: QoS, parameters from the specs, diagnostics, the managed
+(lifecycle) node base, main()."""
 
 from __future__ import annotations
 
@@ -10,12 +11,14 @@ import signal
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from lifecycle_msgs.srv import ChangeState
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -32,11 +35,17 @@ from rclpy.exceptions import (
 )
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.service import Service
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 
+from deva_ros import contract as c
 from deva_ros.contract import QosSpec
 from deva_ros.errors import ConfigError
 from deva_ros.nodes.teardown import Teardown
@@ -265,18 +274,319 @@ def running() -> bool:
     return rclpy.ok() and not _stop["requested"]
 
 
+# --- managed (lifecycle) nodes ----------------------------------------------------------------
+
+SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+TRANSITION_ERROR = TransitionCallbackReturn.ERROR
+RELEASE_ACK_WAIT = 1.0  # s a released configuration's outputs wait for their readers
+
+
+class ManagedNode(LifecycleNode):
+    """A managed node: the lifecycle_msgs state machine (unconfigured, inactive, active,
+    finalized) with its services ``~/change_state``, ``~/get_state``,
+    ``~/get_available_transitions`` and the ``~/transition_event`` topic (rclpy.lifecycle).
+
+    Subclasses implement ``_configure`` (build the model, publishers and subscriptions; a
+    ConfigError fails the transition: back to unconfigured), ``_activate``, ``_deactivate``,
+    ``_safe_stop`` (0 V at once: error processing), ``_halt`` (shutdown; by default
+    ``_safe_stop``), ``_release`` (drop the model), ``_publish_diagnostics`` (its statuses and
+    :meth:`lifecycle_status`) and ``_summary`` (the exit line). Entities made with
+    :meth:`own` are destroyed on cleanup, shutdown and error processing, once their readers
+    have what was published (at most RELEASE_ACK_WAIT; at exit EXIT_ACK_WAIT), under a time
+    limit (deva_ros.nodes.teardown).
+
+    An exception in a callback wrapped by :meth:`guarded` takes the error path (:meth:`fail`):
+    0 V, every entity released, unconfigured; with ``autostart`` (nobody manages the node)
+    the process then exits with status 1. A transition that is not available in the current
+    state is refused (rclpy 7.1 raises in the service callback instead, which stops an
+    EventsExecutor from answering)."""
+
+    def __init__(self, name: str, **kwargs: Any) -> None:
+        super().__init__(name, namespace=c.NAMESPACE, **kwargs)
+        self._owned: list[Any] = []
+        self._failure = ""  # the error being processed
+        self._tearing_down = False  # finish(): already under the process's teardown limit
+        self.configured = False
+        self.config_error = ""  # why the last configure failed (ConfigError)
+        self.error = ""  # the last error processed (until the next configure)
+        self.exit_status = 0
+        self.transitions: list[str] = []  # "a -> b", in order
+        self._state_seen = self.lifecycle_state
+        self._forward_change_state = self._service_change_state.callback
+        self._service_change_state.callback = self._on_change_state
+
+    # --- state -----------------------------------------------------------------------------
+
+    @property
+    def lifecycle_state(self) -> str:
+        """The current state's label: unconfigured, inactive, active, finalized (or a
+        transition state while one runs)."""
+        return self._state_machine.current_state[1]
+
+    def lifecycle_status(self) -> DiagnosticStatus:
+        """The ``NODE: lifecycle`` status: the state (ERROR after error processing, until
+        the next configure), the transitions so far and the last one."""
+        state = self.lifecycle_state
+        message = f"{state} after error processing: {self.error}" if self.error else state
+        values = {"kind": "lifecycle", "state": state, "transitions": len(self.transitions),
+                  "last_transition": self.transitions[-1] if self.transitions else ""}  # fmt: skip
+        return diagnostic(f"{self.get_fully_qualified_name()}: lifecycle",
+                          ERROR if self.error else OK, message[:200], values,
+                          self.get_namespace())  # fmt: skip
+
+    def _after_transition(self) -> None:
+        """Log and report (/diagnostics) a change of state."""
+        state = self.lifecycle_state
+        if state == self._state_seen:
+            return
+        self.transitions.append(f"{self._state_seen} -> {state}")
+        self.get_logger().info(f"lifecycle: {self._state_seen} -> {state}")
+        self._state_seen = state
+        self._publish_diagnostics()
+
+    # --- transitions -----------------------------------------------------------------------
+
+    def autostart(self) -> None:
+        """With parameter ``autostart``: configure and activate now (a standalone node), a
+        configure that fails is a ConfigError (run_node: exit 2). Without: stay unconfigured
+        for a lifecycle manager (``ros2 lifecycle set``, bringup)."""
+        if not self.get_parameter("autostart").value:
+            self.get_logger().info("unconfigured: waiting for the configure transition")
+            return
+        if not self.change("configure"):
+            raise ConfigError(self.config_error or "configure failed (see the log above)")
+        if not self.change("activate"):
+            self.exit_status = 1
+            request_stop()
+
+    def change(self, transition: str) -> bool:
+        """Run ``transition`` (configure, activate, deactivate, cleanup, shutdown) from the
+        node itself; whether it succeeded."""
+        trigger = getattr(self, f"trigger_{transition}")
+        result = trigger()
+        self._after_transition()
+        return result == SUCCESS
+
+    def _on_change_state(
+        self, req: ChangeState.Request, res: ChangeState.Response
+    ) -> ChangeState.Response:
+        """~/change_state: a transition of the current state, else refused (success false)."""
+        available = {t[0]: t[1] for t in self._state_machine.available_transitions}
+        wanted = req.transition.label or available.get(req.transition.id, "")
+        if wanted not in available.values() or (
+            not req.transition.label and req.transition.id not in available
+        ):
+            asked = req.transition.label or f"id {req.transition.id}"
+            self.get_logger().warning(
+                f"lifecycle: transition {asked} refused in state {self.lifecycle_state} "
+                f"(available: {', '.join(available.values())})"
+            )
+            res.success = False
+            return res
+        res = self._forward_change_state(req, res)
+        self._after_transition()
+        return res
+
+    def _transition(self, name: str, step: Callable[[], None]) -> TransitionCallbackReturn:
+        """Run a transition's work: SUCCESS; a ConfigError is a FAILURE (logged, nothing
+        changed); any other exception an ERROR (logged: error processing follows)."""
+        try:
+            step()
+        except ConfigError as err:
+            self.config_error = str(err)
+            self.get_logger().error(f"{name} failed: {err}")
+            return FAILURE
+        except Exception as err:  # (rclpy would swallow it without a word)
+            self._failure = f"{name}: {type(err).__name__}: {err}"
+            self.get_logger().error(f"{name} raised:\n{traceback.format_exc()}")
+            return TRANSITION_ERROR
+        return SUCCESS
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.config_error, self.error = "", ""
+        result = self._transition("configure", self._configure)
+        if result == SUCCESS:
+            self.configured = True
+        else:
+            self._destroy_owned()  # what was built before the failure
+        return result
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("activate", self._activate)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._failure:  # the error path from an active node (fail())
+            return TRANSITION_ERROR
+        return self._transition("deactivate", self._deactivate)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._failure:  # the error path from an inactive node (fail())
+            return TRANSITION_ERROR
+        return self._transition("cleanup", self._release_all)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = self._transition("shutdown", functools.partial(self._stop_all, self._halt))
+        request_stop()
+        return result
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Error processing: 0 V at once, every entity released; unconfigured (finalized
+        if releasing failed too)."""
+        self.error, self._failure = self._failure or "error in a transition", ""
+        stop = functools.partial(self._stop_all, self._safe_stop)
+        result = self._transition("error processing", stop)
+        if self.get_parameter("autostart").value or result != SUCCESS:
+            self.get_logger().error("error processed; nothing manages this node: exiting")
+            self.exit_status = 1
+            request_stop()
+        return SUCCESS if result == SUCCESS else FAILURE
+
+    def _stop_all(self, stop: Callable[[], None]) -> None:
+        """``stop()`` (the outputs to their safe state), then release everything."""
+        if self.configured:
+            stop()
+            self._release_all()
+
+    def _release_all(self) -> None:
+        """The configuration's final statuses (counts, 0 V), then the model and entities."""
+        self._publish_diagnostics()
+        self._release()
+        self._destroy_owned()
+        self.configured = False
+
+    # --- the error path --------------------------------------------------------------------
+
+    def guarded(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        """``fn`` for a timer, subscription or service: an exception takes the error path
+        (:meth:`fail`) instead of ending the spin; a service then answers success false."""
+
+        @functools.wraps(fn)
+        def call(*args: Any) -> Any:
+            try:
+                return fn(*args)
+            except Exception as err:
+                self.get_logger().error(f"{fn.__name__} raised:\n{traceback.format_exc()}")
+                self.fail(f"{fn.__name__}: {type(err).__name__}: {err}")
+                response = args[-1] if len(args) == 2 else None
+                if response is not None and hasattr(response, "success"):
+                    response.success, response.message = False, f"error: {err}"[:200]
+                return response
+
+        return call
+
+    def fail(self, reason: str) -> None:
+        """The error path from outside a transition (a callback's exception): deactivate (or
+        cleanup) fails with ERROR, error processing puts 0 V out and releases everything:
+        unconfigured."""
+        state = self.lifecycle_state
+        self.get_logger().error(f"{reason}: error processing from {state}")
+        if state not in ("active", "inactive"):
+            return
+        self._failure = reason
+        try:
+            self.change("deactivate" if state == "active" else "cleanup")
+        finally:
+            self._failure = ""
+
+    # --- entities --------------------------------------------------------------------------
+
+    def own(self, entity: T) -> T:
+        """Keep ``entity`` (publisher, subscription, service, timer) until the release."""
+        self._owned.append(entity)
+        return entity
+
+    def destroy_owned(self, entity: Any) -> None:
+        """Destroy one owned entity now (a start-gate timer that has done its work)."""
+        self._owned.remove(entity)
+        self._destroy(entity)
+
+    def _destroy(self, entity: Any) -> None:
+        for kind, destroy in (
+            (Publisher, self.destroy_publisher),
+            (Subscription, self.destroy_subscription),
+            (Service, self.destroy_service),
+            (Timer, self.destroy_timer),
+        ):
+            if isinstance(entity, kind):
+                destroy(entity)
+                return  # fmt: skip
+
+    def _destroy_owned(self) -> None:
+        """Destroy the owned entities, newest first, bounded (a Fast DDS destruction that
+        deadlocks ends the process: deva_ros.nodes.teardown); within finish() the process's
+        own teardown bounds it already."""
+        owned, self._owned = self._owned, []
+
+        def destroy() -> None:
+            wait = EXIT_ACK_WAIT if self._tearing_down else RELEASE_ACK_WAIT
+            deadline = time.monotonic() + wait  # what reliable readers have not received yet
+            for entity in owned:  # would be dropped with its writer
+                if isinstance(entity, Publisher):
+                    wait_acked(entity, max(deadline - time.monotonic(), 0.0))
+            for entity in reversed(owned):
+                self._destroy(entity)
+
+        if self._tearing_down:
+            destroy()
+        else:
+            Teardown(self.get_name(), status=1).step("release the node's entities", destroy)
+
+    def finish(self) -> str:
+        """At exit: the shutdown transition if the node is not finalized yet (0 V, its
+        statuses, everything released once the outputs' readers have what was sent), the last
+        /diagnostics marked final (every count, for recorders and bringup: acknowledged by
+        its readers, report_at_exit), then the summary line."""
+        self._tearing_down = True
+        if self.lifecycle_state in ("unconfigured", "inactive", "active"):
+            self.change("shutdown")
+        report_at_exit([], self.pub_diag, lambda: self._publish_diagnostics(final=True))
+        return self._summary()
+
+    # --- what subclasses implement ---------------------------------------------------------
+
+    pub_diag: Any
+
+    def _configure(self) -> None:
+        raise NotImplementedError
+
+    def _activate(self) -> None:
+        raise NotImplementedError
+
+    def _deactivate(self) -> None:
+        raise NotImplementedError
+
+    def _safe_stop(self) -> None:
+        raise NotImplementedError
+
+    def _halt(self) -> None:
+        self._safe_stop()
+
+    def _release(self) -> None:
+        raise NotImplementedError
+
+    def _publish_diagnostics(self, final: bool = False) -> None:
+        raise NotImplementedError
+
+    def _summary(self) -> str:
+        raise NotImplementedError
+
+
 def spin(spinner: Executor, node: Node) -> None:
     """Spin until shutdown. A node with ``paced = (period [s], callback)`` has ``callback`` run
     at absolute deadlines t0 + k period (missed ones are skipped, never bunched), the executor
-    spun in between; not spin(): rclpy 7.1's EventsExecutor.spin() never runs timers."""
-    paced: tuple[float, Callable[[], None]] | None = getattr(node, "paced", None)
-    if paced is None:
-        while running():
-            spin_once(spinner, 0.1)
-        return
-    period, callback = paced
-    due = time.monotonic() + period
+    spun in between; not spin(): rclpy 7.1's EventsExecutor.spin() never runs timers. ``paced``
+    is read on every wake-up: a managed node sets it on configure and clears it on release
+    (the grid restarts from a new one)."""
+    current: tuple[float, Callable[[], None]] | None = None
+    due = 0.0
     while running():
+        paced = getattr(node, "paced", None)
+        if paced is None:
+            spin_once(spinner, 0.1)
+            continue
+        period, callback = paced
+        if paced is not current:
+            current, due = paced, time.monotonic() + period
         wait = due - time.monotonic()
         if wait > 0.0:
             spin_once(spinner, min(wait, 0.1))
@@ -346,7 +656,8 @@ def run_node(
     The executor is the node's ``executor`` parameter if it has one, else ``executor()``; a
     real-time node with a ``realtime_priority`` gets SCHED_FIFO (see set_realtime_priority).
     Every clean-up step runs under a time limit (deva_ros.nodes.teardown): a DDS destruction
-    that deadlocks ends the process instead of hanging it."""
+    that deadlocks ends the process instead of hanging it. A managed node (ManagedNode) is
+    started as its ``autostart`` parameter says; its ``exit_status`` is the process's."""
     argv = list(sys.argv if args is None else args)
     if "-h" in argv[1:] or "--help" in argv[1:]:
         print(f"usage: {prog} [--ros-args ...]\n\n{make_node.__doc__ or ''}".rstrip())
@@ -361,13 +672,15 @@ def run_node(
         node = make_node()
         spinner = _executor_of(node, executor)
         spinner.add_node(node)
+        if isinstance(node, ManagedNode):
+            node.autostart()
         if _realtime(node):
             done = set_realtime_priority(node.get_parameter("realtime_priority").value)
             if done:
                 log = node.get_logger()
                 (log.warning if "not granted" in done else log.info)(done)
         spin(spinner, node)
-        status = 0
+        status = getattr(node, "exit_status", 0)
     except ConfigError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         status = 2

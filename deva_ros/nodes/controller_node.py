@@ -16,6 +16,15 @@ Service ~/enable (std_srvs/SetBool): disabled commands 0 V.
 Safety: measurements older than stale_timeout (real time) make it command 0 V and report;
 non-finite measurements or references and references beyond the travel limit are handled by
 the controller (see deva_ros.control.controller).
+
+A managed node (lifecycle_msgs; deva_ros.nodes.common.ManagedNode): unconfigured, nothing but
+/diagnostics is published; configure builds the controller (its compiled kernels loaded), the
+publishers, the setpoint subscriptions and ~/enable, and fails (unconfigured; with autostart:
+exit 2) when the stability check predicts that S_d, b diverge, unless allow_unstable;
+activate subscribes the measurements (through the start gate, the first time) and computes
+and publishes a command per measurement; deactivate and error processing command 0 V once
+and stop (measurements are ignored, counted); shutdown stops the commands (the plant's
+watchdog ramps to 0 V); cleanup, shutdown and error processing release everything.
 """
 
 from __future__ import annotations
@@ -29,7 +38,6 @@ from collections.abc import Sequence
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -46,11 +54,11 @@ from deva_ros.nodes.common import (
     ERROR,
     OK,
     WARN,
+    ManagedNode,
     Parameters,
     StartGate,
     diagnostic,
     diagnostic_array,
-    report_at_exit,
     run_node,
     steady_timer,
     to_qos,
@@ -66,20 +74,52 @@ INPUTS = ("joint_states", "load_cell", "reference", "impedance")
 SETPOINTS = ("reference", "impedance")
 
 
-class ControllerNode(Node):
+class ControllerNode(ManagedNode):
     """Impedance controller: ``ros2 run deva_ros controller [--ros-args --params-file ...]``."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("controller", namespace=c.NAMESPACE, **kwargs)
+        super().__init__("controller", **kwargs)
         self.cfg = Parameters(
             self, ControllerNodeParams(), mutable=lambda k: k in RUNTIME, on_change=self._on_params
         )
-        p: ControllerNodeParams = self.cfg.current
-        if p.observer == "exact":
-            raise ConfigError("observer: 'exact' needs the plant's ground truth (offline only)")
+        self.controller: Controller | None = None  # built on configure
+        self.gate: StartGate | None = None
+        self.active = False  # a command per measurement
+        self.enabled = self.cfg.current.enabled
+        self._stale = False
+        self.last_state: ControllerState | None = None
+        self._reset_counts()
+        self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
+        self.add_on_set_parameters_callback(self._check_params)  # (runs before cfg's)
+        self.create_timer(1.0, self.guarded(self._publish_diagnostics))
+
+    def _reset_counts(self) -> None:
+        """The counts of one configuration (kept after its release for the final report)."""
+        self.steps = 0
+        self.ignored = 0  # measurements while inactive
+        self.published = dict.fromkeys(("voltage_command", "controller_state"), 0)
+        lockstep = self.cfg.current.time_mode == "lockstep"
+        self.intake = {  # real time: a setpoint supersedes the last (depth 1, latched)
+            topic: TopicIntake(topic, latest_only=topic in SETPOINTS and not lockstep)
+            for topic in INPUTS
+        }
+        self.refusals = RefusalLog(self.get_logger().error)
+        self._last_refusal = ""
+        self._refusal_reported: float | None = None  # monotonic [s]
         self.unstable_refused = 0  # impedances refused by the stability check
         self._last_unstable = ""  # the last refusal's reason (kept in /diagnostics values)
         self._refusing = False  # the last impedance asked for was refused (status WARN)
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    def _configure(self) -> None:
+        """The controller (its compiled kernels loaded), the publishers, the setpoint
+        subscriptions, ~/enable and the stale check; the measurements come on activate. An
+        S_d, b the stability check predicts divergent is refused (ConfigError: the transition
+        fails, the node stays unconfigured) unless allow_unstable."""
+        p: ControllerNodeParams = self.cfg.current
+        if p.observer == "exact":
+            raise ConfigError("observer: 'exact' needs the plant's ground truth (offline only)")
         self._margins = margins.MarginCache(p, p.supply_bandwidth_hz)  # of self.cfg.current
         start = self._margin(p, p.S_d, p.b)
         if not start.stable and not p.allow_unstable:
@@ -93,67 +133,97 @@ class ControllerNode(Node):
         self.lockstep = p.time_mode == "lockstep"
         self.trajectory = Trajectory([TrajectoryPoint(0.0, 0.0)])
         self.impedance = Impedance(p.S_d, p.b)
-        self._force: float | None = None  # N, latest load-cell reading
-        self._joint: dict[int, float] = {}  # lockstep: stamp ns -> delta, awaiting its force
-        self._load: dict[int, float] = {}  # stamp ns -> force
         self._references: dict[int, Reference] = {}  # lockstep: setpoints by stamp
         self._impedances: deque[Impedance] = deque()  # lockstep: one per period
-        self._last_measurement_ns = None
-        self._stale = False
-        self.last_state: ControllerState | None = None
-        self.steps = 0
-        self.published = dict.fromkeys(("voltage_command", "controller_state"), 0)
-        self.intake = {  # real time: a setpoint supersedes the last (depth 1, latched)
-            topic: TopicIntake(topic, latest_only=topic in SETPOINTS and not self.lockstep)
-            for topic in INPUTS
-        }
-        self.refusals = RefusalLog(self.get_logger().error)
-        self._last_refusal = ""
-        self._refusal_reported: float | None = None  # monotonic [s]
+        self._clear_measurements()
+        self.last_state = None
+        self._reset_counts()
         self._cmd_msg = c.voltage_command(KIT, 0.0, 0.0)
         self._state_msg: JointState | None = None  # built on the first period
+        own, guarded = self.own, self.guarded
         reliable = True if self.lockstep else None
-        self.pub_cmd = self.create_publisher(
-            Float64MultiArray, "voltage_command", to_qos(c.COMMAND_QOS, reliable=reliable)
-        )
-        self.pub_state = self.create_publisher(JointState, "controller_state", to_qos(c.STATE_QOS))
-        self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
+        command = to_qos(c.COMMAND_QOS, reliable=reliable)
+        self.pub_cmd = own(self.create_publisher(Float64MultiArray, "voltage_command", command))
+        state = to_qos(c.STATE_QOS)
+        self.pub_state = own(self.create_publisher(JointState, "controller_state", state))
         setpoint = to_qos(c.SETPOINT_QOS, reliable=reliable)  # lockstep: inputs sent ahead
-        subscribe_raw(self, JointTrajectory, "reference", setpoint, self._on_reference,
-                      self.intake["reference"])  # fmt: skip
-        subscribe_raw(self, Float64MultiArray, "impedance", setpoint, self._on_impedance,
-                      self.intake["impedance"])  # fmt: skip
-        self.add_on_set_parameters_callback(self._check_params)  # (runs before cfg's)
-        self.create_service(SetBool, "~/enable", self._on_enable)
-        self.create_timer(1.0, self._publish_diagnostics)
-        self.gate: StartGate | None = None
+        for topic, msg_type, on_bytes in (
+            ("reference", JointTrajectory, self._on_reference),
+            ("impedance", Float64MultiArray, self._on_impedance),
+        ):
+            own(subscribe_raw(self, msg_type, topic, setpoint, guarded(on_bytes),
+                              self.intake[topic]))  # fmt: skip
+        own(self.create_service(SetBool, "~/enable", guarded(self._on_enable)))
+        self._measuring = False  # the measurement subscriptions exist
+        self.gate = None
         if p.start_gate:  # the measurements are subscribed once the outputs have readers
             n = p.start_subscribers
             self.gate = StartGate(self, [(self.pub_cmd, n), (self.pub_state, n - 1)])
-            self._gate_timer = steady_timer(self, 0.01, self._open_gate)
-        else:
-            self._subscribe_measurements()
         if not self.lockstep:
-            self.create_timer(min(p.stale_timeout / 2.0, 0.01), self._check_stale)
+            own(self.create_timer(min(p.stale_timeout / 2.0, 0.01), guarded(self._check_stale)))
         self.get_logger().info(
-            f"controller up: {p.time_mode}, S_d = {p.S_d:g} N/m, b = {p.b:g} N s/m, "
+            f"controller configured: {p.time_mode}, S_d = {p.S_d:g} N/m, b = {p.b:g} N s/m, "
             f"{p.admissibility}, DOB {'on' if p.dob_enabled else 'off'}"
         )
+
+    def _clear_measurements(self) -> None:
+        self._force: float | None = None  # N, latest load-cell reading
+        self._joint: dict[int, float] = {}  # lockstep: stamp ns -> delta, awaiting its force
+        self._load: dict[int, float] = {}  # stamp ns -> force
+        self._last_measurement_ns: int | None = None
+        self._stale = False
+
+    def _activate(self) -> None:
+        """A command per measurement from now on, with fresh estimates; the first time, the
+        measurements are subscribed (once the outputs have their readers: start gate)."""
+        self.controller.reset()
+        self._clear_measurements()
+        self.active = True
+        if self._measuring:
+            return
+        if self.gate is not None:
+            self._gate_timer = self.own(steady_timer(self, 0.01, self.guarded(self._open_gate)))
+        else:
+            self._subscribe_measurements()
+
+    def _deactivate(self) -> None:
+        """0 V once, then nothing: measurements are ignored (counted) until activate."""
+        self._safe_stop()
+        self._publish_diagnostics()
+
+    def _safe_stop(self) -> None:
+        """An active controller commands 0 V and stops (deactivate, error processing)."""
+        if self.active:
+            self._publish_command(0.0, 0.0)
+        self.active = False
+
+    def _halt(self) -> None:
+        """Shutdown: the commands stop, without a last one (in lockstep a command is a
+        period of the plant's clock); the plant's watchdog ramps its supplies to 0 V, as
+        when any controller stops."""
+        self.active = False
+
+    def _release(self) -> None:
+        self.controller = None
+        self._measuring = False
 
     def _subscribe_measurements(self) -> None:
         # real time: the contract's depth (5): measurements that arrive bunched (the plant
         # catching up after a stall, or this process held off a core) are each a period, in
         # order (the observer sees every sample), and the last command, from the newest, holds
         sensor = to_qos(c.SENSOR_QOS, reliable=True if self.lockstep else None)
-        subscribe_raw(self, JointState, "joint_states", sensor, self._on_joint,
-                      self.intake["joint_states"])  # fmt: skip
-        subscribe_raw(self, WrenchStamped, "load_cell", sensor, self._on_load,
-                      self.intake["load_cell"])  # fmt: skip
+        for topic, msg_type, on_bytes in (
+            ("joint_states", JointState, self._on_joint),
+            ("load_cell", WrenchStamped, self._on_load),
+        ):
+            self.own(subscribe_raw(self, msg_type, topic, sensor, self.guarded(on_bytes),
+                                   self.intake[topic]))  # fmt: skip
+        self._measuring = True
 
     def _open_gate(self) -> None:
         if self.gate is not None and self.gate.open():
             self._gate_timer.cancel()
-            self.destroy_timer(self._gate_timer)
+            self.destroy_owned(self._gate_timer)
             self._subscribe_measurements()
 
     @property
@@ -207,6 +277,8 @@ class ControllerNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_params(self, params: ControllerNodeParams) -> None:
+        if self.controller is None:  # (unconfigured: the next configure takes them)
+            return
         old = self.controller.params
         self._margins = margins.MarginCache(params, params.supply_bandwidth_hz)
         self.controller.reconfigure(params)
@@ -216,7 +288,7 @@ class ControllerNode(Node):
 
     def _on_enable(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
         self.enabled = bool(req.data)
-        if not self.enabled:
+        if not self.enabled and self.active:
             self._publish_command(0.0, 0.0)
         res.success, res.message = True, "enabled" if self.enabled else "disabled: 0 V"
         return res
@@ -263,6 +335,9 @@ class ControllerNode(Node):
             self.impedance = impedance
 
     def _on_joint(self, data: bytes) -> None:
+        if not self.active:
+            self.ignored += 1
+            return
         try:
             t, delta = cdr.joint_states(data)
         except cdr.ShapeError as err:
@@ -278,6 +353,9 @@ class ControllerNode(Node):
         self._pair(ns)
 
     def _on_load(self, data: bytes) -> None:
+        if not self.active:
+            self.ignored += 1
+            return
         try:
             t, self._force = cdr.wrench_stamped("load_cell", data)
         except cdr.ShapeError as err:
@@ -351,6 +429,8 @@ class ControllerNode(Node):
         self.published["voltage_command"] += 1
 
     def _check_stale(self) -> None:
+        if not self.active:
+            return
         now = self.get_clock().now().nanoseconds
         last = self._last_measurement_ns
         timeout = self.cfg.current.stale_timeout
@@ -365,7 +445,9 @@ class ControllerNode(Node):
     def _publish_diagnostics(self, final: bool = False) -> None:
         s = self.last_state
         name = f"{self.get_fully_qualified_name()}: control"
-        if self._stale:
+        if not self.active:
+            level, msg = WARN, f"{self.lifecycle_state}: no command (0 V since deactivate)"
+        elif self._stale:
             level, msg = ERROR, "measurements stale: 0 V commanded"
         elif not self.enabled:
             level, msg = WARN, "disabled: 0 V commanded"
@@ -392,7 +474,8 @@ class ControllerNode(Node):
         values["kind"] = "control"
         status = diagnostic(name, level, msg, values, self.get_namespace())
         self.refusals.flush()
-        statuses = [status, self._setpoints_status(), self._traffic_status(final)]
+        statuses = [self.lifecycle_status(), status, self._setpoints_status(),
+                    self._traffic_status(final)]  # fmt: skip
         self.pub_diag.publish(diagnostic_array(self, statuses))
 
     def _setpoints_status(self) -> DiagnosticStatus:
@@ -405,18 +488,16 @@ class ControllerNode(Node):
 
     def _traffic_status(self, final: bool = False) -> DiagnosticStatus:
         """Messages published, inputs received, lost on the way (sequence numbers), refused."""
-        extra: dict[str, object] = {"periods": self.steps}
+        extra: dict[str, object] = {"periods": self.steps,
+                                    "measurements_ignored_inactive": self.ignored}  # fmt: skip
         if self.gate is not None and self.gate.waited is not None:
             extra["start_gate_wait_s"] = f"{self.gate.waited:.3f}"
         refused = {t: sum(x.refused.values()) for t, x in self.intake.items() if x.refused}
         return traffic_status(self, self.published, self.intake, extra=extra, final=final,
                               problems=[f"refused {refused}"] if refused else [])  # fmt: skip
 
-    def finish(self) -> str:
-        """At exit: the last /diagnostics (every count, for recorders and bringup), then the
-        summary line."""
-        report_at_exit([self.pub_cmd, self.pub_state], self.pub_diag,
-                       lambda: self._publish_diagnostics(final=True))  # fmt: skip
+    def _summary(self) -> str:
+        """The exit line: periods, messages published, inputs lost and refused."""
         lost = {t: x.gaps.lost for t, x in self.intake.items() if x.gaps.lost}
         return (f"{self.steps} periods; published {self.published}; inputs lost "
                 f"{lost or 0}, refused {sum(self.refused.values())} setpoints")  # fmt: skip

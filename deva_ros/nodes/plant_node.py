@@ -16,6 +16,13 @@ stamped t_k,) publishes the measurements and /clock = t_k and waits for the next
 voltage_command before integrating to t_{k+1}; with acknowledging_readers it also waits
 until those readers (a recorder) have received period k + 1 - lockstep_window. In both modes
 period 0 waits for their ready message (reader_ack).
+
+A managed node (lifecycle_msgs; deva_ros.nodes.common.ManagedNode): unconfigured, nothing but
+/diagnostics is published; configure builds the model, publishers, subscriptions and services;
+the first activate starts the model's time (the start gate, period 0) and the supplies follow
+the commands; deactivate ramps both supplies to 0 V at the watchdog ramp rate and refuses
+commands (counted as ignored) while time, measurements and plant_state go on: the safe state;
+cleanup, shutdown and error processing cut the supplies to 0 V and release everything.
 """
 
 from __future__ import annotations
@@ -28,7 +35,6 @@ from collections.abc import Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, Header
@@ -40,11 +46,11 @@ from deva_ros.nodes.common import (
     ERROR,
     OK,
     WARN,
+    ManagedNode,
     Parameters,
     StartGate,
     diagnostic,
     diagnostic_array,
-    report_at_exit,
     request_stop,
     run_node,
     to_qos,
@@ -72,17 +78,40 @@ class Phase(enum.Enum):
     DONE = "done"  # stop_after reached
 
 
-class PlantNode(Node):
+class PlantNode(ManagedNode):
     """Simulated DE actuator: ``ros2 run deva_ros plant [--ros-args --params-file plant.yaml]``."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("plant", namespace=c.NAMESPACE, **kwargs)
+        super().__init__("plant", **kwargs)
         self.cfg = Parameters(
             self,
             PlantNodeParams(),
             mutable=lambda key: key.startswith("environment."),
             on_change=self._on_params,
         )
+        self.plant: Plant | None = None  # built on configure
+        self.gate: StartGate | None = None
+        self.paced: tuple[float, object] | None = None
+        self.running = False  # the model's time goes on (from the first activate)
+        self.accepting = False  # active: commands are applied
+        self._reset_counts()
+        self._last_levels: tuple[int, ...] = ()
+        self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
+        self.create_timer(1.0, self.guarded(self._publish_diagnostics))
+
+    def _reset_counts(self) -> None:
+        """The counts of one configuration (kept after its release for the final report)."""
+        self.counts = {"commands": 0, "rejected": 0, "ignored": 0, "overruns": 0}
+        self.periods = {"published": 0, "missed": 0, "without_command": 0}
+        self.intake = {topic: TopicIntake(topic) for topic in INPUTS}
+        self.refusals = RefusalLog(self.get_logger().error)
+        self.last_reject = ""
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    def _configure(self) -> None:
+        """The model (its compiled kernels loaded), the publishers, subscriptions, services
+        and timers; time does not run yet."""
         p: PlantNodeParams = self.cfg.current
         self.plant = Plant(p)
         # load the compiled kernels now, not in period 0 (~0.2 s: that period would be missed)
@@ -90,11 +119,7 @@ class PlantNode(Node):
         self.plant.reset()
         self.lockstep = p.time_mode == "lockstep"
         self.period = 1.0 / p.sensor_rate_hz
-        self.counts = {"commands": 0, "rejected": 0, "overruns": 0}
-        self.periods = {"published": 0, "missed": 0, "without_command": 0}
-        self.intake = {topic: TopicIntake(topic) for topic in INPUTS}
-        self.refusals = RefusalLog(self.get_logger().error)
-        self.last_reject = ""
+        self._reset_counts()
         self._commanded = False  # a command since the last period was published
         self._k = -1  # real time: the last period published (its deadline: t0 + k T)
         self._periods_to_run = round(p.stop_after * p.sensor_rate_hz) if p.stop_after else 0
@@ -103,27 +128,26 @@ class PlantNode(Node):
             c.load_cell(KIT, 0.0, 0.0),
             c.plant_state(KIT, self.plant.state, 0.0),
         )
-        self._last_levels: tuple[int, ...] = ()
+        own, guarded = self.own, self.guarded
         reliable = True if self.lockstep else None  # lockstep: nothing may be lost
-        self.pub_joint = self.create_publisher(
-            JointState, "joint_states", to_qos(c.SENSOR_QOS, reliable=reliable)
-        )
-        self.pub_load = self.create_publisher(
-            WrenchStamped, "load_cell", to_qos(c.SENSOR_QOS, reliable=reliable)
-        )
-        self.pub_state = self.create_publisher(JointState, "plant_state", to_qos(c.STATE_QOS))
-        self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
+        sensor = to_qos(c.SENSOR_QOS, reliable=reliable)
+        self.pub_joint = own(self.create_publisher(JointState, "joint_states", sensor))
+        self.pub_load = own(self.create_publisher(WrenchStamped, "load_cell", sensor))
+        self.pub_state = own(self.create_publisher(JointState, "plant_state", to_qos(c.STATE_QOS)))
         inputs = to_qos(c.COMMAND_QOS, reliable=reliable, depth=COMMAND_DEPTH)
-        subscribe_raw(self, Float64MultiArray, "voltage_command", inputs, self._on_command,
-                      self.intake["voltage_command"])  # fmt: skip
-        subscribe_raw(self, WrenchStamped, "external_force", inputs, self._on_force,
-                      self.intake["external_force"])  # fmt: skip
-        self.create_service(Trigger, "~/reset", self._on_reset)
-        self.create_service(Trigger, "~/clear_fault", self._on_clear_fault)
-        self.create_timer(1.0, self._publish_diagnostics)
+        for topic, msg_type, on_bytes in (
+            ("voltage_command", Float64MultiArray, self._on_command),
+            ("external_force", WrenchStamped, self._on_force),
+        ):
+            own(
+                subscribe_raw(self, msg_type, topic, inputs, guarded(on_bytes), self.intake[topic])
+            )
+        own(self.create_service(Trigger, "~/reset", guarded(self._on_reset)))
+        own(self.create_service(Trigger, "~/clear_fault", guarded(self._on_clear_fault)))
         self._acked: dict[str, int] = {}  # acknowledging reader -> last period [ns]
         if p.acknowledging_readers:
-            self.create_subscription(Header, c.READER_ACK_TOPIC, self._on_ack, to_qos(c.ACK_QOS))
+            ack = to_qos(c.ACK_QOS)
+            own(self.create_subscription(Header, c.READER_ACK_TOPIC, guarded(self._on_ack), ack))
         n = p.start_subscribers
         self.gate = StartGate(
             self,
@@ -131,24 +155,48 @@ class PlantNode(Node):
             extra=self._inputs_published,
         ) if (self.lockstep or p.start_gate or p.acknowledging_readers) else None  # fmt: skip
         if self.lockstep:
-            self.pub_clock = self.create_publisher(
-                Clock, "/clock", to_qos(c.COMMAND_QOS, reliable=True)
-            )
+            clock = to_qos(c.COMMAND_QOS, reliable=True)
+            self.pub_clock = own(self.create_publisher(Clock, "/clock", clock))
             self._epoch = 0.0
             self._phase = Phase.START
             self._forces: dict[int, float] = {}
             self._since = time.monotonic()
-            self.create_timer(0.01, self._lockstep_watch)
+            own(self.create_timer(0.01, guarded(self._lockstep_watch)))
         else:
             self._restart_clock()
             if p.realtime_schedule == "deadline":  # run_node's spin calls it on time
-                self.paced = (self.period, self._tick)
+                self.paced = (self.period, guarded(self._tick))
             else:
-                self.create_timer(self.period, self._tick)
+                own(self.create_timer(self.period, guarded(self._tick)))
         self.get_logger().info(
-            f"plant up: {p.time_mode}, sensor {p.sensor_rate_hz:g} Hz, "
+            f"plant configured: {p.time_mode}, sensor {p.sensor_rate_hz:g} Hz, "
             f"physics {p.physics_rate_hz:g} Hz, m = {p.mass:g} kg"
         )
+
+    def _activate(self) -> None:
+        """Commands are applied from now on; the first activate starts the model's time."""
+        if not self.running and not self.lockstep and (self.gate is None):
+            self._restart_clock()  # period 0 is due now (a gate restarts it when it opens)
+        self.running = True
+        self.accepting = True
+
+    def _deactivate(self) -> None:
+        """The safe state: commands refused, both supplies ramp to 0 V, time goes on."""
+        self.accepting = False
+        for supply in self.plant.supplies:
+            supply.ramp_down()  # the watchdog's ramp: min(ramp rate, slew rate)
+        self._publish_diagnostics()
+
+    def _safe_stop(self) -> None:
+        """Both supplies off at once (0 V, as a trip does): shutdown and error processing."""
+        self.accepting = False
+        for supply in self.plant.supplies:
+            supply.cut()
+
+    def _release(self) -> None:
+        self.running = self.accepting = False
+        self.paced = None
+        self.plant = None
 
     # --- inputs ----------------------------------------------------------------------------
 
@@ -162,6 +210,8 @@ class PlantNode(Node):
             if len(values) != 2 or not all(math.isfinite(v) and v >= 0.0 for v in values):
                 self._reject(intake, "value", f"{cdr.describe_values(values)}: need [V1, V2], "
                              "finite and >= 0")  # fmt: skip
+            elif not self.accepting:  # inactive: the safe state holds
+                self.counts["ignored"] += 1
             else:
                 verdicts = self.plant.command(values[0], values[1])
                 self.counts["commands"] += 1
@@ -199,7 +249,8 @@ class PlantNode(Node):
         self.plant.set_inputs(external_force=force)
 
     def _on_params(self, params: PlantNodeParams) -> None:
-        self.plant.environment = Environment(params.environment)
+        if self.plant is not None:  # (unconfigured: the next configure takes it)
+            self.plant.environment = Environment(params.environment)
 
     def _on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         self.plant.reset()
@@ -237,6 +288,8 @@ class PlantNode(Node):
         self._epoch = self.get_clock().now().nanoseconds * 1e-9 - 0.5 * self.period
 
     def _tick(self) -> None:
+        if not self.running:
+            return
         if self.gate is not None and self.gate.waited is None:
             if not self.gate.open():
                 return
@@ -271,7 +324,7 @@ class PlantNode(Node):
         """Start once the controller (and the input player, and the acknowledging readers)
         listen; resend a tick that may have been missed; complain when a period takes long."""
         if self._phase is Phase.START:
-            if self.gate is not None and self.gate.open():
+            if self.running and self.gate is not None and self.gate.open():
                 self.get_logger().info("lockstep: controller found, starting the clock")
                 self._lockstep_period()
             return
@@ -362,12 +415,20 @@ class PlantNode(Node):
         state.position = c.plant_state_values(self.plant.state)
         self.pub_state.publish(state)
         self.periods["published"] += 1
-        if not self._commanded and self.counts["commands"]:
+        if not self._commanded and self.counts["commands"] and self.accepting:
             self.periods["without_command"] += 1
         self._commanded = False
         self._publish_diagnostics_on_change()
 
     def _statuses(self, final: bool = False) -> list[DiagnosticStatus]:
+        """lifecycle, supply1, supply2, commands (while configured) and traffic."""
+        out = [self.lifecycle_status()]
+        if self.plant is not None:
+            out += self._model_statuses()
+        out.append(self._traffic_status(final))
+        return out
+
+    def _model_statuses(self) -> list[DiagnosticStatus]:
         s = self.plant.state
         hw = self.get_namespace()
         name = self.get_fully_qualified_name()
@@ -375,6 +436,9 @@ class PlantNode(Node):
         for i, supply in enumerate(self.plant.supplies, start=1):
             if supply.fault:
                 level, msg = ERROR, supply.fault
+            elif not self.accepting:
+                level, msg = WARN, f"{self.lifecycle_state}: output ramped to 0 V, commands " \
+                    "refused"  # fmt: skip
             elif supply.watchdog_active:
                 level, msg = WARN, "watchdog: no fresh command, output ramped to 0 V"
             else:
@@ -386,7 +450,6 @@ class PlantNode(Node):
         level = WARN if self.counts["rejected"] else OK
         out.append(diagnostic(f"{name}: commands", level, self.last_reject or "ok",
                               {"kind": "refused", **self.counts}, hw))  # fmt: skip
-        out.append(self._traffic_status(final))
         return out
 
     def _traffic_status(self, final: bool = False) -> DiagnosticStatus:
@@ -401,9 +464,9 @@ class PlantNode(Node):
         )  # fmt: skip
 
     def _levels(self) -> tuple[int, ...]:
-        supplies = tuple(
+        supplies = () if self.plant is None else tuple(
             2 if s.fault else 1 if s.watchdog_active else 0 for s in self.plant.supplies
-        )
+        )  # fmt: skip
         return (*supplies, 1 if self.counts["rejected"] else 0)
 
     def _publish_diagnostics(self, final: bool = False) -> None:
@@ -415,16 +478,15 @@ class PlantNode(Node):
         if self._levels() != self._last_levels:
             self._publish_diagnostics()
 
-    def finish(self) -> str:
-        """At exit: the last /diagnostics (every count, for recorders and bringup), then the
-        summary line."""
-        report_at_exit([self.pub_state], self.pub_diag, lambda: self._publish_diagnostics(True))
+    def _summary(self) -> str:
+        """The exit line: periods, commands, losses."""
         p = self.periods
         lost = {t: x.gaps.lost for t, x in self.intake.items() if x.gaps.lost}
         return (
             f"{p['published']} periods published, {p['missed']} missed, "
             f"{p['without_command']} without a fresh command; {self.counts['commands']} "
-            f"commands, {self.counts['rejected']} refused, lost {lost or 0}"
+            f"commands, {self.counts['rejected']} refused, {self.counts['ignored']} ignored "
+            f"while inactive, lost {lost or 0}"
         )
 
 

@@ -1,0 +1,105 @@
+"""The managed nodes' error path in one process (no DDS peers): an exception in a callback of an
+active plant or controller goes through error processing to unconfigured at 0 V, and a
+standalone (autostart) node then asks to exit with status 1; analyze lists lifecycle
+transitions as events."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
+
+from deva_ros import contract as c  # noqa: E402
+from deva_ros.analysis.events import diagnostic_events  # noqa: E402
+from deva_ros.bag.reader import DiagnosticRow  # noqa: E402
+from deva_ros.errors import SimulationError  # noqa: E402
+from deva_ros.nodes import common  # noqa: E402
+from deva_ros.nodes.controller_node import ControllerNode  # noqa: E402
+from deva_ros.nodes.plant_node import PlantNode  # noqa: E402
+
+
+@pytest.fixture
+def context(domain: int) -> Iterator[Any]:
+    """An rclpy context of this test's ROS domain; the stop request reset afterwards."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        yield ctx
+    finally:
+        common._stop["requested"] = False
+        ctx.try_shutdown()
+
+
+def _active_plant(ctx: Any, autostart: bool) -> PlantNode:
+    node = PlantNode(context=ctx, parameter_overrides=[Parameter("autostart", value=autostart)])
+    assert node.change("configure") and node.change("activate")
+    assert node.lifecycle_state == "active"
+    return node
+
+
+def _fails(*_args: object) -> None:
+    raise SimulationError("implicit stage did not converge (injected)")
+
+
+@pytest.mark.parametrize("autostart", [False, True])
+def test_exception_in_the_plant_tick_ends_unconfigured_at_0_volts(
+    context: Any, autostart: bool
+) -> None:
+    node = _active_plant(context, autostart)
+    plant = node.plant
+    plant.command(5000.0, 3000.0)
+    plant.step(0.05)
+    assert min(s.voltage for s in plant.supplies) > 1000.0
+    plant.step = _fails
+    time.sleep(3 * node.period)  # periods due: the tick steps the model
+    _, tick = node.paced
+    tick()  # the guarded callback: the exception must not escape to the executor
+    assert node.lifecycle_state == "unconfigured"
+    assert [s.voltage for s in plant.supplies] == [0.0, 0.0]
+    assert node.plant is None and node.paced is None and not node._owned
+    assert "SimulationError" in node.error and "active -> unconfigured" in node.transitions
+    status = node.lifecycle_status()
+    assert status.level == common.ERROR and "did not converge" in status.message
+    assert node.exit_status == (1 if autostart else 0)
+    assert common._stop["requested"] is autostart  # a standalone node exits; managed: waits
+    node.destroy_node()
+
+
+def test_exception_in_a_controller_callback_commands_0_volts(context: Any) -> None:
+    node = ControllerNode(
+        context=context, parameter_overrides=[Parameter("autostart", value=False)]
+    )
+    assert node.change("configure") and node.change("activate")
+    sent: list[tuple[float, float]] = []
+    node._publish_command = lambda v1, v2: sent.append((v1, v2))
+    node._step = _fails
+    node._force = 0.0
+    on_joint = node.guarded(node._on_joint)
+    on_joint(serialize_message(c.joint_states(c.RclpyKit(), 0.001, 0.0)))
+    assert node.lifecycle_state == "unconfigured"
+    assert sent == [(0.0, 0.0)], sent  # the active controller's last word: 0 V
+    assert node.controller is None and not node._owned
+    node.destroy_node()
+
+
+def test_analyze_lists_every_lifecycle_transition() -> None:
+    """OK lifecycle statuses are events when their state changes (other OK statuses not),
+    of kind lifecycle: by their kind value (deva_ros nodes) or, without one, by their name."""
+    name = "/deva/plant: lifecycle"
+    states = ["inactive", "active", "active", "inactive", "active", "shuttingdown", "finalized"]
+    kind = (("kind", "lifecycle"), ("state", "x"))
+    rows = [DiagnosticRow(float(i), 0, name, state, "/deva", kind if i % 2 else ())
+            for i, state in enumerate(states)]  # fmt: skip
+    rows.append(DiagnosticRow(9.0, 0, "/deva/plant: supply1", "ok", "/deva"))
+    found = diagnostic_events(rows, 0.0)
+    assert [e["message"] for e in found["listed"]] == [
+        "inactive", "active", "inactive", "active", "shuttingdown", "finalized"
+    ]  # fmt: skip
+    assert found["by_kind"] == {"lifecycle": 6}
