@@ -103,3 +103,39 @@ def test_analyze_lists_every_lifecycle_transition() -> None:
         "inactive", "active", "inactive", "active", "shuttingdown", "finalized"
     ]  # fmt: skip
     assert found["by_kind"] == {"lifecycle": 6}
+
+
+def test_managed_controller_refuses_to_configure_a_divergent_loop(context: Any) -> None:
+    """The stability check runs on configure: m = 0.001 kg (b T / m = 10) fails the
+    transition with the reason (unconfigured, nothing built, WARN in the lifecycle status);
+    allow_unstable configures it."""
+    unstable = [Parameter("autostart", value=False), Parameter("mass", value=0.001)]
+    node = ControllerNode(context=context, parameter_overrides=unstable)
+    assert not node.change("configure")
+    assert node.lifecycle_state == "unconfigured"
+    assert node.controller is None and not node._owned
+    assert "the loop would diverge" in node.config_error, node.config_error
+    assert "b T / m = 10" in node.config_error, node.config_error
+    status = node.lifecycle_status()
+    assert status.level == common.WARN and "configure refused" in status.message, status
+    assert "diverge" in status.message, status.message
+    node.destroy_node()
+    allowed = [*unstable, Parameter("allow_unstable", value=True)]
+    node = ControllerNode(context=context, parameter_overrides=allowed)
+    assert node.change("configure") and node.lifecycle_state == "inactive"
+    assert node.lifecycle_status().level == common.OK
+    node.destroy_node()
+
+
+def test_unconfigured_controller_refuses_a_divergent_impedance_parameter(context: Any) -> None:
+    """Before configure, a run-time b predicted to diverge is refused with the reason and
+    counted; the last valid b stays and configure then succeeds with it."""
+    node = ControllerNode(
+        context=context, parameter_overrides=[Parameter("autostart", value=False)]
+    )
+    b = node.get_parameter("b").value
+    (result,) = node.set_parameters([Parameter("b", value=1000.0)])
+    assert not result.successful and "the loop would diverge" in result.reason, result.reason
+    assert node.get_parameter("b").value == b and node.unstable_refused == 1
+    assert node.change("configure") and node.controller.params.b == b
+    node.destroy_node()

@@ -325,15 +325,16 @@ def test_controller_refuses_to_start_unstable(domain: int, tmp_path: Path) -> No
     assert len(lines) == 1 and lines[0].startswith("controller: error:"), proc.stderr
     assert "the loop would diverge" in lines[0] and "b T / m = 10" in lines[0], lines[0]
     log = tmp_path / "allowed.log"
+    active = "lifecycle: inactive -> active"  # (autostart: configured, then activated)
     with open(log, "w") as out:
         started = subprocess.Popen([*cmd, "-p", "allow_unstable:=true"], env=env, stdout=out,
                                    stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
     try:
         deadline = time.monotonic() + 40.0
-        while "controller up" not in log.read_text() and time.monotonic() < deadline:
+        while active not in log.read_text() and time.monotonic() < deadline:
             assert started.poll() is None, log.read_text()
             time.sleep(0.1)
-        assert "controller up" in log.read_text(), log.read_text()
+        assert active in log.read_text(), log.read_text()
     finally:  # (the node may have died already: the assertion above says why)
         with contextlib.suppress(ProcessLookupError):
             os.killpg(started.pid, signal.SIGINT)

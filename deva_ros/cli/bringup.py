@@ -223,9 +223,12 @@ def run(args: argparse.Namespace) -> int:
             procs[node] = _spawn(node, files[node], args.ns, extra.get(node, []),
                                  logs / f"{node}.log")  # fmt: skip
         client = LifecycleClient("bringup", args.ns, MANAGED)
-        client.bring_up(time.monotonic() + START_ALLOWANCE,
-                        lambda: _check_processes(procs, logs),
-                        lambda line: print(f"bringup: {line}", file=sys.stderr))  # fmt: skip
+        try:
+            client.bring_up(time.monotonic() + START_ALLOWANCE,
+                            lambda: _check_processes(procs, logs),
+                            lambda line: print(f"bringup: {line}", file=sys.stderr))  # fmt: skip
+        except ProcessError as err:  # (a refused configure: the reason is in the node's log)
+            raise ProcessError(f"{err} (see {logs}/*.log)") from None
         _wait_for_plant(procs, START_ALLOWANCE + 3.0 * scenario.duration, logs, client)
     except KeyboardInterrupt:
         interrupted = True

@@ -308,6 +308,7 @@ class ManagedNode(LifecycleNode):
         self._tearing_down = False  # finish(): already under the process's teardown limit
         self.configured = False
         self.config_error = ""  # why the last configure failed (ConfigError)
+        self._autostarting = False  # autostart's configure: its ConfigError is raised, not logged
         self.error = ""  # the last error processed (until the next configure)
         self.exit_status = 0
         self.transitions: list[str] = []  # "a -> b", in order
@@ -325,14 +326,18 @@ class ManagedNode(LifecycleNode):
 
     def lifecycle_status(self) -> DiagnosticStatus:
         """The ``NODE: lifecycle`` status: the state (ERROR after error processing, until
-        the next configure), the transitions so far and the last one."""
+        the next configure; WARN with the reason after a refused configure), the transitions
+        so far and the last one."""
         state = self.lifecycle_state
-        message = f"{state} after error processing: {self.error}" if self.error else state
+        level, message = OK, state
+        if self.error:
+            level, message = ERROR, f"{state} after error processing: {self.error}"
+        elif self.config_error:
+            level, message = WARN, f"{state}: configure refused: {self.config_error}"
         values = {"kind": "lifecycle", "state": state, "transitions": len(self.transitions),
                   "last_transition": self.transitions[-1] if self.transitions else ""}  # fmt: skip
-        return diagnostic(f"{self.get_fully_qualified_name()}: lifecycle",
-                          ERROR if self.error else OK, message[:200], values,
-                          self.get_namespace())  # fmt: skip
+        return diagnostic(f"{self.get_fully_qualified_name()}: lifecycle", level,
+                          message[:200], values, self.get_namespace())  # fmt: skip
 
     def _after_transition(self) -> None:
         """Log and report (/diagnostics) a change of state."""
@@ -353,7 +358,12 @@ class ManagedNode(LifecycleNode):
         if not self.get_parameter("autostart").value:
             self.get_logger().info("unconfigured: waiting for the configure transition")
             return
-        if not self.change("configure"):
+        self._autostarting = True  # (run_node reports its ConfigError: one line, exit 2)
+        try:
+            configured = self.change("configure")
+        finally:
+            self._autostarting = False
+        if not configured:
             raise ConfigError(self.config_error or "configure failed (see the log above)")
         if not self.change("activate"):
             self.exit_status = 1
@@ -394,7 +404,8 @@ class ManagedNode(LifecycleNode):
             step()
         except ConfigError as err:
             self.config_error = str(err)
-            self.get_logger().error(f"{name} failed: {err}")
+            if not self._autostarting:
+                self.get_logger().error(f"{name} failed: {err}")
             return FAILURE
         except Exception as err:  # (rclpy would swallow it without a word)
             self._failure = f"{name}: {type(err).__name__}: {err}"
