@@ -692,9 +692,10 @@ def run_node(
                 (log.warning if "not granted" in done else log.info)(done)
         spin(spinner, node)
         status = getattr(node, "exit_status", 0)
-    except ConfigError as err:
+    except ConfigError as err:  # (refused to start: no summary, nothing was run)
         print(f"{prog}: error: {err}", file=sys.stderr)
         status = 2
+        on_exit = on_exit or (lambda: None)
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 0
     except RCLError:
