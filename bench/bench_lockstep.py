@@ -29,8 +29,8 @@ from sensor_msgs.msg import JointState
 
 from deva_ros import contract as c
 from deva_ros.cli.bringup import node_params
+from deva_ros.config_files import to_yaml
 from deva_ros.nodes.common import to_qos
-from deva_ros.params import to_yaml
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.closed_loop import run_closed_loop
 

@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from deva_ros.config_files import with_overrides
 from deva_ros.control.controller import Impedance, Reference
 from deva_ros.errors import ConfigError
 from deva_ros.params import (
@@ -27,7 +28,6 @@ from deva_ros.params import (
     param,
     positive,
     read_yaml,
-    with_overrides,
 )
 from deva_ros.physics.jit import direct, kernel
 

@@ -8,6 +8,7 @@ from typing import Any
 
 import pytest
 
+from deva_ros.config_files import load_plant_params, ros_parameters, with_overrides
 from deva_ros.errors import ConfigError
 from deva_ros.params import (
     Admissibility,
@@ -19,11 +20,8 @@ from deva_ros.params import (
     PlantParams,
     from_mapping,
     iter_specs,
-    load_plant_params,
     parse_override,
     read_yaml,
-    ros_parameters,
-    with_overrides,
 )
 
 # MODEL.md §1, written out here independently of deva_ros.params

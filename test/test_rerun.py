@@ -17,7 +17,7 @@ from deva_ros.analysis.rerun import NEEDED, base_params
 from deva_ros.bag.reader import read_topics
 from deva_ros.bag.writer import KIT, ContractBagWriter
 from deva_ros.cli.rerun import main
-from deva_ros.params import with_overrides
+from deva_ros.config_files import with_overrides
 
 SECONDS = 3.0  # the length of the sim_bag fixture (conftest.py)
 

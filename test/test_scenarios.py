@@ -17,7 +17,7 @@ import pytest
 import scipy.linalg
 from numpy.typing import NDArray
 
-from deva_ros.params import to_yaml
+from deva_ros.config_files import to_yaml
 from deva_ros.physics.films import FilmModel
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.closed_loop import expm_stack, ideal_response, run_closed_loop

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from deva_ros.cli import sweep as sweep_cli
+from deva_ros.config_files import with_overrides
 from deva_ros.errors import ConfigError
-from deva_ros.params import with_overrides
 from deva_ros.scenarios import load_scenario
 from deva_ros.sweep.spec import SweepSpec, apply_overrides, auto_chunk_size, build, plan_chunks
 
@@ -137,7 +137,7 @@ def test_member_index_is_checked() -> None:
 
 
 def test_members_equal_with_overrides_and_errors_read_the_same() -> None:
-    """apply_overrides (the fast path members use) = params.with_overrides."""
+    """apply_overrides (the fast path members use) = config_files.with_overrides."""
     s = build(SweepSpec("fig10", grids=("plant.mass,controller.mass=0.05,0.2",
                                         "delta_d.step_times=[1.0],[2.0]"),
                         spreads=("plant.films.c1=0.2", "controller.films.C1=0.1,normal"),

@@ -31,6 +31,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from deva_ros.config_files import to_ros_yaml, to_yaml
 from deva_ros.contract import NAMESPACE
 from deva_ros.errors import BagError, DevaError, ProcessError
 from deva_ros.nodes.lifecycle_client import LifecycleClient
@@ -39,8 +40,6 @@ from deva_ros.params import (
     PlantNodeParams,
     RecorderNodeParams,
     parse_override,
-    to_ros_yaml,
-    to_yaml,
 )
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
 

@@ -47,8 +47,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from deva_ros import contract
     from deva_ros.analysis.rerun import NEEDED, base_params, rerun, write_outputs
     from deva_ros.bag.reader import read_topics
+    from deva_ros.config_files import with_overrides
     from deva_ros.errors import DevaError
-    from deva_ros.params import parse_override, with_overrides
+    from deva_ros.params import parse_override
 
     try:
         changes = dict(parse_override(text) for text in args.overrides)

@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from deva_ros.config_files import to_ros_yaml
 from deva_ros.identify.model import ForceModel, with_values
 from deva_ros.identify.result import IdentifyResult
-from deva_ros.params import ControllerParams, PlantParams, to_ros_yaml
+from deva_ros.params import ControllerParams, PlantParams
 
 HEADER = (
     "Identified by `identify` from {bag}: the films and the moving mass of that device.\n"

@@ -46,10 +46,11 @@ from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
 from deva_ros import contract as c
+from deva_ros.config_files import with_overrides
 from deva_ros.contract import QosSpec
 from deva_ros.errors import ConfigError
 from deva_ros.nodes.teardown import Teardown
-from deva_ros.params import Spec, iter_specs, with_overrides
+from deva_ros.params import Spec, iter_specs
 
 T = TypeVar("T")
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR

@@ -48,6 +48,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from deva_ros import cdr
 from deva_ros import contract as c
+from deva_ros.config_files import with_overrides
 from deva_ros.control import margins
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
 from deva_ros.control.trajectory import Trajectory, TrajectoryPoint
@@ -67,7 +68,7 @@ from deva_ros.nodes.common import (
     traffic_status,
 )
 from deva_ros.nodes.intake import RefusalLog, TopicIntake, subscribe_raw
-from deva_ros.params import ControllerNodeParams, with_overrides
+from deva_ros.params import ControllerNodeParams
 from deva_ros.physics.plant import Measurement
 
 KIT = c.RclpyKit()

@@ -26,8 +26,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from deva_ros.config_files import with_overrides
 from deva_ros.errors import ConfigError
-from deva_ros.params import iter_specs, load_yaml_text, parse_override, with_overrides
+from deva_ros.params import iter_specs, load_yaml_text, parse_override
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 
 MAX_AXIS_VALUES = 100_000
@@ -174,7 +175,7 @@ class Sweep:
 
 
 def apply_overrides(base: ClosedLoopScenario, overrides: dict[str, Any]) -> ClosedLoopScenario:
-    """``params.with_overrides`` for keys known to exist (each was checked by it once): the
+    """``config_files.with_overrides`` for keys known to exist (each was checked by it once): the
     same nested ``dataclasses.replace``, every level validated by its own ``__post_init__``
     (equal results, errors prefixed by the key path the same way), without copying the
     whole scenario into a mapping first (about 3x faster: members are built serially)."""

@@ -24,8 +24,8 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
+from deva_ros.config_files import to_yaml
 from deva_ros.errors import ConfigError
-from deva_ros.params import to_yaml
 from deva_ros.sweep.columns import FAILURE, METRICS, SEGMENT_PREFIX
 from deva_ros.sweep.spec import Sweep, SweepSpec
 
