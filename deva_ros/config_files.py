@@ -17,13 +17,15 @@ from typing import Any, TypeVar
 import yaml
 
 from deva_ros.errors import ConfigError
-from deva_ros.params import (
+from deva_ros.node_params import (
     NODE_PARAMS,
     ControllerNodeParams,
     PlantNodeParams,
-    PlantParams,
     RecorderNodeParams,
     ReferenceNodeParams,
+)
+from deva_ros.params import (
+    PlantParams,
     Spec,
     from_mapping,
     iter_specs,

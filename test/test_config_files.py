@@ -8,7 +8,7 @@ import pytest
 
 from deva_ros import config_files
 from deva_ros.config_files import load_params
-from deva_ros.params import ControllerNodeParams, PlantNodeParams, ReferenceNodeParams
+from deva_ros.node_params import ControllerNodeParams, PlantNodeParams, ReferenceNodeParams
 from deva_ros.scenarios import load_scenario, scenario_names
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"

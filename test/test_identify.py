@@ -166,7 +166,8 @@ def _check_node_params_file(path: Path, plant: PlantParams) -> None:
     only: the nodes take the file as it is."""
     from rclpy.parameter import parameter_dict_from_yaml_file
 
-    from deva_ros.params import ControllerNodeParams, PlantNodeParams, iter_specs
+    from deva_ros.node_params import ControllerNodeParams, PlantNodeParams
+    from deva_ros.params import iter_specs
 
     for node, params in (("plant", PlantNodeParams()), ("controller", ControllerNodeParams())):
         found = parameter_dict_from_yaml_file(str(path), target_nodes=[f"/**/{node}"])

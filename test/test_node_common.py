@@ -17,8 +17,8 @@ from std_msgs.msg import Float64MultiArray
 
 from deva_ros import contract as c
 from deva_ros.contract import set_stamp
+from deva_ros.node_params import ControllerNodeParams, PlantNodeParams
 from deva_ros.nodes.common import EXECUTORS, set_realtime_priority
-from deva_ros.params import ControllerNodeParams, PlantNodeParams
 
 KIT = c.RclpyKit()
 TIMES = [0.0, 1e-3, 0.123456789, 1.7e9 + 0.0004999, 12345.999999999]

@@ -34,13 +34,9 @@ from pathlib import Path
 from deva_ros.config_files import to_ros_yaml, to_yaml
 from deva_ros.contract import NAMESPACE
 from deva_ros.errors import BagError, DevaError, ProcessError
+from deva_ros.node_params import ControllerNodeParams, PlantNodeParams, RecorderNodeParams
 from deva_ros.nodes.lifecycle_client import LifecycleClient
-from deva_ros.params import (
-    ControllerNodeParams,
-    PlantNodeParams,
-    RecorderNodeParams,
-    parse_override,
-)
+from deva_ros.params import parse_override
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
 
 START_ORDER = ("recorder", "controller", "reference", "plant")  # the plant (the clock) last

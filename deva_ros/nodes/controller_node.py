@@ -53,6 +53,7 @@ from deva_ros.control import margins
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
 from deva_ros.control.trajectory import Trajectory, TrajectoryPoint
 from deva_ros.errors import ConfigError
+from deva_ros.node_params import ControllerNodeParams
 from deva_ros.nodes.common import (
     ERROR,
     OK,
@@ -68,7 +69,6 @@ from deva_ros.nodes.common import (
     traffic_status,
 )
 from deva_ros.nodes.intake import RefusalLog, TopicIntake, subscribe_raw
-from deva_ros.params import ControllerNodeParams
 from deva_ros.physics.plant import Measurement
 
 KIT = c.RclpyKit()

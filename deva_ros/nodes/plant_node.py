@@ -42,6 +42,7 @@ from std_srvs.srv import Trigger
 
 from deva_ros import cdr
 from deva_ros import contract as c
+from deva_ros.node_params import PlantNodeParams
 from deva_ros.nodes.common import (
     ERROR,
     OK,
@@ -57,7 +58,6 @@ from deva_ros.nodes.common import (
     traffic_status,
 )
 from deva_ros.nodes.intake import RefusalLog, TopicIntake, subscribe_raw
-from deva_ros.params import PlantNodeParams
 from deva_ros.physics.environment import Environment
 from deva_ros.physics.plant import FORCE_LIMIT, Plant
 

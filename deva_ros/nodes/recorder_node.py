@@ -61,6 +61,7 @@ from deva_ros import cdr
 from deva_ros import contract as c
 from deva_ros.bag.writer import TYPESTORE, BagWriter, rosbags_qos
 from deva_ros.errors import BagError, ConfigError
+from deva_ros.node_params import RecorderNodeParams
 from deva_ros.nodes.common import (
     ERROR,
     OK,
@@ -74,7 +75,6 @@ from deva_ros.nodes.common import (
     to_qos,
 )
 from deva_ros.nodes.intake import RefusalLog, SequenceGaps, TopicIntake, raw_with_info, unpack
-from deva_ros.params import RecorderNodeParams
 
 _STOP = object()
 REPORT_KEY = "deva_ros.recorder"  # bag metadata custom_data: the final counts (JSON)

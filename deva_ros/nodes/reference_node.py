@@ -25,6 +25,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from deva_ros import contract as c
 from deva_ros.errors import ConfigError
+from deva_ros.node_params import ReferenceNodeParams
 from deva_ros.nodes.common import (
     Parameters,
     StartGate,
@@ -34,7 +35,6 @@ from deva_ros.nodes.common import (
     to_qos,
     traffic_status,
 )
-from deva_ros.params import ReferenceNodeParams
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_inputs
 
 KIT = c.RclpyKit()
