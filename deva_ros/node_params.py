@@ -10,7 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from deva_ros.params import ControllerParams, PlantParams, Validated, non_negative, param, positive
+from deva_ros.control.params import ControllerParams
+from deva_ros.params import PlantParams, Validated, non_negative, param, positive
 
 TIME_MODES = ("realtime", "lockstep")
 EXECUTOR_KINDS = ("events", "single")

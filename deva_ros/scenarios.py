@@ -18,9 +18,9 @@ from numpy.typing import NDArray
 
 from deva_ros.config_files import with_overrides
 from deva_ros.control.controller import Impedance, Reference
+from deva_ros.control.params import ControllerParams
 from deva_ros.errors import ConfigError
 from deva_ros.params import (
-    ControllerParams,
     PlantParams,
     Validated,
     from_mapping,

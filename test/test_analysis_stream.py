@@ -18,7 +18,7 @@ from deva_ros.analysis.output import metrics_json
 from deva_ros.analysis.report import analyse_bag
 from deva_ros.bag import reader
 from deva_ros.cli import analyze
-from deva_ros.params import ControllerParams
+from deva_ros.control.params import ControllerParams
 from deva_ros.scenarios import load_scenario
 
 MODEL = Model.of(ControllerParams())

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from deva_ros.control import kernels
-from deva_ros.params import DobVariant, from_mapping
+from deva_ros.control.params import DobVariant
+from deva_ros.params import from_mapping
 from deva_ros.scenarios import ClosedLoopScenario
 from deva_ros.sim.closed_loop import run_closed_loop
 

@@ -15,7 +15,7 @@ import pytest
 from deva_ros.cli import sim
 from deva_ros.config_files import with_overrides
 from deva_ros.control import margins
-from deva_ros.params import ControllerParams
+from deva_ros.control.params import ControllerParams
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_names
 from deva_ros.sim.closed_loop import run_closed_loop
 

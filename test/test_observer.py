@@ -10,7 +10,8 @@ import scipy.linalg
 
 from deva_ros.control import kernels
 from deva_ros.control.observer import kalman_gain, linear_model, observer_gains, placed_gain
-from deva_ros.params import ControllerParams, ObserverMode, PlantParams, from_mapping
+from deva_ros.control.params import ControllerParams, ObserverMode
+from deva_ros.params import PlantParams, from_mapping
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.plant import Plant
 

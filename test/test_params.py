@@ -9,14 +9,10 @@ from typing import Any
 import pytest
 
 from deva_ros.config_files import load_plant_params, ros_parameters, with_overrides
+from deva_ros.control.params import Admissibility, ControllerParams, DobVariant, Mode, ObserverMode
 from deva_ros.errors import ConfigError
 from deva_ros.params import (
-    Admissibility,
-    ControllerParams,
-    DobVariant,
     FilmParams,
-    Mode,
-    ObserverMode,
     PlantParams,
     from_mapping,
     iter_specs,

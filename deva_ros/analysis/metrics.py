@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from deva_ros import contract as c
 from deva_ros.analysis.stream import Window
-from deva_ros.params import ControllerParams
+from deva_ros.control.params import ControllerParams
 
 Array = NDArray[np.float64]
 

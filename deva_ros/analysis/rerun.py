@@ -28,8 +28,8 @@ from deva_ros.bag.reader import Aligned, Series
 from deva_ros.config_files import load_params
 from deva_ros.control.controller import NO_TRUTH
 from deva_ros.control.kernels import ControllerConstants, ControlState, Gains, control_period
+from deva_ros.control.params import ControllerParams, ObserverMode
 from deva_ros.errors import DevaError
-from deva_ros.params import ControllerParams, ObserverMode
 from deva_ros.physics.jit import kernel
 from deva_ros.sim.loop import put
 

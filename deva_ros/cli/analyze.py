@@ -66,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _model(scenario: str | None) -> Model:
     from deva_ros.analysis.metrics import Model
-    from deva_ros.params import ControllerParams
+    from deva_ros.control.params import ControllerParams
     from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 
     if scenario is None:

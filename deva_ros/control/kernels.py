@@ -21,7 +21,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from deva_ros.params import Admissibility, ControllerParams, DobVariant, ObserverMode
+from deva_ros.control.params import Admissibility, ControllerParams, DobVariant, ObserverMode
 from deva_ros.physics.jit import kernel
 from deva_ros.physics.kernels import (
     Film,

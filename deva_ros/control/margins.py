@@ -40,7 +40,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from deva_ros.control import kernels
-from deva_ros.params import ControllerParams, DobVariant, ObserverMode
+from deva_ros.control.params import ControllerParams, DobVariant, ObserverMode
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.kernels import gamma_hold
 

@@ -27,7 +27,7 @@ import numpy as np
 import scipy.linalg
 
 from deva_ros.control.kernels import GAIN_INTERVALS
-from deva_ros.params import ControllerParams, ObserverMode
+from deva_ros.control.params import ControllerParams, ObserverMode
 from deva_ros.physics.films import FilmModel
 
 
