@@ -49,9 +49,9 @@ def naive(bag: Path) -> None:
         with_values,
     )
     from deva_ros.identify.recording import read_recording
-    from deva_ros.params import PlantParams
     from deva_ros.physics.films import FilmModel
     from deva_ros.physics.imposed_motion import relaxation_states
+    from deva_ros.physics.params import PlantParams
     from deva_ros.physics.supply import output_series
 
     t0 = time.perf_counter()
@@ -96,7 +96,7 @@ def compiled(bag: Path) -> None:
     from deva_ros.identify.fit import fit
     from deva_ros.identify.model import DEFAULT_NAMES, ForceModel
     from deva_ros.identify.recording import read_recording
-    from deva_ros.params import PlantParams
+    from deva_ros.physics.params import PlantParams
 
     t0 = time.perf_counter()
     model = ForceModel(read_recording(bag), PlantParams())

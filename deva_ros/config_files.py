@@ -24,15 +24,8 @@ from deva_ros.node_params import (
     RecorderNodeParams,
     ReferenceNodeParams,
 )
-from deva_ros.params import (
-    PlantParams,
-    Spec,
-    from_mapping,
-    iter_specs,
-    read_yaml,
-    to_mapping,
-    unflatten,
-)
+from deva_ros.params import Spec, from_mapping, iter_specs, read_yaml, to_mapping, unflatten
+from deva_ros.physics.params import PlantParams
 
 T = TypeVar("T")
 

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from deva_ros.control.params import ControllerParams
-from deva_ros.params import PlantParams, Validated, non_negative, param, positive
+from deva_ros.params import Validated, non_negative, param, positive
+from deva_ros.physics.params import PlantParams
 
 TIME_MODES = ("realtime", "lockstep")
 EXECUTOR_KINDS = ("events", "single")

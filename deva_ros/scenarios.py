@@ -20,16 +20,9 @@ from deva_ros.config_files import with_overrides
 from deva_ros.control.controller import Impedance, Reference
 from deva_ros.control.params import ControllerParams
 from deva_ros.errors import ConfigError
-from deva_ros.params import (
-    PlantParams,
-    Validated,
-    from_mapping,
-    non_negative,
-    param,
-    positive,
-    read_yaml,
-)
+from deva_ros.params import Validated, from_mapping, non_negative, param, positive, read_yaml
 from deva_ros.physics.jit import direct, kernel
+from deva_ros.physics.params import PlantParams
 
 PACKAGE = "deva_ros"
 

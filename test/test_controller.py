@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from deva_ros.control.controller import Controller, ControllerState, Impedance, Reference
 from deva_ros.control.params import ControllerParams
-from deva_ros.params import FilmParams, from_mapping
+from deva_ros.params import from_mapping
+from deva_ros.physics.params import FilmParams
 from deva_ros.physics.plant import Measurement
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_names
 from deva_ros.sim.closed_loop import ideal_response, run_closed_loop

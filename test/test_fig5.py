@@ -11,9 +11,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from deva_ros.cli import sim
-from deva_ros.params import FilmParams
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.imposed_motion import imposed_motion_force
+from deva_ros.physics.params import FilmParams
 from deva_ros.scenarios import ForcePositionScenario, load_scenario
 from deva_ros.sim.force_position import (
     CSV_COLUMNS,

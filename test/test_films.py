@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from deva_ros.params import FilmParams
 from deva_ros.physics.films import FilmModel
+from deva_ros.physics.params import FilmParams
 
 P = FilmParams()
 FILMS = FilmModel(P)

@@ -23,7 +23,7 @@ from deva_ros.identify.fit import identify
 from deva_ros.identify.model import DEFAULT_NAMES, PARAMETERS, value_of
 from deva_ros.identify.recording import read_recording
 from deva_ros.identify.result import IdentifyResult
-from deva_ros.params import PlantParams
+from deva_ros.physics.params import PlantParams
 from deva_ros.scenarios import ClosedLoopScenario, ImposedMotionScenario, load_scenario
 from deva_ros.sim import imposed_motion
 from deva_ros.sim.closed_loop import run_closed_loop

@@ -14,8 +14,8 @@ from scipy.integrate import solve_ivp
 from deva_ros.control import kernels
 from deva_ros.control.kernels import LawOutput
 from deva_ros.control.params import Admissibility
-from deva_ros.params import FilmParams
 from deva_ros.physics.films import FilmModel
+from deva_ros.physics.params import FilmParams
 
 FILMS = FilmModel(FilmParams())
 ALPHA, D = FILMS.alpha, FILMS.d

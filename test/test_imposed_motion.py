@@ -15,8 +15,8 @@ from scipy.integrate import solve_ivp
 from deva_ros.bag.reader import read_topics
 from deva_ros.cli import sim
 from deva_ros.errors import ConfigError
-from deva_ros.params import SensorParams, SupplyParams
 from deva_ros.physics.films import FilmModel
+from deva_ros.physics.params import SensorParams, SupplyParams
 from deva_ros.physics.sensors import Sensors
 from deva_ros.physics.supply import HVSupply, output_series
 from deva_ros.scenarios import Chirp, ImposedMotionScenario, load_scenario

@@ -11,8 +11,9 @@ import scipy.linalg
 from deva_ros.control import kernels
 from deva_ros.control.observer import kalman_gain, linear_model, observer_gains, placed_gain
 from deva_ros.control.params import ControllerParams, ObserverMode
-from deva_ros.params import PlantParams, from_mapping
+from deva_ros.params import from_mapping
 from deva_ros.physics.films import FilmModel
+from deva_ros.physics.params import PlantParams
 from deva_ros.physics.plant import Plant
 
 FAST_SUPPLY = {"bandwidth_hz": 1e5, "slew_rate": 1e9}

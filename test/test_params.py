@@ -11,14 +11,8 @@ import pytest
 from deva_ros.config_files import load_plant_params, ros_parameters, with_overrides
 from deva_ros.control.params import Admissibility, ControllerParams, DobVariant, Mode, ObserverMode
 from deva_ros.errors import ConfigError
-from deva_ros.params import (
-    FilmParams,
-    PlantParams,
-    from_mapping,
-    iter_specs,
-    parse_override,
-    read_yaml,
-)
+from deva_ros.params import from_mapping, iter_specs, parse_override, read_yaml
+from deva_ros.physics.params import FilmParams, PlantParams
 
 # MODEL.md §1, written out here independently of deva_ros.params
 R_M, R_m, T0, LAMBDA_P = 0.040, 0.012, 1.5e-3, 4.0

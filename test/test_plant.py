@@ -11,7 +11,8 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from deva_ros.errors import ConfigError
-from deva_ros.params import FilmParams, PlantParams, from_mapping
+from deva_ros.params import from_mapping
+from deva_ros.physics.params import FilmParams, PlantParams
 from deva_ros.physics.plant import Plant
 from deva_ros.physics.supply import Verdict
 

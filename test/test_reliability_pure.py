@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from deva_ros.control.controller import Controller, Impedance, Reference
 from deva_ros.control.params import ControllerParams
 from deva_ros.errors import ConfigError
-from deva_ros.params import PlantParams, SupplyParams
+from deva_ros.physics.params import PlantParams, SupplyParams
 from deva_ros.physics.plant import FORCE_LIMIT, Measurement, Plant, PlantState
 from deva_ros.physics.supply import HVSupply, Verdict
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deva_ros.params import PlantParams
 from deva_ros.physics import kernels
+from deva_ros.physics.params import PlantParams
 from deva_ros.physics.plant import Plant
 from deva_ros.scenarios import load_scenario
 from deva_ros.sim.closed_loop import run_closed_loop

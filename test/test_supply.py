@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from deva_ros.params import SupplyParams
+from deva_ros.physics.params import SupplyParams
 from deva_ros.physics.supply import HVSupply, Verdict
 
 FAST = 1e15  # V/s, a slew limit that never binds

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 from deva_ros.errors import BagError, DevaError, IdentificationError
 
 if TYPE_CHECKING:
-    from deva_ros.params import PlantParams
+    from deva_ros.physics.params import PlantParams
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -72,7 +72,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def base_plant(scenario: str | None) -> PlantParams:
     """The plant parameters of a scenario (any kind), or the defaults."""
-    from deva_ros.params import PlantParams
+    from deva_ros.physics.params import PlantParams
     from deva_ros.scenarios import load_scenario
 
     return PlantParams() if scenario is None else load_scenario(scenario).plant

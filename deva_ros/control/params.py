@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 from typing import Any, Self
 
 from deva_ros.errors import ConfigError
-from deva_ros.params import FilmParams, Validated, non_negative, param, positive
+from deva_ros.params import Validated, non_negative, param, positive
+from deva_ros.physics.params import FilmParams
 
 
 class Mode(enum.IntEnum):

@@ -33,7 +33,7 @@ from deva_ros.identify.model import (
 )
 from deva_ros.identify.recording import Recording
 from deva_ros.identify.result import DataUsed, Estimate, Finding, IdentifyResult, Start
-from deva_ros.params import PlantParams
+from deva_ros.physics.params import PlantParams
 
 CORRELATION_LIMIT = 0.99  # |correlation| beyond this: the pair is not told apart
 RATE_FACTORS = (1.0 / 3.0, 3.0)  # extra starts of the relaxation rates, times the base

@@ -30,9 +30,9 @@ from numpy.typing import NDArray
 
 from deva_ros.errors import ConfigError
 from deva_ros.identify.recording import Recording
-from deva_ros.params import PlantParams
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.imposed_motion import relaxation_states
+from deva_ros.physics.params import PlantParams
 from deva_ros.physics.supply import output_series
 
 SMOOTHING = 10.0  # samples: standard deviation of the Gaussian applied to both sides

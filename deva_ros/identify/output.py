@@ -9,7 +9,7 @@ from deva_ros.config_files import to_ros_yaml
 from deva_ros.control.params import ControllerParams
 from deva_ros.identify.model import ForceModel, with_values
 from deva_ros.identify.result import IdentifyResult
-from deva_ros.params import PlantParams
+from deva_ros.physics.params import PlantParams
 
 HEADER = (
     "Identified by `identify` from {bag}: the films and the moving mass of that device.\n"

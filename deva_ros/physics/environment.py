@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from deva_ros.params import EnvironmentParams
 from deva_ros.physics import kernels
 from deva_ros.physics.jit import direct
+from deva_ros.physics.params import EnvironmentParams
 
 _env_force = direct(kernels.env_force)
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from deva_ros.params import FilmParams
 from deva_ros.physics import kernels
+from deva_ros.physics.params import FilmParams
 
 Num = float | NDArray[np.float64]  # scalar or element-wise array
 

@@ -19,8 +19,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from deva_ros.params import EnvironmentParams, FilmParams, SensorParams, SupplyParams
 from deva_ros.physics.jit import kernel
+from deva_ros.physics.params import EnvironmentParams, FilmParams, SensorParams, SupplyParams
 
 # Alexander's SDIRK3: gamma is the root of x^3 - 3x^2 + 3x/2 - 1/6 in (1/6, 1/2).
 G = 0.43586652150845899942

@@ -18,11 +18,11 @@ import math
 from dataclasses import dataclass
 
 from deva_ros.errors import ConfigError, SimulationError
-from deva_ros.params import PlantParams
 from deva_ros.physics import kernels
 from deva_ros.physics.environment import Environment
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.jit import direct
+from deva_ros.physics.params import PlantParams
 from deva_ros.physics.sensors import Sensors
 from deva_ros.physics.supply import HVSupply, Verdict, trip_text
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from deva_ros.params import SensorParams
 from deva_ros.physics import kernels
 from deva_ros.physics.jit import direct
+from deva_ros.physics.params import SensorParams
 
 _measure = direct(kernels.measure)
 

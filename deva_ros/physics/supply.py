@@ -12,9 +12,9 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from deva_ros.params import SupplyParams
 from deva_ros.physics import kernels
 from deva_ros.physics.jit import direct, kernel
+from deva_ros.physics.params import SupplyParams
 
 _supply_command = direct(kernels.supply_command)
 

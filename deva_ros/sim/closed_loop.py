@@ -25,7 +25,6 @@ from deva_ros.control.controller import (
     controller_state,
 )
 from deva_ros.control.kernels import Report, unexplained_force
-from deva_ros.params import PlantParams, SensorParams
 from deva_ros.physics.kernels import (
     SupplyState,
     Truth,
@@ -34,6 +33,7 @@ from deva_ros.physics.kernels import (
     sensor_constants,
     supply_constants,
 )
+from deva_ros.physics.params import PlantParams, SensorParams
 from deva_ros.physics.plant import Measurement, Plant, PlantState, sub_steps
 from deva_ros.physics.sensors import Sensors
 from deva_ros.scenarios import ClosedLoopScenario, scenario_inputs
