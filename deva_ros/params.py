@@ -87,15 +87,15 @@ def _check_number(key: str, value: Any, default: float, spec: Spec) -> float:
         raise ConfigError(f"{key}: expected a number [{spec.unit}], got {value!r}")
     if isinstance(default, int) and not isinstance(value, int):
         raise ConfigError(f"{key}: expected an integer, got {value!r}")
-    value = type(default)(value)
-    if not math.isfinite(value):
-        raise ConfigError(f"{key}: must be finite, got {value!r}")
-    if spec.low is not None and (value < spec.low or (spec.low_open and value == spec.low)):
+    number = type(default)(value)
+    if not math.isfinite(number):
+        raise ConfigError(f"{key}: must be finite, got {number!r}")
+    if spec.low is not None and (number < spec.low or (spec.low_open and number == spec.low)):
         bound = ">" if spec.low_open else ">="
-        raise ConfigError(f"{key}: must be {bound} {spec.low:g} {spec.unit}, got {value:g}")
-    if spec.high is not None and value > spec.high:
-        raise ConfigError(f"{key}: must be <= {spec.high:g} {spec.unit}, got {value:g}")
-    return value
+        raise ConfigError(f"{key}: must be {bound} {spec.low:g} {spec.unit}, got {number:g}")
+    if spec.high is not None and number > spec.high:
+        raise ConfigError(f"{key}: must be <= {spec.high:g} {spec.unit}, got {number:g}")
+    return number
 
 
 def validate_fields(obj: Any, prefix: str = "") -> None:
