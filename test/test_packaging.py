@@ -178,6 +178,13 @@ def test_colcon_build(tmp_path: Path) -> None:
     assert imported.returncode == 0, imported.stderr
     assert Path(imported.stdout.strip()).is_relative_to(site_packages[0])
 
+    # Every module of the source is installed (a sub-package without __init__.py is not).
+    source = {p.relative_to(src) for p in (src / PACKAGE).rglob("*.py")}
+    installed = {
+        p.relative_to(site_packages[0]) for p in (site_packages[0] / PACKAGE).rglob("*.py")
+    }
+    assert source <= installed, f"not installed: {sorted(map(str, source - installed))}"
+
     share = prefix / "share" / PACKAGE
     assert (share / "package.xml").is_file()
     assert (prefix / "share/ament_index/resource_index/packages" / PACKAGE).is_file()
