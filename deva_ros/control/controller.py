@@ -46,7 +46,6 @@ class Impedance:
 
 NO_TRUTH = PlantX(math.nan, math.nan, math.nan, math.nan)
 _control_period = direct(kernels.control_period)  # the per-period call
-INFEASIBLE = kernels.Report._fields.index("infeasible")
 
 
 @functools.lru_cache(maxsize=64)
@@ -74,7 +73,7 @@ class Controller:
         """New parameters (gains, limits, modes) keeping the estimates and the output; the
         DOB restarts and the impedance is the new parameters'."""
         s = self.state
-        self.__init__(params)  # type: ignore[misc]
+        self.__init__(params)  # type: ignore[misc]  # re-init on purpose: gains from the new params
         self.state = kernels.ControlState(s.observer, self.state.dob, s.V1, s.V2, s.u1, s.u2,
                                           s.f_int, s.t_last, params.S_d, params.b)  # fmt: skip
 
@@ -134,7 +133,8 @@ def controller_state(
     t: float, report: kernels.Report, fault: int, reference_delta: float
 ) -> ControllerState:
     """The report of the period at t [s] as a :class:`ControllerState`."""
-    values = list(report)
-    values[INFEASIBLE] = values[INFEASIBLE] != 0.0
+    r = report
     text = Fault(fault).text.format(delta=reference_delta)  # (with the refused reference)
-    return ControllerState(t, *values, text)
+    return ControllerState(t, r.delta_hat, r.delta_dot_hat, r.gamma1_hat, r.gamma2_hat,
+                           r.F_ve_hat, r.F_dist_hat, r.S_d, r.S, r.S_c, r.sigma, r.b, r.e,
+                           r.infeasible != 0.0, r.V1, r.V2, text)  # fmt: skip

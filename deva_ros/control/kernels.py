@@ -45,7 +45,8 @@ class Fault(enum.IntEnum):
 
     text: str
 
-    def __new__(cls, value: int, text: str) -> Fault:
+    # (text's default lets mypy read Fault(code), the lookup by value, which never calls this)
+    def __new__(cls, value: int, text: str = "") -> Fault:
         member = int.__new__(cls, value)
         member._value_ = value
         member.text = text
@@ -204,8 +205,31 @@ class ControllerState:
 
 
 STATE_FIELDS = tuple(f.name for f in fields(ControllerState) if f.name not in ("t", "fault"))
-# the kernels' ControllerState: its fields but t and fault, as floats (infeasible 1.0 / 0.0)
-Report = NamedTuple("Report", [(name, float) for name in STATE_FIELDS])  # type: ignore[misc]
+
+
+class Report(NamedTuple):
+    """The kernels' ControllerState: its fields but t and fault (STATE_FIELDS, checked below),
+    as floats (infeasible 1.0 / 0.0)."""
+
+    delta_hat: float
+    delta_dot_hat: float
+    gamma1_hat: float
+    gamma2_hat: float
+    F_ve_hat: float
+    F_dist_hat: float
+    S_d: float
+    S: float
+    S_c: float
+    sigma: float
+    b: float
+    e: float
+    infeasible: float
+    V1: float
+    V2: float
+
+
+if Report._fields != STATE_FIELDS:  # one declaration: ControllerState's
+    raise TypeError(f"Report's fields {Report._fields} differ from ControllerState's")
 
 
 @kernel

@@ -33,7 +33,7 @@ import math
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import scipy.linalg
@@ -152,7 +152,11 @@ def dob_rows(
     rows over the loop's state: ``control.kernels.dob_update`` (its Python form, linear in its
     inputs) and ``dob_end``'s choice (the prediction one period ahead with ``predict``)."""
     phi = math.exp(-gain * period)
-    update = getattr(kernels.dob_update, "py_func", kernels.dob_update)  # (numba's original)
+    # numba's original Python function, applied here to rows (its inputs are floats in the kernel)
+    update = cast(
+        Callable[..., tuple[Rows, Rows]],
+        getattr(kernels.dob_update, "py_func", kernels.dob_update),
+    )
     new, ahead = update(estimate, p0, known0, momentum, known, period, phi, phi)
     return new, (ahead if predict else new)
 
@@ -200,9 +204,12 @@ def closed_loop_matrix(
         momentum = m * z_next[1]
 
         def known(q: Rows) -> Rows:  # F_known of control.kernels.known_force (F_int held)
+            f_known: Rows  # (S_d, b, y are scipy's Any)
             if DobVariant.of(p.dob_variant) == DobVariant.PAPER_EQ38:
-                return -b * z_next[1] - S_d * y
-            return -f_ve_hat - (q - S_c * y)
+                f_known = -b * z_next[1] - S_d * y
+            else:
+                f_known = -f_ve_hat - (q - S_c * y)
+            return f_known
 
         estimate, applied = dob_rows(eye[DOB_EST], eye[DOB_P0], eye[DOB_KNOWN0], momentum,
                                      known(q_c), T, p.dob_gain, p.dob_predict)  # fmt: skip

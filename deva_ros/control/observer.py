@@ -72,7 +72,8 @@ def kalman_gain(
     h = np.zeros((1, n))
     h[0, 0] = 1.0
     p = scipy.linalg.solve_discrete_are(phi.T, h.T, q_d, np.array([[r]]))
-    return (p @ h.T / (h @ p @ h.T + r)).ravel()
+    gain: np.ndarray = (p @ h.T / (h @ p @ h.T + r)).ravel()  # (scipy is untyped)
+    return gain
 
 
 def placed_gain(a: np.ndarray, period: float, poles: np.ndarray) -> np.ndarray:
@@ -84,7 +85,8 @@ def placed_gain(a: np.ndarray, period: float, poles: np.ndarray) -> np.ndarray:
     h = np.zeros((1, a.shape[0]))
     h[0, 0] = 1.0
     placed = place_poles(phi.T, (h @ phi).T, np.exp(poles * period))
-    return placed.gain_matrix.ravel()
+    gain: np.ndarray = placed.gain_matrix.ravel()  # (scipy is untyped)
+    return gain
 
 
 def observer_gains(films: FilmModel, params: ControllerParams) -> np.ndarray:

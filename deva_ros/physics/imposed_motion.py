@@ -73,7 +73,7 @@ def imposed_motion_force(
     """
     delta = np.asarray(delta, dtype=float)
     h = uniform_step(t, len(delta))
-    fin = films.f_in(delta)
+    fin = np.asarray(films.f_in(delta))  # an array for an array delta
     f_ve = films.D * fin
     for gamma in relaxation_states(fin, h, films.v_rates, films.B):
         f_ve = f_ve + gamma

@@ -17,10 +17,10 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from contextlib import AbstractContextManager
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar, cast
 
 F = TypeVar("F", bound=Callable[..., object])
 PACKAGE = Path(__file__).resolve().parents[1]
@@ -42,8 +42,9 @@ def _use_keyed_cache() -> None:
     """Point numba's cache at deva_ros/__pycache__/numba-<cache_key()> (a user's own
     NUMBA_CACHE_DIR is kept as the base); where it cannot be written, numba falls back to its
     usual places (an installed package, whose sources do not change)."""
-    from numba.core import config
+    from numba.core import config as _config
 
+    config: Any = _config  # numba sets its options (CACHE_DIR, ...) on this module at run time
     base = Path(config.CACHE_DIR) if config.CACHE_DIR else PACKAGE / "__pycache__"
     config.CACHE_DIR = str(base / f"numba-{cache_key()}")
 
@@ -51,17 +52,24 @@ def _use_keyed_cache() -> None:
 try:
     if os.environ.get("DEVA_ROS_JIT", "1") == "0":
         raise ImportError("disabled by DEVA_ROS_JIT=0")
-    from numba import njit as _njit
-    from numba import prange
-    from numba.np.unsafe.ndarray import to_fixed_tuple
+    import numba
+    from numba.np.unsafe.ndarray import to_fixed_tuple as _to_fixed_tuple
+
+    # numba's own types (Dispatcher, an intrinsic) are not the Python functions they stand in
+    # for; to the callers these names are what the pure-Python fallbacks below are.
+    _njit: Callable[..., Any] | None = numba.njit
+    prange: Callable[[int], Iterable[int]] = numba.prange
+    to_fixed_tuple: Callable[[Any, int], tuple[Any, ...]] = cast(Any, _to_fixed_tuple)
 
     _use_keyed_cache()
 except ImportError:
     _njit = None
     prange = range
 
-    def to_fixed_tuple(array, n):  # type: ignore[no-untyped-def]
+    def _python_to_fixed_tuple(array: Any, n: int) -> tuple[Any, ...]:
         return tuple(array[:n])
+
+    to_fixed_tuple = _python_to_fixed_tuple
 
 
 ENABLED = _njit is not None  # kernels are compiled
@@ -75,7 +83,7 @@ def kernel(fn: F) -> F:
     """Compile ``fn`` with numba (cached) when available; else return it unchanged."""
     if _njit is None:
         return fn
-    return _njit(cache=True, nogil=True, error_model="numpy")(fn)  # type: ignore[no-any-return]
+    return cast(F, _njit(cache=True, nogil=True, error_model="numpy")(fn))
 
 
 def parallel_kernel(fn: F) -> F:
@@ -83,8 +91,7 @@ def parallel_kernel(fn: F) -> F:
     layer); compiled only where it is first called (the ROS nodes never call one)."""
     if _njit is None:
         return fn
-    compiled = _njit(cache=True, nogil=True, error_model="numpy", parallel=True)(fn)
-    return compiled  # type: ignore[no-any-return]
+    return cast(F, _njit(cache=True, nogil=True, error_model="numpy", parallel=True)(fn))
 
 
 def shared(n: int) -> AbstractContextManager[object]:
@@ -96,7 +103,10 @@ def shared(n: int) -> AbstractContextManager[object]:
         return contextlib.nullcontext()
     import numba
 
-    return numba.parallel_chunksize(max(1, n // (8 * numba.get_num_threads())))
+    chunks: AbstractContextManager[object] = numba.parallel_chunksize(
+        max(1, n // (8 * numba.get_num_threads()))
+    )
+    return chunks
 
 
 def direct(fn: F) -> F:
@@ -106,15 +116,16 @@ def direct(fn: F) -> F:
     of a named tuple on every call)."""
     if _njit is None:
         return fn
-    entry = None
+    dispatcher: Any = fn  # a numba Dispatcher (kernel() compiled it): overloads, typeof_pyval
+    entry: Callable[..., Any] | None = None
 
-    def call(*args):  # type: ignore[no-untyped-def]
+    def call(*args: Any) -> Any:
         nonlocal entry
         if entry is not None:
             return entry(*args)
         result = fn(*args)
-        compiled = fn.overloads.get(tuple(fn.typeof_pyval(a) for a in args))  # type: ignore[attr-defined]
+        compiled = dispatcher.overloads.get(tuple(dispatcher.typeof_pyval(a) for a in args))
         entry = fn if compiled is None else compiled.entry_point
         return result
 
-    return call  # type: ignore[return-value]
+    return cast(F, call)

@@ -203,7 +203,7 @@ def f_qs_slope(x: float, film: Film) -> tuple[float, float]:
 def f_qs(x: float, film: Film) -> float:
     """F_qs(x) [N] of one film (Eq 6), without the slope."""
     l2, il2 = film.l2, film.il2
-    q = (1.0 + (x / film.s) ** 2) ** 0.5
+    q: float = (1.0 + (x / film.s) ** 2) ** 0.5
     l1 = l2 * q
     il1 = 1.0 / l1
     inv = il1 * il1 * il2 * il2
@@ -230,7 +230,7 @@ def f_in(delta: float, film: Film) -> float:
 @kernel
 def thickness(x: float, film: Film) -> float:
     """Stretched film thickness t0 / (lambda_r^2 lambda_1 lambda_2) [m] at cone height x."""
-    l1 = film.l2 * (1.0 + (x / film.s) ** 2) ** 0.5
+    l1: float = film.l2 * (1.0 + (x / film.s) ** 2) ** 0.5
     return film.t0 / (film.lr2 * l1 * film.l2)
 
 

@@ -92,7 +92,8 @@ class Plant:
         self.t = 0.0
         self.delta = self.params.initial_delta
         self.velocity = 0.0
-        self.gamma = list(self.films.relaxed_gamma(self.films.f_in(self.delta)))  # at rest
+        c = self.films.constants  # at rest: the scalar kernels FilmModel calls
+        self.gamma = list(kernels.relaxed_gamma(kernels.f_in(self.delta, c), c))
         self.f_input = 0.0
         self.f_dist = 0.0
         for supply in self.supplies:
