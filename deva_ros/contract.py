@@ -14,7 +14,7 @@ import math
 import struct
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -245,7 +245,8 @@ def controller_state(kit: Kit, s: ControllerState) -> Any:
 
 def stamp_seconds(msg: Any) -> float:
     """Header stamp of a stamped message [s]."""
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    seconds: float = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return seconds
 
 
 def vector_values(msg: Any, names: Sequence[str]) -> dict[str, float]:
@@ -409,7 +410,8 @@ def _probe(topic: str, msg: Any) -> Probe:
     if topic == "reference":  # points[0]: positions[0], velocities[0], accelerations[0]
         if not msg.points:
             return msg, [math.nan] * 3, []
-        point, fields, slots, placed = msg.points[0], {}, [], []
+        point, fields, slots = msg.points[0], {}, []
+        placed: list[int] = []
         for k, name in enumerate(("positions", "velocities", "accelerations")):
             n = len(getattr(point, name))
             fields[name] = _sentinels(n, 64 * k)
@@ -470,11 +472,11 @@ def find_layout(topic: str, raw: bytes, msg: Any, serialize: Serialize) -> Layou
     if None in at.values() or (stamp_bytes is not None and stamp is None):
         return None
     variable = [*at.values(), *([] if stamp is None else [stamp])]
-    spans = _spans(len(raw), variable)  # type: ignore[arg-type]
+    spans = _spans(len(raw), variable)  # type: ignore[arg-type]  # no None in it: returned above
     if any(raw[a:b] != data[a:b] for a, b in spans):
         return None  # the probe changed more than the floats: not understood
     offsets = tuple(slot if isinstance(slot, float) else at[slot] for slot in slots)
-    return Layout(len(raw), spans, bytes(raw), offsets, stamp)  # type: ignore[arg-type]
+    return Layout(len(raw), spans, bytes(raw), offsets, stamp)  # type: ignore[arg-type]  # no None offset: returned above
 
 
 def layout_of(topic: str, kit: Kit, serialize: Serialize) -> Layout:
@@ -526,7 +528,7 @@ def decode(
         fixed[a:b] = 0xFF
     differ = np.bitwise_xor(rows, np.frombuffer(layout.template, dtype=np.uint8))
     differ &= fixed
-    ok = ~differ.any(axis=1)
+    ok = cast(NDArray[np.bool_], ~differ.any(axis=1))  # rows is 2-D: one bool per row
     values = np.empty((n, len(layout.offsets)))
     for j, offset in enumerate(layout.offsets):
         if isinstance(offset, float):

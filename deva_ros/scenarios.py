@@ -79,7 +79,10 @@ class ForcePositionScenario(Validated):
     kind: str = param("force_position", "", "scenario kind", choices=("force_position",))
     description: str = param("", "", "what the scenario shows")
     amplitude: float = positive(0.04, "m", "amplitude A of the imposed sine")
-    frequencies_hz: tuple[float, ...] = positive((0.001, 0.5), "Hz", "cycle frequencies")
+    # positive()'s, spelled out (its default is annotated float)
+    frequencies_hz: tuple[float, ...] = param(
+        (0.001, 0.5), "Hz", "cycle frequencies", low=0.0, low_open=True
+    )
     v1: tuple[float, ...] = param((0.0, 6700.0, 0.0), "V", "V1 of each voltage set", low=0.0)
     v2: tuple[float, ...] = param((0.0, 0.0, 6700.0), "V", "V2 of each voltage set", low=0.0)
     cycles: int = param(5, "", "full cycles per curve", low=1)
@@ -345,7 +348,8 @@ def scenario_from_mapping(data: Mapping[str, Any], source: str = "scenario") -> 
     if kind not in KINDS:
         raise ConfigError(f"{source}: kind: must be one of {', '.join(KINDS)}, got {kind!r}")
     try:
-        return from_mapping(KINDS[kind], data)
+        scenario: Scenario = from_mapping(KINDS[kind], data)
+        return scenario
     except ConfigError as err:
         raise ConfigError(f"{source}: {err}") from err
 

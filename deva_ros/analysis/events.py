@@ -46,7 +46,8 @@ def diagnostic_events(rows: Sequence[DiagnosticRow], t0: float) -> dict[str, Any
             })  # fmt: skip
     counts: dict[str, int] = {}
     for event in events:
-        counts[event["kind"]] = counts.get(event["kind"], 0) + 1
+        kind = str(event["kind"])
+        counts[kind] = counts.get(kind, 0) + 1
     return {
         "statuses": len(rows),
         "events": len(events),

@@ -15,7 +15,7 @@ import json
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 from rosbags.highlevel import AnyReader
@@ -200,7 +200,7 @@ def loss_report(path: Path, namespace: str = c.NAMESPACE) -> LossReport:
         conns = [x for x in reader.connections if x.topic == c.DIAGNOSTICS_TOPIC]
         statuses = [(s.name, [(kv.key, kv.value) for kv in s.values])
                     for conn, _, raw in (reader.messages(connections=conns) if conns else ())
-                    for s in reader.deserialize(raw, conn.msgtype).status]  # fmt: skip
+                    for s in cast(Any, reader.deserialize(raw, conn.msgtype)).status]  # fmt: skip
         # (AnyReader.messages(connections=[]) would read every message)
     return build_report(namespace, recorded, last_traffic(statuses, namespace),
                         recorder_report(path))  # fmt: skip

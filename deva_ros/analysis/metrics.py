@@ -13,7 +13,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -173,7 +173,7 @@ def saturated_periods(columns: Mapping[str, Array], v_max: float) -> NDArray[np.
     if "V1_command" not in columns:
         return np.zeros(len(columns["t"]), dtype=bool)
     volts = np.column_stack([columns["V1_command"], columns["V2_command"]])
-    return (volts >= v_max * (1.0 - CAP_TOLERANCE)).any(axis=1)
+    return cast(NDArray[np.bool_], (volts >= v_max * (1.0 - CAP_TOLERANCE)).any(axis=1))
 
 
 def saturated(w: Window, src: Sources, v_max: float) -> NDArray[np.bool_]:
@@ -359,7 +359,8 @@ def disturbance(w: Window, model: Model, src: Sources) -> Array:
     unexplained = median_filter(model.mass * accel - (f_int - f_ve - f_em), size=5, mode="nearest")
     f_dist = (cols["controller_F_ve_hat"] - f_ve) + (model_f_em - f_em) + (f_int - measured)
     f_dist = f_dist + unexplained
-    return f_dist[w.left : len(t) - w.right]
+    kept: NDArray[np.float64] = f_dist[w.left : len(t) - w.right]  # (scipy is untyped)
+    return kept
 
 
 def derivative(f: Array, t: Array) -> Array:
@@ -584,7 +585,7 @@ class SteadyState:
         e = w.core(self.src.position) - w.core("delta_d")
         force, up = w.core(self.src.force), raised(w, self.src)
         sat = saturated(w, self.src, self.model.v_max)
-        bad = ~np.isfinite(x).all(axis=1)
+        bad = cast(NDArray[np.bool_], ~np.isfinite(x).all(axis=1))  # x is 2-D: one per row
         before = x[:1] if self._last is None else self._last[None, :]
         both = np.concatenate((before, x))
         with np.errstate(invalid="ignore"):

@@ -63,7 +63,8 @@ class Intervals:
         total = int(cumulative[-1])
         lo = bins[np.searchsorted(cumulative, (total - 1) // 2 + 1)]
         hi = bins[np.searchsorted(cumulative, total // 2 + 1)]
-        return 0.5 * (lo + hi) * QUANTUM * 1e-9
+        median: float = 0.5 * (lo + hi) * QUANTUM * 1e-9
+        return median
 
     def gaps(self, period: float) -> tuple[int, int]:
         """(gaps, messages they are worth) against the nominal ``period`` [s]."""
@@ -102,7 +103,7 @@ class TopicRates:
             entry: dict[str, Any] = {"messages": i.count}
             median = i.median()
             if i.count > 1 and median is not None:
-                span = (i.high - i.low) * 1e-9  # type: ignore[operator]
+                span = (i.high - i.low) * 1e-9  # type: ignore[operator]  # count > 1: low and high are set
                 gaps, missing = i.gaps(median)
                 entry |= {
                     "rate_hz": (i.count - 1) / span if span > 0 else None,

@@ -188,10 +188,10 @@ def analyse_bag(
                 for name, rows in batch.rows.items():
                     rates.add(name, rows.log_ns, rows.t)
                 diagnostics += batch.diagnostics
-                for window in aligner.feed(batch):
-                    sections.add(window)
-            for window in aligner.finish():
-                sections.add(window)
+                for aligned in aligner.feed(batch):
+                    sections.add(aligned)
+            for aligned in aligner.finish():
+                sections.add(aligned)
             complete = True
         finally:
             if sink is not None:

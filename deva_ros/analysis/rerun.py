@@ -107,7 +107,7 @@ def rerun(topics: dict[str, Series], params: ControllerParams, fixed: dict[str, 
     controller = Controller(params)
     commands, states = _compiled(controller, params, rows)
     compiled = commands is not None
-    if commands is None:
+    if commands is None or states is None:  # (both or neither)
         commands, states = _class_path(controller, rows)
     return Rerun(rows[:, 0], _recorded_commands(topics, rows[:, 0]), commands, states, compiled)
 

@@ -160,7 +160,7 @@ class Aligner:
             left = len(self._tail["t"])
             columns = {k: np.concatenate((self._tail[k], v)) for k, v in columns.items()}
             held_columns = {
-                k: np.concatenate((self._held_tail[k], v))  # type: ignore[index]
+                k: np.concatenate((self._held_tail[k], v))  # type: ignore[index]  # _held_tail is set with _tail
                 for k, v in held_columns.items()
             }
         window = Window(columns, held_columns, left, right, self._count)

@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import yaml
@@ -154,7 +154,8 @@ class TopicDecoder:
         """Messages of one length, payloads (n, length): by layout where one fits (known
         ones first, then one learnt from the first message left), else one by one."""
         n, length = payloads.shape
-        t, values = log_ns * 1e-9, np.empty((n, self.width))
+        t = cast(NDArray[np.float64], log_ns * 1e-9)  # (numpy types int64 * float as floating)
+        values = np.empty((n, self.width))
         todo = np.ones(n, dtype=bool)
         layouts = iter(self._layouts.get(length, []))
         left = np.arange(n)
@@ -415,7 +416,7 @@ class BagStream:
         pending: dict[str, tuple[list[bytes], list[int]]] = {}
         count, last = 0, 0
         for conn, log_ns, raw in self.reader.messages(connections=chosen):
-            raws, logs = pending.setdefault(kinds[conn.id], ([], []))  # type: ignore[arg-type]
+            raws, logs = pending.setdefault(kinds[conn.id], ([], []))  # type: ignore[arg-type]  # a chosen connection has a kind (str, not None)
             raws.append(raw)
             logs.append(log_ns)
             count, last = count + 1, log_ns
@@ -477,7 +478,7 @@ class _Gathered:
         for cid, (logs, offsets) in joined.messages.items():
             kind = kinds[cid]
             for where, payloads in records.payloads(joined, cid):
-                group = groups.setdefault((kind, payloads.shape[1]), [])  # type: ignore[arg-type]
+                group = groups.setdefault((kind, payloads.shape[1]), [])  # type: ignore[arg-type]  # read channels have a kind (str, not None)
                 group.append((numbers[cid][where], logs[where], offsets[where], payloads))
         parts: dict[str, list[tuple[Rows, Any]]] = {}
         statuses: list[tuple[Any, list[bytes]]] = []
@@ -553,7 +554,7 @@ def open_bag(
             connections = [
                 (conn.topic, conn.msgtype, conn.msgcount) for conn in reader.connections
             ]
-            summaries = []
+            summaries: list[tuple[Path, records.Summary]] = []
         else:
             reader, summaries = None, []
             for file in files:

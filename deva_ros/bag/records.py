@@ -266,7 +266,7 @@ def read_summary(stream: BinaryIO) -> Summary:
             cid, schema = fields.uint(2), fields.uint(2)
             channels[cid] = (fields.text(), schemas.get(schema, ""))
         elif op == OP_CHUNK_INDEX:
-            head = [fields.uint(8) for _ in range(4)]
+            start, end, offset, length = (fields.uint(8) for _ in range(4))
             pairs = fields.blob()
             indexes = {
                 int.from_bytes(pairs[i : i + 2], "little"): int.from_bytes(
@@ -274,7 +274,7 @@ def read_summary(stream: BinaryIO) -> Summary:
                 )
                 for i in range(0, len(pairs), 10)
             }
-            chunks.append(ChunkIndex(*head, indexes, fields.uint(8)))  # type: ignore[arg-type]
+            chunks.append(ChunkIndex(start, end, offset, length, indexes, fields.uint(8)))
     chunks.sort(key=lambda chunk: chunk.offset)
     return Summary(channels, chunks, counts if counts is not None else _indexed_counts(chunks))
 

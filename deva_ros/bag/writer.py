@@ -23,7 +23,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -211,7 +211,7 @@ class BagWriter(Writer):
                     self.write(conn, int(logs[k]), data[k].data)
             return
         rows = records.Records(entries)
-        records.write_rows(self.storage, rows)  # type: ignore[arg-type]
+        records.write_rows(self.storage, rows)  # type: ignore[arg-type]  # storage is rosbags' MCAP writer here (checked above)
         for conn, _, _ in entries:
             self.counts[conn.id] += len(rows.logs) // len(entries)
         first, last = int(rows.logs.min()), int(rows.logs.max())
@@ -228,9 +228,12 @@ class BagWriter(Writer):
 
     def _file_bytes(self) -> int:
         storage: Any = self.storage
+        size: int  # (the storage plugins' internals are not typed)
         if self.storage_name == "mcap":
-            return storage.bio.tell() + storage.chunk.bio.tell()
-        return storage.path.stat().st_size
+            size = storage.bio.tell() + storage.chunk.bio.tell()
+        else:
+            size = storage.path.stat().st_size
+        return size
 
     def flush(self) -> None:
         """Make everything written so far survive a crash of this process (kill -9)."""
@@ -256,7 +259,7 @@ class BagWriter(Writer):
         exc_type: type[BaseException] | None,
         exc: BaseException | None,
         tb: TracebackType | None,
-    ) -> bool:
+    ) -> Literal[False]:
         self.close()  # also on an exception: what was written stays readable
         return False
 
@@ -281,7 +284,7 @@ class BagWriter(Writer):
                         "type": conn.msgtype,
                         "serialization_format": "cdr",
                         "offered_qos_profiles": dump_qos_v9(
-                            conn.ext.offered_qos_profiles  # type: ignore[union-attr]
+                            conn.ext.offered_qos_profiles  # type: ignore[union-attr]  # a rosbag2 connection: this writer adds no other
                         ),
                         "type_description_hash": conn.digest,
                     },
@@ -314,12 +317,13 @@ class BagWriter(Writer):
 
 def _qos_text(conn: Connection) -> str:
     """The offered QoS of a connection as rosbag2 stores it in the storage file."""
-    return dump_yaml(dump_qos_v9(conn.ext.offered_qos_profiles)).strip()  # type: ignore[union-attr]
+    return dump_yaml(dump_qos_v9(conn.ext.offered_qos_profiles)).strip()  # type: ignore[union-attr]  # rosbag2 connection
 
 
 def dump_yaml(data: Any) -> str:
     """YAML as rosbag2's metadata is written (block style)."""
-    return yaml.safe_dump(data, default_flow_style=False, sort_keys=False)
+    text: str = yaml.safe_dump(data, default_flow_style=False, sort_keys=False)  # (untyped)
+    return text
 
 
 def write_atomic(path: Path, text: str) -> None:
