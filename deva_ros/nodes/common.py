@@ -512,15 +512,14 @@ class ManagedNode(LifecycleNode):
         self._destroy(entity)
 
     def _destroy(self, entity: Any) -> None:
-        for kind, destroy in (
-            (Publisher, self.destroy_publisher),
-            (Subscription, self.destroy_subscription),
-            (Service, self.destroy_service),
-            (Timer, self.destroy_timer),
-        ):
-            if isinstance(entity, kind):
-                destroy(entity)
-                return  # fmt: skip
+        if isinstance(entity, Publisher):
+            self.destroy_publisher(entity)
+        elif isinstance(entity, Subscription):
+            self.destroy_subscription(entity)
+        elif isinstance(entity, Service):
+            self.destroy_service(entity)
+        elif isinstance(entity, Timer):
+            self.destroy_timer(entity)
 
     def _destroy_owned(self) -> None:
         """Destroy the owned entities, newest first, bounded (a Fast DDS destruction that

@@ -95,6 +95,13 @@ class ControllerNode(ManagedNode):
         self.add_on_set_parameters_callback(self._check_params)  # (runs before cfg's)
         self.create_timer(1.0, self.guarded(self._publish_diagnostics))
 
+    @property
+    def model(self) -> Controller:
+        """The controller, for what runs only while it is configured (callbacks, timers)."""
+        if self.controller is None:
+            raise RuntimeError("the controller is not configured")
+        return self.controller
+
     def _reset_counts(self) -> None:
         """The counts of one configuration (kept after its release for the final report)."""
         self.steps = 0
@@ -178,7 +185,7 @@ class ControllerNode(ManagedNode):
     def _activate(self) -> None:
         """A command per measurement from now on, with fresh estimates; the first time, the
         measurements are subscribed (once the outputs have their readers: start gate)."""
-        self.controller.reset()
+        self.model.reset()
         self._clear_measurements()
         self.active = True
         if self._measuring:
@@ -419,9 +426,7 @@ class ControllerNode(ManagedNode):
     def _step(self, measurement: Measurement, reference: Reference, impedance: Impedance) -> None:
         self._last_measurement_ns = self.get_clock().now().nanoseconds
         was_stale, self._stale = self._stale, False
-        (v1, v2), state = self.controller.step(
-            measurement, reference, impedance, enabled=self.enabled
-        )
+        (v1, v2), state = self.model.step(measurement, reference, impedance, enabled=self.enabled)
         self._publish_command(v1, v2)
         if self._state_msg is None:
             self._state_msg = c.controller_state(KIT, state)

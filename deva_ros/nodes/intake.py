@@ -145,8 +145,8 @@ class RefusalLog:
         last = self._logged_at.get(topic)
         if last is None or now - last >= LOG_PERIOD:
             pending, _ = self._pending.pop(topic, (0, ""))
-            more = f" (and {pending} more refused in the last {now - last:.1f} s)" if pending \
-                else ""  # fmt: skip
+            more = f" (and {pending} more refused in the last {now - last:.1f} s)" \
+                if pending and last is not None else ""  # fmt: skip
             self._log(f"{topic} refused ({reason}): {detail[:200]}{more}")
             self._logged_at[topic] = now
         else:

@@ -44,12 +44,11 @@ class LifecycleClient:
         self.clients = {}
         for name in names:
             self.clients[name] = self.node.create_client(ChangeState, f"{name}/change_state")
-            self.node.create_subscription(
-                TransitionEvent, f"{name}/transition_event",
-                lambda msg, name=name: self.events.append(
-                    (name, msg.start_state.label, msg.goal_state.label)
-                ), 10,
-            )  # fmt: skip
+
+            def record(msg: TransitionEvent, name: str = name) -> None:
+                self.events.append((name, msg.start_state.label, msg.goal_state.label))
+
+            self.node.create_subscription(TransitionEvent, f"{name}/transition_event", record, 10)
 
     def spin(self, seconds: float) -> None:
         """Serve the subscriptions and answers for ``seconds``."""
@@ -58,7 +57,7 @@ class LifecycleClient:
             self.executor.spin_once(timeout_sec=min(left, 0.1))
 
     def change(
-        self, name: str, transition: str, deadline: float, check: Callable[[], None]
+        self, name: str, transition: str, deadline: float, check: Callable[[], object]
     ) -> None:
         """Ask ``name`` for ``transition`` and wait for its success, until ``deadline``
         (time.monotonic()); ``check()`` raises if a process died meanwhile."""
@@ -72,14 +71,14 @@ class LifecycleClient:
         if not future.result().success:
             raise ProcessError(f"{name} refused or failed the {transition} transition")
 
-    def _wait(self, deadline: float, check: Callable[[], None], what: str) -> None:
+    def _wait(self, deadline: float, check: Callable[[], object], what: str) -> None:
         check()
         if time.monotonic() > deadline:
             raise ProcessError(f"no {what} in time")
         self.spin(0.05)
 
     def bring_up(
-        self, deadline: float, check: Callable[[], None], log: Callable[[str], None]
+        self, deadline: float, check: Callable[[], object], log: Callable[[str], None]
     ) -> None:
         """configure plant and controller, activate the plant, then the controller; each
         success told to ``log``."""

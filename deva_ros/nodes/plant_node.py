@@ -99,6 +99,13 @@ class PlantNode(ManagedNode):
         self.pub_diag = self.create_publisher(DiagnosticArray, c.DIAGNOSTICS_TOPIC, 10)
         self.create_timer(1.0, self.guarded(self._publish_diagnostics))
 
+    @property
+    def model(self) -> Plant:
+        """The plant, for what runs only while it is configured (callbacks, timers)."""
+        if self.plant is None:
+            raise RuntimeError("the plant is not configured")
+        return self.plant
+
     def _reset_counts(self) -> None:
         """The counts of one configuration (kept after its release for the final report)."""
         self.counts = {"commands": 0, "rejected": 0, "ignored": 0, "overruns": 0}
@@ -183,14 +190,14 @@ class PlantNode(ManagedNode):
     def _deactivate(self) -> None:
         """The safe state: commands refused, both supplies ramp to 0 V, time goes on."""
         self.accepting = False
-        for supply in self.plant.supplies:
+        for supply in self.model.supplies:
             supply.ramp_down()  # the watchdog's ramp: min(ramp rate, slew rate)
         self._publish_diagnostics()
 
     def _safe_stop(self) -> None:
         """Both supplies off at once (0 V, as a trip does): shutdown and error processing."""
         self.accepting = False
-        for supply in self.plant.supplies:
+        for supply in self.model.supplies:
             supply.cut()
 
     def _release(self) -> None:
@@ -213,7 +220,7 @@ class PlantNode(ManagedNode):
             elif not self.accepting:  # inactive: the safe state holds
                 self.counts["ignored"] += 1
             else:
-                verdicts = self.plant.command(values[0], values[1])
+                verdicts = self.model.command(values[0], values[1])
                 self.counts["commands"] += 1
                 self._commanded = True
                 if any(v.rejected for v in verdicts):
@@ -246,22 +253,22 @@ class PlantNode(ManagedNode):
             if self._phase is Phase.INPUT:
                 self._lockstep_measure()
             return
-        self.plant.set_inputs(external_force=force)
+        self.model.set_inputs(external_force=force)
 
     def _on_params(self, params: PlantNodeParams) -> None:
         if self.plant is not None:  # (unconfigured: the next configure takes it)
             self.plant.environment = Environment(params.environment)
 
     def _on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
-        self.plant.reset()
+        self.model.reset()
         if not self.lockstep:
             self._restart_clock()
         res.success, res.message = True, "plant reset: at rest, supplies off"
         return res
 
     def _on_clear_fault(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
-        faults = self.plant.state.faults
-        self.plant.clear_faults()
+        faults = self.model.state.faults
+        self.model.clear_faults()
         res.success = True
         res.message = "cleared: " + "; ".join(faults) if faults else "no fault latched"
         self._publish_diagnostics_on_change()
@@ -303,7 +310,7 @@ class PlantNode(ManagedNode):
             self._k += behind - limit
         while self._k < due:
             if self._k >= 0:  # period k measures the state at t_k: t_0 is the initial one
-                self.plant.step(self.period)
+                self.model.step(self.period)
             self._k += 1
             self._publish_measurement(self._epoch + self._k * self.period)
             if self.periods["published"] == self._periods_to_run:
@@ -311,14 +318,14 @@ class PlantNode(ManagedNode):
                 return
 
     def _finish_run(self) -> None:
-        self.get_logger().info(f"stop_after: model time {self.plant.t:.6g} s reached, stopping")
+        self.get_logger().info(f"stop_after: model time {self.model.t:.6g} s reached, stopping")
         request_stop()
 
     # --- lockstep --------------------------------------------------------------------------
 
     @property
     def _k_ns(self) -> int:
-        return round(self.plant.t * 1e9)
+        return round(self.model.t * 1e9)
 
     def _lockstep_watch(self) -> None:
         """Start once the controller (and the input player, and the acknowledging readers)
@@ -333,7 +340,7 @@ class PlantNode(ManagedNode):
             self._publish_clock()
         if waited > self.cfg.current.lockstep_timeout:
             self.get_logger().error(
-                f"lockstep: waiting for {self._phase.value} at t = {self.plant.t:.3f} s",
+                f"lockstep: waiting for {self._phase.value} at t = {self.model.t:.3f} s",
                 throttle_duration_sec=5.0,
             )
 
@@ -362,18 +369,18 @@ class PlantNode(ManagedNode):
         if self.cfg.current.lockstep_sync_inputs:
             if ns not in self._forces:
                 return
-            self.plant.set_inputs(external_force=self._forces.pop(ns))
+            self.model.set_inputs(external_force=self._forces.pop(ns))
             for old in [k for k in self._forces if k < ns]:
                 del self._forces[old]
         self._phase = Phase.COMMAND
-        self._publish_measurement(self.plant.t)
+        self._publish_measurement(self.model.t)
 
     def _lockstep_advance(self) -> None:
         if self.periods["published"] == self._periods_to_run:
             self._phase = Phase.DONE
             self._finish_run()
             return
-        self.plant.step(self.period)
+        self.model.step(self.period)
         if self._acks_behind():
             self._phase = Phase.ACK
             self._since = time.monotonic()
@@ -386,7 +393,7 @@ class PlantNode(ManagedNode):
         p = self.cfg.current
         if not p.acknowledging_readers:
             return False
-        needed = round((self.plant.t - p.lockstep_window * self.period) * 1e9)
+        needed = round((self.model.t - p.lockstep_window * self.period) * 1e9)
         if needed < 0:  # the first lockstep_window periods run ahead of any acknowledgement
             return False
         return sum(ns >= needed for ns in self._acked.values()) < p.acknowledging_readers
@@ -403,7 +410,7 @@ class PlantNode(ManagedNode):
         """joint_states first (the controller steps on it), then load_cell and plant_state,
         stamped t (ROS time in real time, the model time in lockstep); the messages are
         built once and refilled (building one costs ~10 us)."""
-        m = self.plant.measure()
+        m = self.model.measure()
         joint, load, state = self._msgs
         c.set_stamp(joint, t)
         joint.position[0] = m.delta
@@ -412,7 +419,7 @@ class PlantNode(ManagedNode):
         load.wrench.force.z = m.force
         self.pub_load.publish(load)
         c.set_stamp(state, t)
-        state.position = c.plant_state_values(self.plant.state)
+        state.position = c.plant_state_values(self.model.state)
         self.pub_state.publish(state)
         self.periods["published"] += 1
         if not self._commanded and self.counts["commands"] and self.accepting:
@@ -429,11 +436,11 @@ class PlantNode(ManagedNode):
         return out
 
     def _model_statuses(self) -> list[DiagnosticStatus]:
-        s = self.plant.state
+        s = self.model.state
         hw = self.get_namespace()
         name = self.get_fully_qualified_name()
         out = []
-        for i, supply in enumerate(self.plant.supplies, start=1):
+        for i, supply in enumerate(self.model.supplies, start=1):
             if supply.fault:
                 level, msg = ERROR, supply.fault
             elif not self.accepting:

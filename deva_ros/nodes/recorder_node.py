@@ -32,9 +32,10 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import ROSClock
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -267,7 +268,7 @@ class RecorderNode(Node):
         self.refusals = RefusalLog(self.get_logger().warning)
         self._refused_intake: dict[str, TopicIntake] = {}
         self.report = ""  # the final counts (JSON), stored in the bag's metadata custom_data
-        self._sim_time = [self.get_clock().ros_time_is_active]  # read per message: cached
+        self._sim_time = [self._ros_clock().ros_time_is_active]  # read per message: cached
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.counts: dict[str, TopicCounts] = {}
         self.written = 0
@@ -382,7 +383,10 @@ class RecorderNode(Node):
 
     def _on_parameters_set(self, params: list[Parameter]) -> None:
         if any(x.name == "use_sim_time" for x in params):
-            self._sim_time[0] = self.get_clock().ros_time_is_active
+            self._sim_time[0] = self._ros_clock().ros_time_is_active
+
+    def _ros_clock(self) -> ROSClock:
+        return cast(ROSClock, self.get_clock())  # a node's clock is a ROSClock (rclpy's Node)
 
     # writing (writer thread)
 

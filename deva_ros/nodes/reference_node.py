@@ -15,6 +15,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Sequence
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
@@ -43,7 +44,7 @@ KIT = c.RclpyKit()
 class ReferenceNode(Node):
     """Scenario player: ``ros2 run deva_ros reference --ros-args -p scenario:=fig8``."""
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__("reference", namespace=c.NAMESPACE, **kwargs)
         p: ReferenceNodeParams = Parameters(self, ReferenceNodeParams()).current
         scenario = load_scenario(p.scenario)

@@ -79,5 +79,5 @@ def _real_stderr() -> IO[str]:
     try:
         sys.stderr.fileno()
     except (AttributeError, OSError, ValueError):
-        return sys.__stderr__
+        return sys.__stderr__ if sys.__stderr__ is not None else sys.stderr
     return sys.stderr
