@@ -159,7 +159,7 @@ def trajectory(data: bytes) -> tuple[float, list[str], list[TrajectoryPoint]]:
     cur = _Cursor(data)
     t = cur.header()
     names = [cur.string("joint name") for _ in range(cur.count(MAX_NAMES, "joint_names"))]
-    points = []
+    points: list[TrajectoryPoint] = []
     for _ in range(cur.count(MAX_POINTS, "points")):
         positions = cur.doubles(MAX_VALUES_PER_POINT, "positions")
         velocities = cur.doubles(MAX_VALUES_PER_POINT, "velocities")

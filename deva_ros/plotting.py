@@ -16,7 +16,8 @@ from numpy.typing import NDArray
 
 from deva_ros.sim.force_position import FPCurve
 
-_STYLES = {  # the paper's Fig 5 legend: solid {0,0}, circles {V,0}, dotted {0,V}
+# the paper's Fig 5 legend: solid {0,0}, circles {V,0}, dotted {0,V}
+_STYLES: dict[str, dict[str, object]] = {
     "off": {"linestyle": "-", "color": "black"},
     "v1": {"linestyle": "none", "marker": "o", "markersize": 3, "markevery": 40, "color": "C0"},
     "v2": {"linestyle": ":", "linewidth": 2, "color": "C3"},

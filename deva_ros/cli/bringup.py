@@ -30,6 +30,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from deva_ros.contract import NAMESPACE
 from deva_ros.errors import BagError, DevaError, ProcessError
@@ -92,7 +93,11 @@ def node_params(
     and reference alone, configuring and activating themselves (the caller stops them)."""
     lockstep = mode == "lockstep"
     readers = READERS if bag is not None else 1
-    gate = {"start_gate": True, "start_subscribers": readers, "autostart": bag is None}
+    gate: dict[str, Any] = {
+        "start_gate": True,
+        "start_subscribers": readers,
+        "autostart": bag is None,
+    }
     plant = PlantNodeParams(
         **vars(scenario.plant),
         time_mode=mode,

@@ -54,7 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         changes = dict(parse_override(text) for text in args.overrides)
         changes = {k.removeprefix("controller."): v for k, v in changes.items()}
         params = with_overrides(base_params(args.scenario, args.params), changes)
-        fixed = {k: float(changes[k]) for k in ("S_d", "b") if k in changes}
+        fixed: dict[str, float] = {k: float(changes[k]) for k in ("S_d", "b") if k in changes}
         if (args.out / "rerun_bag").exists():  # (before the work, not after)
             raise DevaError(f"{args.out / 'rerun_bag'}: already exists; choose another --out")
         topics = read_topics(args.bag, args.namespace or contract.NAMESPACE, NEEDED)

@@ -244,7 +244,7 @@ def _prepare(
         raise ConfigError(f"--chunk-size: a resumed sweep keeps its chunks "
                           f"({record['chunk_size']} members each)")  # fmt: skip
     base = scenario_from_mapping(load_yaml_text(record["scenario"]), "sweep.json scenario")
-    return build(stored, base, check_members=False), record  # type: ignore[arg-type]
+    return build(stored, base, check_members=False), record  # type: ignore[arg-type]  # a stored sweep scenario is closed-loop
 
 
 def _check_execution(args: argparse.Namespace) -> None:
@@ -381,7 +381,7 @@ def run_member(args: argparse.Namespace) -> int:
     folder = ResultsFolder(Path(directory))
     record = folder.read_record()
     base = scenario_from_mapping(load_yaml_text(record["scenario"]), "sweep.json scenario")
-    sweep = build(SweepSpec.from_json(record["spec"]), base, check_members=False)  # type: ignore[arg-type]
+    sweep = build(SweepSpec.from_json(record["spec"]), base, check_members=False)  # type: ignore[arg-type]  # closed-loop, as stored
     scenario = sweep.member(row)
     given = ", ".join(f"{k}={v}" for k, v in sweep.parameters(row).items())
     print(f"member {row}: {given}")

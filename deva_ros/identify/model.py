@@ -144,7 +144,7 @@ class ForceModel:
         basis = {}
         for name, (c1, c2, c3) in unit.items():
             films = dataclasses.replace(base.films, C1=c1, C2=c2, C3=c3)
-            basis[name] = FilmModel(films).f_in(rec.delta)
+            basis[name] = np.asarray(FilmModel(films).f_in(rec.delta))  # (an array)
         basis["C2"] = basis["C2"] - basis["C1"]
         basis["C3"] = basis["C3"] - basis["C1"]
         self.fin_basis = {name: smooth(b) for name, b in basis.items()}
@@ -152,7 +152,7 @@ class ForceModel:
         self.voltages = output_series(base.supply, rec.commands, rec.period)
         per_chi = FilmModel(dataclasses.replace(base.films, chi=1.0))
         u1, u2 = self.voltages[:, 0] ** 2, self.voltages[:, 1] ** 2
-        self.f_em_per_chi = smooth(per_chi.f_em(rec.delta, u1, u2))
+        self.f_em_per_chi = smooth(np.asarray(per_chi.f_em(rec.delta, u1, u2)))
         self.acceleration = smooth(second_difference(rec.delta) / rec.period**2)
         self.measured_full = smooth(rec.force)
         self.at = residual_samples(rec.missing)

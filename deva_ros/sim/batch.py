@@ -67,7 +67,7 @@ class BatchResult:
     V2: Arr
     S_c: Arr  # N/m, alpha (u1 + u2)
     F_dist_hat: Arr  # N
-    infeasible: Arr  # bool
+    infeasible: NDArray[np.bool_]
 
 
 def flat(constants: tuple[object, ...]) -> list[float]:
@@ -77,7 +77,7 @@ def flat(constants: tuple[object, ...]) -> list[float]:
         if isinstance(v, tuple):
             out.extend(v)
         else:
-            out.append(v)  # type: ignore[arg-type]
+            out.append(v)  # type: ignore[arg-type]  # the fields that are not tuples are floats
     return out
 
 
@@ -194,15 +194,16 @@ def run_batch(members: Sequence[ClosedLoopScenario], *, record_every: int = 1) -
             run_members(steps, record_every, plants[lo:hi], controllers[lo:hi], starts[lo:hi],
                         gains[lo:hi], profiles[lo:hi], noise, parts[-1], stops[lo:hi])  # fmt: skip
     out = np.concatenate(parts, axis=2) if len(parts) > 1 else parts[0]
-    for i in np.flatnonzero(stops[:, 0]):  # the class path's errors (Plant.set_inputs, .step)
+    # the class path's errors (Plant.set_inputs, .step)
+    for i in np.flatnonzero(stops[:, 0]).tolist():
         t = stops[i, 1] * period
         if stops[i, 0] == loop.Stop.FORCE:
             raise ConfigError(f"batch member {i}: external_force or disturbance must be finite "
                               f"and within +-{FORCE_LIMIT:g} N, at t = {t:.6f} s")  # fmt: skip
         raise SimulationError(f"batch member {i}: implicit stage did not converge in the "
                               f"period from t = {t:.6f} s")  # fmt: skip
-    t = np.arange(0, steps, record_every) * period
-    return BatchResult(t, *out[:6], out[6] != 0.0)
+    t = np.arange(0, steps, record_every, dtype=np.float64) * period
+    return BatchResult(t, out[0], out[1], out[2], out[3], out[4], out[5], out[6] != 0.0)
 
 
 def perturbed(

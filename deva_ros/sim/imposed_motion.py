@@ -64,15 +64,15 @@ def run_imposed_motion(scenario: ImposedMotionScenario) -> ImposedMotionResult:
     n = round(scenario.duration * scenario.sample_rate_hz)
     n_sub = sub_steps(period, plant.physics_rate_hz)
     h = period / n_sub
-    fine = np.arange((n - 1) * n_sub + 1) * h  # the physics grid, up to the last sample
-    t = np.arange(n) * period
+    fine = np.arange((n - 1) * n_sub + 1, dtype=np.float64) * h  # the physics grid, to t[-1]
+    t = np.arange(n, dtype=np.float64) * period
     delta, velocity, acceleration = motion(scenario, fine)
     commanded = commands(scenario, t)
     grid_commands = np.full((len(fine), 2), np.nan)
     grid_commands[::n_sub] = commanded
     volts = output_series(plant.supply, grid_commands, h)
     films = FilmModel(plant.films)
-    fin = films.f_in(delta)
+    fin = np.asarray(films.f_in(delta))  # an array for an array delta
     gamma1, gamma2 = relaxation_states(fin, h, films.v_rates, films.B)
     f_ve = films.f_ve(gamma1, gamma2, fin)  # Eq 15
     f_em = films.f_em(delta, volts[:, 0] ** 2, volts[:, 1] ** 2)  # Eq 20

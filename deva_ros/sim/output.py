@@ -22,7 +22,7 @@ def external_force(result: ClosedLoopResult) -> NDArray[np.float64]:
     scenario's profile at t_k = k T."""
     if "external_force" in result.columns:
         return result.columns["external_force"]
-    t = np.arange(len(result.columns["t"])) * result.scenario.controller.period
+    t = np.arange(len(result.columns["t"]), dtype=np.float64) * result.scenario.controller.period
     return result.scenario.external_force.sample_array(t)[0]
 
 

@@ -38,7 +38,7 @@ def note_compiling(kernel: object, prog: str, stream: TextIO | None = None) -> b
     from deva_ros.physics import jit
 
     try:  # numba's cache index: empty when nothing (valid) is cached for this function
-        cached = bool(kernel._cache._cache_file._load_index())  # type: ignore[attr-defined]
+        cached = bool(kernel._cache._cache_file._load_index())  # type: ignore[attr-defined]  # numba Dispatcher internals, untyped
     except (AttributeError, OSError, ValueError, TypeError):
         return False
     if not jit.ENABLED or cached:

@@ -20,10 +20,14 @@ import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from deva_ros.errors import ConfigError, DevaError
 from deva_ros.scenarios import ClosedLoopScenario
 from deva_ros.sweep.chunk import ChunkResult, run_chunk
+
+if TYPE_CHECKING:  # (distributed is imported where a cluster is made: it takes ~1 s)
+    from distributed import Client
 
 CONNECT_TIMEOUT = 30.0  # s, to reach the scheduler / start the local cluster
 WORKER_TIMEOUT = 120.0  # s without any worker before the sweep fails
@@ -63,7 +67,7 @@ def local_workers() -> int:
 class Cluster:
     """Where the chunks run: ``client`` (a distributed.Client) and what it is."""
 
-    client: object
+    client: Client
     description: str  # "local cluster, 2 workers" / "tcp://host:8786"
     threads: int  # worker threads at connection time
 

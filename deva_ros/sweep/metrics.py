@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Hashable, Sequence
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +29,7 @@ from deva_ros.sim.closed_loop import ideal_response
 from deva_ros.sweep.columns import DIVERGE_WINDOW, SEGMENT_PREFIX
 
 Arr = NDArray[np.float64]
+G = TypeVar("G", bound=np.generic)
 
 
 def _profiles(sc: ClosedLoopScenario, t: Arr) -> dict[str, Arr]:
@@ -90,7 +92,7 @@ def _segments(
         S, damping = float(cols["S_d_command"][a]), float(cols["b_command"][a])
         column = np.full(n, np.nan)
         for mass, idx in by_mass.items():
-            settle = settle_time(float(mass), damping, S)  # type: ignore[arg-type]
+            settle = settle_time(float(mass), damping, S)  # type: ignore[arg-type]  # _by's keys (Hashable) are masses here
             w = int(np.searchsorted(t, t[a] + settle)) if math.isfinite(settle) else b
             if b - w < MIN_WINDOW or w < a:
                 continue
@@ -156,7 +158,7 @@ def _geometry(films: object) -> tuple[float, ...]:
     return tuple(getattr(films, k) for k in ("r_M", "r_m", "d", "t0", "lambda_p", "lambda_r"))
 
 
-def _rows(x: NDArray[np.generic]) -> NDArray[np.generic]:
+def _rows(x: NDArray[G]) -> NDArray[G]:
     """(n, N) records -> (N, n), one C-contiguous row per member: every reduction along a
     row then adds in the same order whatever N is (a member's figures do not depend on the
     chunk it ran in)."""

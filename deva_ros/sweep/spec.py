@@ -62,8 +62,9 @@ class SweepSpec:
     def from_json(cls, data: dict[str, Any]) -> SweepSpec:
         """Inverse of :meth:`to_json`."""
         names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: tuple(v) if isinstance(v, list) else v
-                      for k, v in data.items() if k in names})  # fmt: skip
+        kwargs: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v
+                                  for k, v in data.items() if k in names}  # fmt: skip
+        return cls(**kwargs)
 
 
 @dataclass(frozen=True)
