@@ -4,6 +4,9 @@ This is the one place that knows the topics. The offline simulator writes its ba
 (with rosbags' message classes), the ROS nodes publish through it (with rclpy's), and the
 analysis reads through it; ``msg_docs/`` documents the same table. Message classes come from a
 *kit*, so the builders below are identical for both back ends.
+
+Long because: it is the one place that knows the topics (names, types, QoS, builders, parsers,
+byte layouts).
 """
 
 from __future__ import annotations

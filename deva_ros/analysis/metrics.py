@@ -5,6 +5,9 @@ Each section takes the aligned windows in order (:meth:`add`) and gives plain JS
 at the end (:meth:`result`; None where the bag lacks what the section needs). Which recorded
 column a section uses (the plant's truth or the measurement, ...) is decided from the topics
 the bag holds (:class:`Sources`). Column names are those of ``contract.COLUMNS``.
+
+Long because: the metric sections share the window protocol and its helpers; each section is
+short.
 """
 
 from __future__ import annotations

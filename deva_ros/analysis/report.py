@@ -6,6 +6,9 @@ aligns them window by window, the sections of ``analysis.metrics`` and ``analysi
 accumulate, and only a bounded subsample of the run is kept (every sample up to KEPT_ROWS,
 every 2nd, 4th, ... beyond) for what needs the series at once: the figures, the percentiles
 of S_c and the FP hysteresis loops.
+
+Long because: the one pass, its retained subsample and the report built from them share one
+state (the sections themselves live in ``analysis.metrics``).
 """
 
 from __future__ import annotations

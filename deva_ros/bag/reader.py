@@ -10,6 +10,9 @@ topic are decoded with numpy once its layout is known (``contract.decode``: the 
 and the stamp sit at fixed byte offsets, found by serialising a probe message); a message
 whose bytes do not match a layout is deserialised by rosbags one by one, with the same result.
 :func:`read_bag` gathers the batches into whole columns; ``analysis`` streams them.
+
+Long because: the two read paths (MCAP chunks, AnyReader) feed one decoder and one batch
+type.
 """
 
 from __future__ import annotations

@@ -9,6 +9,9 @@ designed in ``control.observer``.
 Constants: :class:`ControllerConstants` (the controller's :class:`Film` model, :class:`Law`,
 :class:`Control`, :class:`Dob`) and the observer gains, an array (GAIN_INTERVALS, 5) (row
 n - 1: the gain for a measurement n periods after the last). State: :class:`ControlState`.
+
+Long because: the controller's compiled arithmetic (observer, law, DOB, period) is one unit of
+kernels calling kernels.
 """
 
 from __future__ import annotations

@@ -1,5 +1,8 @@
 """What every deva_ros node shares: QoS, parameters from the specs, diagnostics, the managed
-(lifecycle) node base, main()."""
+(lifecycle) node base, main().
+
+Long because: it is the one layer between rclpy and the nodes; each part is one of those
+shared concerns."""
 
 from __future__ import annotations
 

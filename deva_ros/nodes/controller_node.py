@@ -27,6 +27,9 @@ activate subscribes the measurements (through the start gate, the first time) an
 and publishes a command per measurement; deactivate and error processing command 0 V once
 and stop (measurements are ignored, counted); shutdown stops the commands (the plant's
 watchdog ramps to 0 V); cleanup, shutdown and error processing release everything.
+
+Long because: the node's lifecycle, its measurement pairing and its staleness safety share one
+state.
 """
 
 from __future__ import annotations

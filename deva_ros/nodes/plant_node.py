@@ -23,6 +23,9 @@ the first activate starts the model's time (the start gate, period 0) and the su
 the commands; deactivate ramps both supplies to 0 V at the watchdog ramp rate and refuses
 commands (counted as ignored) while time, measurements and plant_state go on: the safe state;
 cleanup, shutdown and error processing cut the supplies to 0 V and release everything.
+
+Long because: the node's lifecycle, its real-time and lockstep clocks and its diagnostics share
+one state.
 """
 
 from __future__ import annotations

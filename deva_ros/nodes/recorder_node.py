@@ -19,6 +19,8 @@
   messages are dropped and counted; drops are reported in /diagnostics and at exit.
 - Ctrl-C / SIGTERM close the bag cleanly (metadata.yaml, MCAP summary), after taking what the
   middleware still holds (spinning until 0.1 s without a message, at most 1 s).
+
+Long because: the subscriptions, the queue and the writer thread share the counts they report.
 """
 
 from __future__ import annotations

@@ -9,6 +9,9 @@ take numpy arrays (element-wise).
 Constants (built once per parameter set): :class:`Film`, :class:`Env`, :class:`Supply`,
 :class:`Sensor`. State: :class:`PlantX` (the integrator's), :class:`SupplyState` (each
 supply's). Results: :class:`Advanced`, :class:`Truth`.
+
+Long because: the plant's compiled arithmetic is one unit of kernels calling kernels; split,
+the equations of one model would be scattered.
 """
 
 from __future__ import annotations
