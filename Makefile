@@ -47,9 +47,11 @@ test: $(STAMP)
 	fi; \
 	exit $$status
 
+# mypy's settings (strict for the science core) are in pyproject.toml; its cache: .mypy_cache/
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/python -m mypy
 
 # the README's figures: every paper scenario offline, its PNG copied to doc/
 FIGURES := fig5 fig6 fig7 fig8 fig10
@@ -93,5 +95,5 @@ lock:
 	@echo 'constraints.txt regenerated'
 
 clean:
-	rm -rf $(VENV) out build install log .pytest_cache .ruff_cache *.egg-info
+	rm -rf $(VENV) out build install log .pytest_cache .ruff_cache .mypy_cache *.egg-info
 	find . -path ./.git -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
