@@ -152,7 +152,7 @@ def from_mapping(
         raise ConfigError(f"{prefix.rstrip('.') or 'parameters'}: expected a mapping")
     data = unflatten(data)
     base = cls() if base is None else base
-    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]  # T: any dataclass, no Protocol for it
     for name in data:
         if name not in names:
             raise ConfigError(f"{prefix}{name}: unknown key")
@@ -164,7 +164,7 @@ def from_mapping(
         else:
             kwargs[name] = value
     try:
-        return dataclasses.replace(base, **kwargs)  # type: ignore[type-var]
+        return dataclasses.replace(base, **kwargs)  # type: ignore[type-var]  # T: as above
     except ConfigError as err:
         if prefix and not str(err).startswith(prefix):
             raise ConfigError(prefix + str(err)) from err

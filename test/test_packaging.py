@@ -35,7 +35,17 @@ EXEC_DEPENDS = [
 ]
 
 # Folders never copied into the colcon source tree (when git cannot list the files).
-_COPY_IGNORE = (".git", ".venv", "out", "build", "install", "log", "__pycache__", "*.egg-info")
+_COPY_IGNORE = (
+    ".git",
+    ".venv",
+    ".mypy_cache",
+    "out",
+    "build",
+    "install",
+    "log",
+    "__pycache__",
+    "*.egg-info",
+)
 _COLCON_TIMEOUT_S = 240.0
 _EXE_TIMEOUT_S = 60.0
 

@@ -6,6 +6,9 @@ aligns them window by window, the sections of ``analysis.metrics`` and ``analysi
 accumulate, and only a bounded subsample of the run is kept (every sample up to KEPT_ROWS,
 every 2nd, 4th, ... beyond) for what needs the series at once: the figures, the percentiles
 of S_c and the FP hysteresis loops.
+
+Long because: the one pass, its retained subsample and the report built from them share one
+state (the sections themselves live in ``analysis.metrics``).
 """
 
 from __future__ import annotations
@@ -188,10 +191,10 @@ def analyse_bag(
                 for name, rows in batch.rows.items():
                     rates.add(name, rows.log_ns, rows.t)
                 diagnostics += batch.diagnostics
-                for window in aligner.feed(batch):
-                    sections.add(window)
-            for window in aligner.finish():
-                sections.add(window)
+                for aligned in aligner.feed(batch):
+                    sections.add(aligned)
+            for aligned in aligner.finish():
+                sections.add(aligned)
             complete = True
         finally:
             if sink is not None:

@@ -10,6 +10,9 @@ topic are decoded with numpy once its layout is known (``contract.decode``: the 
 and the stamp sit at fixed byte offsets, found by serialising a probe message); a message
 whose bytes do not match a layout is deserialised by rosbags one by one, with the same result.
 :func:`read_bag` gathers the batches into whole columns; ``analysis`` streams them.
+
+Long because: the two read paths (MCAP chunks, AnyReader) feed one decoder and one batch
+type.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import yaml
@@ -154,7 +157,8 @@ class TopicDecoder:
         """Messages of one length, payloads (n, length): by layout where one fits (known
         ones first, then one learnt from the first message left), else one by one."""
         n, length = payloads.shape
-        t, values = log_ns * 1e-9, np.empty((n, self.width))
+        t = cast(NDArray[np.float64], log_ns * 1e-9)  # (numpy types int64 * float as floating)
+        values = np.empty((n, self.width))
         todo = np.ones(n, dtype=bool)
         layouts = iter(self._layouts.get(length, []))
         left = np.arange(n)
@@ -415,7 +419,7 @@ class BagStream:
         pending: dict[str, tuple[list[bytes], list[int]]] = {}
         count, last = 0, 0
         for conn, log_ns, raw in self.reader.messages(connections=chosen):
-            raws, logs = pending.setdefault(kinds[conn.id], ([], []))  # type: ignore[arg-type]
+            raws, logs = pending.setdefault(kinds[conn.id], ([], []))  # type: ignore[arg-type]  # a chosen connection has a kind (str, not None)
             raws.append(raw)
             logs.append(log_ns)
             count, last = count + 1, log_ns
@@ -477,7 +481,7 @@ class _Gathered:
         for cid, (logs, offsets) in joined.messages.items():
             kind = kinds[cid]
             for where, payloads in records.payloads(joined, cid):
-                group = groups.setdefault((kind, payloads.shape[1]), [])  # type: ignore[arg-type]
+                group = groups.setdefault((kind, payloads.shape[1]), [])  # type: ignore[arg-type]  # read channels have a kind (str, not None)
                 group.append((numbers[cid][where], logs[where], offsets[where], payloads))
         parts: dict[str, list[tuple[Rows, Any]]] = {}
         statuses: list[tuple[Any, list[bytes]]] = []
@@ -553,7 +557,7 @@ def open_bag(
             connections = [
                 (conn.topic, conn.msgtype, conn.msgcount) for conn in reader.connections
             ]
-            summaries = []
+            summaries: list[tuple[Path, records.Summary]] = []
         else:
             reader, summaries = None, []
             for file in files:

@@ -1,5 +1,8 @@
 """What every deva_ros node shares: QoS, parameters from the specs, diagnostics, the managed
-(lifecycle) node base, main()."""
+(lifecycle) node base, main().
+
+Long because: it is the one layer between rclpy and the nodes; each part is one of those
+shared concerns."""
 
 from __future__ import annotations
 
@@ -513,15 +516,14 @@ class ManagedNode(LifecycleNode):
         self._destroy(entity)
 
     def _destroy(self, entity: Any) -> None:
-        for kind, destroy in (
-            (Publisher, self.destroy_publisher),
-            (Subscription, self.destroy_subscription),
-            (Service, self.destroy_service),
-            (Timer, self.destroy_timer),
-        ):
-            if isinstance(entity, kind):
-                destroy(entity)
-                return  # fmt: skip
+        if isinstance(entity, Publisher):
+            self.destroy_publisher(entity)
+        elif isinstance(entity, Subscription):
+            self.destroy_subscription(entity)
+        elif isinstance(entity, Service):
+            self.destroy_service(entity)
+        elif isinstance(entity, Timer):
+            self.destroy_timer(entity)
 
     def _destroy_owned(self) -> None:
         """Destroy the owned entities, newest first, bounded (a Fast DDS destruction that

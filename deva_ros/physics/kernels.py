@@ -9,6 +9,9 @@ take numpy arrays (element-wise).
 Constants (built once per parameter set): :class:`Film`, :class:`Env`, :class:`Supply`,
 :class:`Sensor`. State: :class:`PlantX` (the integrator's), :class:`SupplyState` (each
 supply's). Results: :class:`Advanced`, :class:`Truth`.
+
+Long because: the plant's compiled arithmetic is one unit of kernels calling kernels; split,
+the equations of one model would be scattered.
 """
 
 from __future__ import annotations
@@ -203,7 +206,7 @@ def f_qs_slope(x: float, film: Film) -> tuple[float, float]:
 def f_qs(x: float, film: Film) -> float:
     """F_qs(x) [N] of one film (Eq 6), without the slope."""
     l2, il2 = film.l2, film.il2
-    q = (1.0 + (x / film.s) ** 2) ** 0.5
+    q: float = (1.0 + (x / film.s) ** 2) ** 0.5
     l1 = l2 * q
     il1 = 1.0 / l1
     inv = il1 * il1 * il2 * il2
@@ -230,7 +233,7 @@ def f_in(delta: float, film: Film) -> float:
 @kernel
 def thickness(x: float, film: Film) -> float:
     """Stretched film thickness t0 / (lambda_r^2 lambda_1 lambda_2) [m] at cone height x."""
-    l1 = film.l2 * (1.0 + (x / film.s) ** 2) ** 0.5
+    l1: float = film.l2 * (1.0 + (x / film.s) ** 2) ** 0.5
     return film.t0 / (film.lr2 * l1 * film.l2)
 
 
