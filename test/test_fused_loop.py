@@ -21,6 +21,7 @@ from deva_ros.physics.kernels import Truth
 from deva_ros.scenarios import load_scenario
 from deva_ros.sim.closed_loop import (
     ClosedLoopResult,
+    FusedRefusal,
     PeriodRows,
     run_closed_loop,
     run_fused,
@@ -137,10 +138,26 @@ def test_faults_are_reported_by_the_fused_rows() -> None:
 
 
 def test_a_refused_force_stops_the_fused_kernel_and_the_class_path_reports_it() -> None:
+    """The fused kernel says why it stopped (the force, in period 0); the class path raises
+    the plant's error."""
     sc = short("fig8", {"external_force.offset": 2e4})
-    assert run_fused(sc) is None
+    refusal = run_fused(sc)
+    assert isinstance(refusal, FusedRefusal) and refusal.period == 0
+    assert "input force beyond +-10000 N" in refusal.reason and "t = 0 s" in refusal.reason
     with pytest.raises(ConfigError, match="external_force"):
         run_closed_loop(sc)
+
+
+def test_a_run_the_class_path_finishes_notes_why_the_fused_kernel_did_not() -> None:
+    """Shorter than one period: nothing for the fused kernel; the class path's (empty) run
+    carries the reason in its notes, a fused run none."""
+    sc = short("fig8", {"duration": 0.0004})
+    refusal = run_fused(sc)
+    assert isinstance(refusal, FusedRefusal) and refusal.period is None
+    result = run_closed_loop(sc)
+    assert result.notes == (refusal.note,) and "no period to run" in refusal.note
+    assert len(result.columns["t"]) == 0
+    assert run_closed_loop(short("fig8", {"duration": 0.01})).notes == ()
 
 
 def test_kernel_records_carry_the_contract_names() -> None:

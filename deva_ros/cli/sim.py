@@ -104,7 +104,8 @@ def run_closed_loop_case(
     paths = write_outputs(result, out, name, csv=csv, png=png)
     p = scenario.controller
     found = findings(result.columns, d=p.films.d, v_max=p.v_max, mass=p.mass)
-    return "\n".join([summary(result), margin, findings_text(found),
+    notes = [f"note: {note}" for note in result.notes]
+    return "\n".join([summary(result), margin, findings_text(found), *notes,
                       "wrote " + ", ".join(str(p) for p in paths)])  # fmt: skip
 
 

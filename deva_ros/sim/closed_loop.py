@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import overload
 
 import numpy as np
@@ -34,7 +34,7 @@ from deva_ros.physics.kernels import (
     supply_constants,
 )
 from deva_ros.physics.params import PlantParams, SensorParams
-from deva_ros.physics.plant import Measurement, Plant, PlantState, sub_steps
+from deva_ros.physics.plant import FORCE_LIMIT, Measurement, Plant, PlantState, sub_steps
 from deva_ros.physics.sensors import Sensors
 from deva_ros.scenarios import ClosedLoopScenario, scenario_inputs
 from deva_ros.sim import loop as fused
@@ -91,6 +91,21 @@ class ClosedLoopResult:
     scenario: ClosedLoopScenario
     periods: Sequence[Period]  # a list, or PeriodRows (built on access) from the fused path
     columns: dict[str, NDArray[np.float64]]
+    notes: tuple[str, ...] = ()  # how it was run where that is worth telling (sim prints them)
+
+
+@dataclass(frozen=True)
+class FusedRefusal:
+    """Why the fused kernel could not run a scenario to its end: the class path must run it
+    (and raise the error, where there is one)."""
+
+    reason: str
+    period: int | None = None  # the control period it stopped in (None: it did not start)
+
+    @property
+    def note(self) -> str:
+        """The note of a run the class path ran instead."""
+        return f"run period by period through ClosedLoop: the fused kernel {self.reason}"
 
 
 COLUMN_NAMES = fused.TABLE_COLUMNS[: fused.AT_EXTRA]  # loop, controller_*, plant_*
@@ -164,24 +179,32 @@ def measurement_noise(p: SensorParams, steps: int) -> NDArray[np.float64]:
     return np.ascontiguousarray(Sensors(p).draws(2 * steps)[::2])
 
 
-def run_fused(scenario: ClosedLoopScenario) -> ClosedLoopResult | None:
-    """The run by the fused kernel (``sim.loop.run_periods``); None where it stopped (a force
-    the plant refuses, a stage that did not converge): the class path must run and report."""
+STOPS = {  # fused.Stop -> what happened (the class path raises the error itself)
+    fused.Stop.FORCE: f"met an input force beyond +-{FORCE_LIMIT:g} N (the plant refuses it)",
+    fused.Stop.NOT_CONVERGED: "met an implicit stage that did not converge",
+}
+
+
+def run_fused(scenario: ClosedLoopScenario) -> ClosedLoopResult | FusedRefusal:
+    """The run by the fused kernel (``sim.loop.run_periods``), or why it stopped (a force
+    the plant refuses, a stage that did not converge, no period to run): the class path must
+    then run and report."""
     sc, period = scenario, scenario.controller.period
     steps = round(sc.duration / period)
     if steps < 1:
-        return None
+        return FusedRefusal(f"has no period to run (duration {sc.duration:g} s < T {period:g} s)")
     pc = plant_constants(sc.plant, period)
     cc, gains = controller_kernel(sc.controller)
     start = fused.initial_state(sc.plant.initial_delta, sc.controller.S_d, sc.controller.b, pc)
     out = np.zeros((steps, len(fused.TABLE_COLUMNS)))
     noise = measurement_noise(sc.plant.sensors, steps)
     try:
-        _, stop = fused.run_periods(out, sc.profile_table, noise, start, pc, cc, gains)
-    except ArithmeticError:  # (Python kernels only) e.g. an overflow the class path reports
-        return None
+        done, stop = fused.run_periods(out, sc.profile_table, noise, start, pc, cc, gains)
+    except ArithmeticError as err:  # (Python kernels only) e.g. an overflow the class path reports
+        return FusedRefusal(f"raised {type(err).__name__}: {err}")
     if stop != fused.Stop.NONE:
-        return None
+        k = done if stop == fused.Stop.FORCE else done - 1
+        return FusedRefusal(f"{STOPS[fused.Stop(stop)]} in period {k} (t = {k * period:g} s)", k)
     columns = {name: out[:, i] for i, name in enumerate(COLUMN_NAMES)}
     return ClosedLoopResult(sc, PeriodRows(out, sc.plant.supply.breakdown_field), columns)
 
@@ -211,10 +234,14 @@ def run_closed_loop(
     """Run the whole scenario; ``progress`` is called with the fraction done.
 
     The fused kernel runs it (same kernels, same order: equal results); where it stops, or
-    with ``fused_loop=False``, the class path does (and raises the error)."""
+    with ``fused_loop=False``, the class path does (and raises the error; a run it finishes
+    notes why the fused kernel did not, :class:`FusedRefusal`)."""
     result = run_fused(scenario) if fused_loop else None
     if result is None:
         return run_class_path(scenario, progress)
+    if isinstance(result, FusedRefusal):
+        ran = run_class_path(scenario, progress)
+        return replace(ran, notes=(*ran.notes, result.note))
     if progress is not None:
         progress(1.0)
     return result
