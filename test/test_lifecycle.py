@@ -373,4 +373,4 @@ def test_bringup_steps_plant_then_controller_and_records_the_transitions(
         states = [r.message for r in rows if r.name == f"/deva/{node}: lifecycle"]
         assert states and states[-1] == "finalized" and "active" in states, (node, states)
     found = diagnostic_events(rows, rows[0].t)
-    assert found["by_kind"].get("lifecycle", 0) >= 2, found
+    assert found.by_kind.get("lifecycle", 0) >= 2, found

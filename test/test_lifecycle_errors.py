@@ -99,10 +99,10 @@ def test_analyze_lists_every_lifecycle_transition() -> None:
             for i, state in enumerate(states)]  # fmt: skip
     rows.append(DiagnosticRow(9.0, 0, "/deva/plant: supply1", "ok", "/deva"))
     found = diagnostic_events(rows, 0.0)
-    assert [e["message"] for e in found["listed"]] == [
+    assert [e.message for e in found.listed] == [
         "inactive", "active", "inactive", "active", "shuttingdown", "finalized"
     ]  # fmt: skip
-    assert found["by_kind"] == {"lifecycle": 6}
+    assert found.by_kind == {"lifecycle": 6}
 
 
 def test_managed_controller_refuses_to_configure_a_divergent_loop(context: Any) -> None:

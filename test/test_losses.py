@@ -165,4 +165,4 @@ def test_events_are_classified_by_their_kind_key_before_their_text() -> None:
         DiagnosticRow(0.4, 1, "/other/node", "input rejected", "/other"),  # no kind: its text
     ]
     events = diagnostic_events(rows, 0.0)
-    assert [e["kind"] for e in events["listed"]] == ["recorder", "watchdog", "supply", "reject"]
+    assert [e.kind for e in events.listed] == ["recorder", "watchdog", "supply", "reject"]

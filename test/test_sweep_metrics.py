@@ -47,21 +47,25 @@ def test_metrics_equal_analyze_on_every_sample(name: str, tmp_path: Path) -> Non
     m = {k: v[0] for k, v in member_metrics([sc], _as_batch(sc, cols, 1)).items()}
     write_bag(result, tmp_path / "bag")
     a = analyse_bag(tmp_path / "bag", None, am.Model.of(sc.controller)).metrics
-    track, ss = a["tracking"], a["steady_state"]
-    assert m["rms_error"] == pytest.approx(track["rms"], rel=1e-12)
-    assert m["max_error"] == pytest.approx(track["max_abs"], rel=1e-12)
-    settled = [s for s in ss["segments"] if s["settled"]]
+    track, ss = a.tracking, a.steady_state
+    assert track is not None and ss is not None
+    assert m["rms_error"] == pytest.approx(track.stats.rms, rel=1e-12)
+    assert m["max_error"] == pytest.approx(track.stats.max_abs, rel=1e-12)
+    settled = [s for s in ss.segments if s.settled]
     assert len(settled) == 6  # fig8/fig10: every force / reference segment settles
     for s in settled:
-        assert m[f"ss_error_t{round(s['t_start'], 6):g}"] == pytest.approx(s["error"], abs=1e-12)
-    assert m["ss_worst_rel_error"] == pytest.approx(ss["worst_rel_error"], rel=1e-12)
+        assert s.t_start is not None
+        assert m[f"ss_error_t{round(s.t_start, 6):g}"] == pytest.approx(s.error, abs=1e-12)
+    assert m["ss_worst_rel_error"] == pytest.approx(ss.worst_rel_error, rel=1e-12)
     assert m["ss_worst_rel_error"] < 1e-3  # Eq 28 at rest: e = F_int / S_d
-    stiff, volts = a["stiffness"], a["voltages"]
-    assert m["raised_fraction"] == pytest.approx(stiff["raised_fraction"], rel=1e-12)
+    stiff, volts = a.stiffness, a.voltages
+    assert stiff is not None and volts is not None
+    assert m["raised_fraction"] == pytest.approx(stiff.raised_fraction, rel=1e-12)
     assert m["raised_fraction"] > 0.3  # the 8 mm step raises S_c for the rest of the run
-    assert m["S_c_max"] == pytest.approx(stiff["S_c"]["max"], rel=1e-12)
-    assert m["u_min_fraction"] == pytest.approx(volts["either_at_u_min_fraction"], rel=1e-12)
-    assert m["V_max"] == pytest.approx(max(volts["V1"]["max"], volts["V2"]["max"]), rel=1e-12)
+    assert m["S_c_max"] == pytest.approx(stiff.S_c.max, rel=1e-12)
+    assert m["u_min_fraction"] == pytest.approx(volts.either_at_u_min_fraction, rel=1e-12)
+    assert volts.V1.max is not None and volts.V2.max is not None
+    assert m["V_max"] == pytest.approx(max(volts.V1.max, volts.V2.max), rel=1e-12)
     assert m["V_min"] == pytest.approx(1.0)  # an input at u_min = (1 V)^2
     ideal = ideal_response(cols, mass=sc.controller.mass)
     dev = cols["plant_delta"] - ideal

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from itertools import pairwise
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from deva_ros.analysis.results import FPLoop
 from deva_ros.sim.force_position import FPCurve, loop_area
 
 Array = NDArray[np.float64]
@@ -65,8 +65,10 @@ def _segments(cols: Mapping[str, Array]) -> list[tuple[int, int, float, float]]:
     return [(a, b, float(v1[a]), float(v2[a])) for a, b in pairwise(edges)]
 
 
-def _curve(t: Array, delta: Array, force: Array, v1: float, v2: float) -> dict[str, Any] | None:
-    """The cycles of one segment; None when the motion is not periodic."""
+def _curve(t: Array, delta: Array, force: Array, v1: float, v2: float,
+           t_start: float) -> tuple[FPLoop, FPCurve] | None:  # fmt: skip
+    """The cycles of one segment (starting ``t_start`` [s] into the run) and its curve; None
+    when the motion is not periodic."""
     finite = np.isfinite(delta) & np.isfinite(force)
     if finite.sum() < MIN_SEGMENT:
         return None
@@ -80,24 +82,24 @@ def _curve(t: Array, delta: Array, force: Array, v1: float, v2: float) -> dict[s
     areas = [closed_area(delta[a : b + 1], force[a : b + 1]) for a, b in pairwise(ups)]
     a, b = int(ups[-2]), int(ups[-1])
     frequency = 1.0 / float(np.mean(periods))
-    return {
-        "V1": v1, "V2": v2, "frequency_hz": frequency, "cycles": len(areas),
-        "amplitude": float(0.5 * np.ptp(delta[a : b + 1])),
-        "loop_area": areas[-1], "loop_areas": areas,
-        "curve": FPCurve(float(f"{frequency:.3g}"), v1, v2, float(0.5 * np.ptp(delta[a : b + 1])),
-                         b - a, t[: b + 1] - t[0], delta[: b + 1], force[: b + 1]),
-    }  # fmt: skip
+    amplitude = float(0.5 * np.ptp(delta[a : b + 1]))
+    loop = FPLoop(v1, v2, frequency, len(areas), amplitude, areas[-1], areas, t_start)
+    curve = FPCurve(float(f"{frequency:.3g}"), v1, v2, amplitude, b - a, t[: b + 1] - t[0],
+                    delta[: b + 1], force[: b + 1])  # fmt: skip
+    return loop, curve
 
 
-def fp_loops(cols: Mapping[str, Array], delta: Array, force: Array) -> list[dict[str, Any]]:
-    """One entry per segment with periodic motion: V1, V2 [V], frequency [Hz], cycles,
-    amplitude [m], the last cycle's loop area and every cycle's [J], and an FPCurve of the
-    segment up to its last full cycle (for plotting.plot_fp_curves)."""
+def fp_loops(
+    cols: Mapping[str, Array], delta: Array, force: Array
+) -> list[tuple[FPLoop, FPCurve]]:
+    """One entry per segment with periodic motion: its FPLoop (V1, V2 [V], frequency [Hz],
+    cycles, amplitude [m], the last cycle's loop area and every cycle's [J]) and an FPCurve
+    of the segment up to its last full cycle (for plotting.plot_fp_curves)."""
     t = cols["t"]
     out = []
     for a, b, v1, v2 in _segments(cols):
         if b - a >= MIN_SEGMENT:
-            curve = _curve(t[a:b], delta[a:b], force[a:b], v1, v2)
-            if curve is not None:
-                out.append(curve | {"t_start": float(t[a] - t[0])})
+            found = _curve(t[a:b], delta[a:b], force[a:b], v1, v2, float(t[a] - t[0]))
+            if found is not None:
+                out.append(found)
     return out

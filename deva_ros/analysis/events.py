@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
+from deva_ros.analysis.results import DiagnosticEvent, DiagnosticsResult
 from deva_ros.bag.reader import DiagnosticRow
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
@@ -28,32 +28,29 @@ def _kind(row: DiagnosticRow) -> str:
     return next((k for k in KINDS if k in f"{row.name} {text}".lower()), "other")
 
 
-def diagnostic_events(rows: Sequence[DiagnosticRow], t0: float) -> dict[str, Any]:
+def diagnostic_events(rows: Sequence[DiagnosticRow], t0: float) -> DiagnosticsResult:
     """Each status turning non-OK or changing its message while non-OK (per status name),
     and every change of a managed node's 'NODE: lifecycle' status (its transitions, OK ones
     too), with its kind (lifecycle, watchdog, breakdown, stale, ...), counted by kind and
     level."""
     last: dict[str, tuple[int, str]] = {}
-    events = []
+    events: list[DiagnosticEvent] = []
     for row in rows:
         before = last.get(row.name, (0, ""))
         last[row.name] = (row.level, row.message)
         changed = (row.level, row.message) != before
         if changed and (row.level or row.name.endswith(": lifecycle")):
-            events.append({
-                "t": row.t - t0, "name": row.name, "level": LEVELS.get(row.level, str(row.level)),
-                "message": row.message, "kind": _kind(row),
-            })  # fmt: skip
+            level = LEVELS.get(row.level, str(row.level))
+            events.append(DiagnosticEvent(row.t - t0, row.name, level, row.message, _kind(row)))
     counts: dict[str, int] = {}
     for event in events:
-        kind = str(event["kind"])
-        counts[kind] = counts.get(kind, 0) + 1
-    return {
-        "statuses": len(rows),
-        "events": len(events),
-        "by_kind": counts,
-        "by_level": {
-            level: sum(e["level"] == level for e in events) for level in ("WARN", "ERROR", "STALE")
+        counts[event.kind] = counts.get(event.kind, 0) + 1
+    return DiagnosticsResult(
+        statuses=len(rows),
+        events=len(events),
+        by_kind=counts,
+        by_level={
+            level: sum(e.level == level for e in events) for level in ("WARN", "ERROR", "STALE")
         },
-        "listed": events[:MAX_LISTED],
-    }
+        listed=events[:MAX_LISTED],
+    )

@@ -98,8 +98,9 @@ class LossReport:
             out.append(f"the recorder's writer failed: {self.recorder_failure}")
         return out
 
-    def as_dict(self) -> dict[str, Any]:
-        """The report for JSON: per topic its counts and missing, periods, findings."""
+    def to_json(self) -> dict[str, Any]:
+        """The report for JSON (analyze's ``recording``): per topic its counts and missing,
+        periods, findings."""
         topics = {x.topic: {**asdict(x), "missing": x.missing} for x in self.topics}
         for entry in topics.values():
             del entry["topic"]

@@ -1,8 +1,9 @@
 """Closed-loop metrics of a run, accumulated window by window (``analysis.stream``): memory does
 not grow with the run's length.
 
-Each section takes the aligned windows in order (:meth:`add`) and gives plain JSON-ready values
-at the end (:meth:`result`; None where the bag lacks what the section needs). Which recorded
+Each section takes the aligned windows in order (:meth:`add`) and gives its figures at the end
+(:meth:`result`, a type of ``analysis.results``; None where the bag lacks what the section
+needs). Which recorded
 column a section uses (the plant's truth or the measurement, ...) is decided from the topics
 the bag holds (:class:`Sources`). Column names are those of ``contract.COLUMNS``.
 
@@ -22,6 +23,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros import contract as c
+from deva_ros.analysis.results import (
+    DobResult,
+    ErrorStats,
+    FaultsResult,
+    ObserverResult,
+    Range,
+    SegmentResult,
+    Spread,
+    SteadyStateResult,
+    StiffnessResult,
+    TrackingResult,
+    VoltageInput,
+    VoltagesResult,
+)
 from deva_ros.analysis.stream import Window
 from deva_ros.control.params import ControllerParams
 
@@ -64,7 +79,7 @@ def _f(x: float | np.floating[Any]) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def error_stats(x: Array) -> dict[str, float | int | None]:
+def error_stats(x: Array) -> ErrorStats:
     """RMS and largest magnitude of the finite samples of ``x``."""
     stats = Stats()
     stats.add(x)
@@ -91,19 +106,18 @@ class Stats:
             self.low, self.high = min(self.low, float(x.min())), max(self.high, float(x.max()))
             self.max_abs = max(self.max_abs, float(np.max(np.abs(x))))
 
-    def result(self) -> dict[str, float | int | None]:
-        """{"rms", "max_abs", "samples"} (None without a finite sample)."""
+    def result(self) -> ErrorStats:
+        """RMS, max |x| and the samples (None without a finite sample)."""
         if not self.samples:
-            return {"rms": None, "max_abs": None, "samples": 0}
+            return ErrorStats(None, None, 0)
         rms = math.sqrt(self.squares / self.samples)
-        return {"rms": _f(rms), "max_abs": _f(self.max_abs), "samples": self.samples}
+        return ErrorStats(_f(rms), _f(self.max_abs), self.samples)
 
-    def spread(self, p50: float | None, p95: float | None) -> dict[str, float | None]:
+    def spread(self, p50: float | None, p95: float | None) -> Spread:
         """min, mean, median, 95th percentile and max (the percentiles given)."""
         if not self.samples:
-            return dict.fromkeys(("min", "mean", "p50", "p95", "max"))
-        return {"min": _f(self.low), "mean": _f(self.total / self.samples), "p50": p50,
-                "p95": p95, "max": _f(self.high)}  # fmt: skip
+            return Spread(None, None, None, None, None)
+        return Spread(_f(self.low), _f(self.total / self.samples), p50, p95, _f(self.high))
 
 
 def percentiles(x: Array) -> tuple[float | None, float | None]:
@@ -205,10 +219,10 @@ class Tracking:
     def add(self, w: Window) -> None:
         self.stats.add(w.core(self.src.position) - w.core("delta_d"))
 
-    def result(self) -> dict[str, Any] | None:
+    def result(self) -> TrackingResult | None:
         if not self.src.has("delta_d"):
             return None
-        return {"source": self.src.position, **self.stats.result()}
+        return TrackingResult(self.src.position, self.stats.result())
 
 
 @dataclass
@@ -237,19 +251,19 @@ class Stiffness:
         self.raise_.add(S_c - S_d)
         self.sigma.add(w.core("controller_sigma"))
 
-    def result(self, S_c_kept: Array) -> dict[str, Any] | None:
+    def result(self, S_c_kept: Array) -> StiffnessResult | None:
         """The figures; percentiles of S_c from ``S_c_kept`` (the retained samples)."""
         if not self.src.has("controller_S_c"):
             return None
         rows = max(self.rows, 1)
-        return {
-            "raised_fraction": self.raised / rows,
-            "S_raised_fraction": self.law_raised / rows,
-            "S_c": self.S_c.spread(*percentiles(S_c_kept)),
-            "max_raise": _f(self.raise_.high),
-            "sigma_max": _f(self.sigma.high),
-            "infeasible_periods": self.infeasible,
-        }
+        return StiffnessResult(
+            raised_fraction=self.raised / rows,
+            S_raised_fraction=self.law_raised / rows,
+            S_c=self.S_c.spread(*percentiles(S_c_kept)),
+            max_raise=_f(self.raise_.high),
+            sigma_max=_f(self.sigma.high),
+            infeasible_periods=self.infeasible,
+        )
 
 
 @dataclass
@@ -282,24 +296,23 @@ class Voltages:
                 self.ranges.setdefault(f"plant_V{i}", Extremes()).add(w.core(f"plant_V{i}"))
         self.either_at_min += int(np.count_nonzero(at_min))
 
-    def result(self) -> dict[str, Any] | None:
+    def result(self) -> VoltagesResult | None:
         if not self.src.has("V1_command"):
             return None
         rows = max(self.rows, 1)
-        out: dict[str, Any] = {"u_min": self.model.u_min, "v_max": self.model.v_max}
-        for i in (1, 2):
-            span = self.ranges.get(f"V{i}", Extremes())
-            out[f"V{i}"] = {
-                "min": _f(span.low), "max": _f(span.high),
-                "at_u_min_fraction": self.counts.get(f"V{i}_u_min", 0) / rows,
-                "at_v_max_fraction": self.counts.get(f"V{i}_v_max", 0) / rows,
-                "at_zero_fraction": self.counts.get(f"V{i}_zero", 0) / rows,
-            }  # fmt: skip
-            if f"plant_V{i}" in self.ranges:
-                supply = self.ranges[f"plant_V{i}"]
-                out[f"V{i}"]["supply"] = {"min": _f(supply.low), "max": _f(supply.high)}
-        out["either_at_u_min_fraction"] = self.either_at_min / rows
-        return out
+        return VoltagesResult(self.model.u_min, self.model.v_max, self._input(1, rows),
+                              self._input(2, rows), self.either_at_min / rows)  # fmt: skip
+
+    def _input(self, i: int, rows: int) -> VoltageInput:
+        span = self.ranges.get(f"V{i}", Extremes())
+        supply = self.ranges.get(f"plant_V{i}")
+        return VoltageInput(
+            _f(span.low), _f(span.high),
+            at_u_min_fraction=self.counts.get(f"V{i}_u_min", 0) / rows,
+            at_v_max_fraction=self.counts.get(f"V{i}_v_max", 0) / rows,
+            at_zero_fraction=self.counts.get(f"V{i}_zero", 0) / rows,
+            supply=None if supply is None else Range(_f(supply.low), _f(supply.high)),
+        )  # fmt: skip
 
 
 OBSERVED = (  # (estimate, truth) of the state observer (Eq 22-24)
@@ -327,10 +340,11 @@ class Observer:
             for name, est, true in OBSERVED:
                 self.stats.setdefault(name, Stats()).add(w.core(est) - w.core(true))
 
-    def result(self) -> dict[str, Any] | None:
+    def result(self) -> ObserverResult | None:
         if not self.active:
             return None
-        return {name: self.stats.get(name, Stats()).result() for name, _, _ in OBSERVED}
+        return ObserverResult(**{name: self.stats.get(name, Stats()).result()
+                                 for name, _, _ in OBSERVED})  # fmt: skip
 
 
 DOB_NEEDS = ("plant_delta", "plant_delta_dot", "plant_F_em", "controller_F_ve_hat", "V1_command")
@@ -402,11 +416,10 @@ class Dob:
         self.error.add(f_hat - f_dist)
         self.size.add(f_dist)
 
-    def result(self) -> dict[str, Any] | None:
+    def result(self) -> DobResult | None:
         if not disturbance_available(self.src) or not self.src.has("controller_F_dist_hat"):
             return None
-        return {"active": self.peak > 0.0, "error": self.error.result(),
-                "F_dist": self.size.result()}  # fmt: skip
+        return DobResult(self.peak > 0.0, self.error.result(), self.size.result())
 
 
 @dataclass
@@ -437,11 +450,10 @@ class Faults:
         if len(on):
             self._on = bool(on[-1])
 
-    def result(self) -> dict[str, Any] | None:
+    def result(self) -> FaultsResult | None:
         if not self.src.has("plant_fault"):
             return None
-        return {"onsets": self.onsets, "faulted_fraction": self.faulted / max(self.rows, 1),
-                "first_onset": self.first_onset}  # fmt: skip
+        return FaultsResult(self.onsets, self.faulted / max(self.rows, 1), self.first_onset)
 
 
 # --- steady state per constant segment (Eq 28: S_d e = F_int at rest) ------------------------
@@ -524,7 +536,7 @@ class _Segment:
             kept = np.concatenate(self.errors)[::2]
             self.errors, self.kept, self.stride = [kept], len(kept), 2 * self.stride
 
-    def result(self, t0: float) -> dict[str, Any] | None:
+    def result(self, t0: float) -> SegmentResult | None:
         """The segment's figures, or None when it is too short to settle."""
         if self.settled_from is None or self.count < MIN_WINDOW:
             return None
@@ -534,16 +546,16 @@ class _Segment:
         drift = float(np.mean(errors[half:]) - np.mean(errors[:half]))
         expected = f_int / self.S_d
         rel = (e_ss - expected) / abs(expected) if abs(expected) > 1e-9 else None
-        return {
-            "t_start": _f(self.t_start - t0), "t_end": _f(self.t_end - t0),
-            "settled_from": _f(self.settled_from - t0), "delta_d": _f(self.delta_d),
-            "S_d": self.S_d, "b": self.b, "F_int": f_int, "e_ss": e_ss,
-            "F_int_over_S_d": expected, "error": e_ss - expected, "rel_error": rel,
-            "drift": drift, "settled": abs(drift) <= 0.01 * abs(expected) + 1e-7,
-            "raised_fraction": _f(self.raised / self.count),
-            "saturated_fraction": self.saturated / self.count,
-            "saturated": self.saturated > SATURATED_FRACTION * self.count,
-        }  # fmt: skip
+        return SegmentResult(
+            t_start=_f(self.t_start - t0), t_end=_f(self.t_end - t0),
+            settled_from=_f(self.settled_from - t0), delta_d=_f(self.delta_d),
+            S_d=self.S_d, b=self.b, F_int=f_int, e_ss=e_ss,
+            F_int_over_S_d=expected, error=e_ss - expected, rel_error=rel,
+            drift=drift, settled=abs(drift) <= 0.01 * abs(expected) + 1e-7,
+            raised_fraction=_f(self.raised / self.count),
+            saturated_fraction=self.saturated / self.count,
+            saturated=self.saturated > SATURATED_FRACTION * self.count,
+        )  # fmt: skip
 
 
 @dataclass
@@ -561,7 +573,7 @@ class SteadyState:
 
     src: Sources
     model: Model
-    segments: list[dict[str, Any]] = field(default_factory=list)
+    segments: list[SegmentResult] = field(default_factory=list)
     too_short: int = 0
     t0: float | None = None
     _open: _Segment | None = None
@@ -630,15 +642,14 @@ class SteadyState:
         else:
             self.segments.append(figures)
 
-    def result(self) -> dict[str, Any] | None:
+    def result(self) -> SteadyStateResult | None:
         if not self.active:
             return None
         self._close()
         self._open = None
-        rel = [abs(s["rel_error"]) for s in self.segments
-               if s["settled"] and not s["saturated"] and s["rel_error"] is not None]  # fmt: skip
-        return {"segments": self.segments, "too_short": self.too_short,
-                "worst_rel_error": max(rel, default=None)}  # fmt: skip
+        rel = [abs(s.rel_error) for s in self.segments
+               if s.settled and not s.saturated and s.rel_error is not None]  # fmt: skip
+        return SteadyStateResult(list(self.segments), self.too_short, max(rel, default=None))
 
 
 def kept_columns(src: Sources, dob: bool) -> list[str]:

@@ -4,35 +4,22 @@ CSV is streamed while the bag is read (``report.analyse_bag``)."""
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros.analysis.metrics import has_values
 from deva_ros.analysis.report import Analysis, losses_note
+from deva_ros.analysis.results import json_ready
 
 Array = NDArray[np.float64]
 MAX_IDEAL_SAMPLES = 200_000  # the Eq 28 reference response is integrated up to this length
 
 
-def _json_ready(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _json_ready(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, np.generic):
-        return _json_ready(value.item())
-    return value
-
-
 def metrics_json(analysis: Analysis) -> str:
-    """The metrics as JSON (NaN and infinities as null)."""
-    return json.dumps(_json_ready(analysis.metrics), indent=2)
+    """The metrics as JSON (NaN and infinities as null; ``analysis.results``)."""
+    return json.dumps(json_ready(analysis.metrics), indent=2)
 
 
 def _plot_columns(analysis: Analysis) -> dict[str, Array]:
@@ -56,7 +43,7 @@ def _ideal(analysis: Analysis, columns: dict[str, Array]) -> Array | None:
     from deva_ros.sim.closed_loop import ideal_response
 
     needed = ("delta_d", "delta_d_dot", "delta_d_ddot", "S_d_command", "b_command", "plant_F_int")
-    t, mass = columns["t"], analysis.metrics["model"]["mass"]
+    t, mass = columns["t"], analysis.metrics.model.mass
     if analysis.stride > 1 or not 2 < len(t) <= MAX_IDEAL_SAMPLES or mass <= 0.0:
         return None
     dt = np.diff(t)
@@ -78,7 +65,7 @@ def write_plots(analysis: Analysis, folder: Path, name: str) -> list[Path]:
         title = f"{analysis.path.name} ({analysis.namespace})"
         if analysis.stride > 1:
             title += f" (1 sample in {analysis.stride} plotted)"
-        note = losses_note(analysis.metrics["losses"])
+        note = losses_note(analysis.metrics.losses)
         path = folder / f"{name}.png"
         plot_closed_loop(columns, path, title, ideal, note=note)
         written.append(path)

@@ -10,10 +10,11 @@ gap, worth (interval / period - 1) messages, rounded.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from deva_ros.analysis.results import LossFigures, RateFigures, StampLoss, TopicRate
 
 GAP_FACTOR = 1.5  # an interval longer than this many nominal periods is a gap
 QUANTUM = 1000  # ns: intervals are counted to the microsecond
@@ -93,40 +94,39 @@ class TopicRates:
         stamps = np.sort(np.rint(t * 1e9).astype(np.int64))
         self.stamps.setdefault(topic, Intervals()).add(stamps)
 
-    def rates(self) -> dict[str, dict[str, Any]]:
+    def rates(self) -> dict[str, TopicRate]:
         """Per topic, from the log times: messages, mean rate [Hz], median period [s], the
         longest interval [s] and when, gaps (intervals > 1.5 median periods) and the
         messages they are worth (interval / median period - 1, rounded)."""
         start = min((i.low for i in self.logs.values() if i.low is not None), default=0)
         out = {}
         for topic, i in self.logs.items():
-            entry: dict[str, Any] = {"messages": i.count}
+            figures = None
             median = i.median()
             if i.count > 1 and median is not None:
                 span = (i.high - i.low) * 1e-9  # type: ignore[operator]  # count > 1: low and high are set
                 gaps, missing = i.gaps(median)
-                entry |= {
-                    "rate_hz": (i.count - 1) / span if span > 0 else None,
-                    "median_period": median,
-                    "max_interval": i.longest * 1e-9,
-                    "max_interval_at": (i.longest_at - start) * 1e-9,
-                    "gaps": gaps,
-                    "missing_estimate": missing,
-                }
-            out[topic] = entry
+                figures = RateFigures(
+                    rate_hz=(i.count - 1) / span if span > 0 else None,
+                    median_period=median,
+                    max_interval=i.longest * 1e-9,
+                    max_interval_at=(i.longest_at - start) * 1e-9,
+                    gaps=gaps,
+                    missing_estimate=missing,
+                )
+            out[topic] = TopicRate(i.count, figures)
         return out
 
-    def losses(self) -> dict[str, dict[str, Any]]:
+    def losses(self) -> dict[str, StampLoss]:
         """Per topic, from the header stamps (the log time for unstamped types): messages
         received, the nominal period [s] (median interval), messages missing in stamp gaps
         against it, and the periods the run spans (received + missing)."""
         out = {}
         for topic, i in self.stamps.items():
             period = i.median()
-            entry: dict[str, Any] = {"received": i.count, "nominal_period": period}
+            figures = None
             if i.count > 2 and period:
                 gaps, missing = i.gaps(period)
-                entry |= {"missing": missing, "expected": i.count + missing, "gaps": gaps,
-                          "out_of_order": i.backwards}  # fmt: skip
-            out[topic] = entry
+                figures = LossFigures(missing, i.count + missing, gaps, i.backwards)
+            out[topic] = StampLoss(i.count, period, figures)
         return out

@@ -1,5 +1,6 @@
-"""Everything ``analyze`` reports about one bag, in one pass over it: the metrics (a JSON-ready
-dict), a table of them, the retained samples the figures need, and the aligned CSV (streamed).
+"""Everything ``analyze`` reports about one bag, in one pass over it: the metrics
+(``analysis.results.Metrics``; their JSON: ``results.json_ready``), a table of them, the
+retained samples the figures need, and the aligned CSV (streamed).
 
 Peak memory does not grow with the bag: the reader hands over batches, ``analysis.stream``
 aligns them window by window, the sections of ``analysis.metrics`` and ``analysis.rates``
@@ -13,10 +14,10 @@ state (the sections themselves live in ``analysis.metrics``).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,6 +26,17 @@ from deva_ros import contract as c
 from deva_ros.analysis import cycles, events, findings, losses, metrics
 from deva_ros.analysis.metrics import Model, Sources
 from deva_ros.analysis.rates import TopicRates
+from deva_ros.analysis.results import (
+    ControllerModel,
+    ErrorStats,
+    FPLoop,
+    Metrics,
+    StampLoss,
+    SteadyStateResult,
+    StiffnessResult,
+    TopicRate,
+    VoltagesResult,
+)
 from deva_ros.analysis.stream import WINDOW, Aligner, Window
 from deva_ros.bag.reader import BagContentError, DiagnosticRow, open_bag
 from deva_ros.sim.force_position import FPCurve
@@ -69,10 +81,10 @@ class Analysis:
 
     path: Path
     namespace: str
-    metrics: dict[str, Any]
+    metrics: Metrics
     kept: dict[str, Array]
     stride: int  # the retained samples are every stride-th of the run
-    fp_curves: list[FPCurve] = field(default_factory=list)
+    fp_curves: list[FPCurve]  # of the metrics' hysteresis loops, in their order
 
 
 class CsvSink:
@@ -199,8 +211,7 @@ def analyse_bag(
         finally:
             if sink is not None:
                 sink.close(complete=complete)
-        info = {"bag": str(path), "namespace": stream.namespace,
-                "namespaces": stream.namespaces, "base_topic": base}  # fmt: skip
+        info = _Info(str(path), stream.namespace, list(stream.namespaces), base)
         notes = list(stream.notes)
         other_topics = dict(stream.other_topics)
     if not sections.samples:
@@ -210,59 +221,59 @@ def analyse_bag(
     return _finish(path, info, sections, rates, diagnostics, other_topics, notes)
 
 
-def _finish(path: Path, info: dict[str, Any], s: _Sections, rates: TopicRates,
+@dataclass(frozen=True)
+class _Info:
+    """Where the metrics come from."""
+
+    bag: str
+    namespace: str
+    namespaces: list[str]
+    base_topic: str
+
+
+def _finish(path: Path, info: _Info, s: _Sections, rates: TopicRates,
             diagnostics: list[DiagnosticRow], other_topics: dict[str, int],
             notes: list[str]) -> Analysis:  # fmt: skip
     kept, t0 = s.kept.columns(), s.t_first or 0.0
-    analysis = Analysis(path, info["namespace"], {}, kept, s.kept.stride)
     if s.kept.stride > 1:
         notes.append(f"S_c percentiles, FP loops and figures from every {s.kept.stride}th "
                      f"sample (the run is longer than {s.kept.limit} samples)")  # fmt: skip
-
-    def hysteresis() -> list[dict[str, Any]]:
-        delta, force = kept[s.src.position], kept[s.src.force]
-        loops = cycles.fp_loops(kept, delta, force)
-        analysis.fp_curves = [loop.pop("curve") for loop in loops]
-        return loops
-
-    sections: dict[str, Callable[[], Any]] = {
-        "tracking": s.tracking.result,
-        "steady_state": s.steady_state.result,
-        "stiffness": lambda: s.stiffness.result(kept["controller_S_c"]),
-        "voltages": s.voltages.result,
-        "observer": s.observer.result,
-        "dob": s.dob.result,
-        "hysteresis": hysteresis,
-        "faults": s.faults.result,
-        "diagnostics": lambda: events.diagnostic_events(diagnostics, t0),
-        "topics": rates.rates,
-        "losses": rates.losses,
-        "findings": lambda: [
-            vars(f)
-            for f in findings.findings(kept, d=s.model.d, v_max=s.model.v_max, mass=s.model.mass)
-        ],
-    }
-    analysis.metrics = info | {
-        "samples": s.samples, "start_time": t0, "duration": (s.t_last or t0) - t0,
-        "model": {"mass": s.model.mass, "alpha": s.model.alpha, "d": s.model.d},
-    }  # fmt: skip
-    analysis.metrics |= {name: compute() for name, compute in sections.items()}
-    analysis.metrics["recording"] = _recording(path, info["namespace"], analysis.metrics,
-                                               diagnostics)  # fmt: skip
-    analysis.metrics["other_topics"] = other_topics
-    analysis.metrics["notes"] = notes
-    return analysis
+    loops = cycles.fp_loops(kept, kept[s.src.position], kept[s.src.force])
+    topics = rates.rates()
+    model = s.model
+    metrics = Metrics(
+        bag=info.bag, namespace=info.namespace, namespaces=info.namespaces,
+        base_topic=info.base_topic, samples=s.samples, start_time=t0,
+        duration=(s.t_last or t0) - t0, model=ControllerModel(model.mass, model.alpha, model.d),
+        tracking=s.tracking.result(),
+        steady_state=s.steady_state.result(),
+        stiffness=s.stiffness.result(kept["controller_S_c"]),
+        voltages=s.voltages.result(),
+        observer=s.observer.result(),
+        dob=s.dob.result(),
+        hysteresis=[loop for loop, _ in loops],
+        faults=s.faults.result(),
+        diagnostics=events.diagnostic_events(diagnostics, t0),
+        topics=topics,
+        losses=rates.losses(),
+        findings=findings.findings(kept, d=model.d, v_max=model.v_max, mass=model.mass),
+        recording=_recording(path, info.namespace, topics, diagnostics),
+        other_topics=other_topics,
+        notes=notes,
+    )  # fmt: skip
+    curves = [curve for _, curve in loops]
+    return Analysis(path, info.namespace, metrics, kept, s.kept.stride, curves)
 
 
-def _recording(path: Path, namespace: str, m: dict[str, Any],
-               diagnostics: list[DiagnosticRow]) -> dict[str, Any] | None:  # fmt: skip
+def _recording(path: Path, namespace: str, topics: dict[str, TopicRate],
+               diagnostics: list[DiagnosticRow]) -> losses.LossReport | None:  # fmt: skip
     """End to end (deva_ros.analysis.losses): each topic's messages its publisher counted at
     exit against the bag, with the recorder's counts; None for a bag without them (sim)."""
-    recorded = {topic: r["messages"] for topic, r in m["topics"].items()}
+    recorded = {topic: r.messages for topic, r in topics.items()}
     traffic = losses.last_traffic(((row.name, row.values) for row in diagnostics), namespace)
     folder = path if path.is_dir() else path.parent
     report = losses.build_report(namespace, recorded, traffic, losses.recorder_report(folder))
-    return report.as_dict() if report.known else None
+    return report if report.known else None
 
 
 # --- the table -------------------------------------------------------------------------------
@@ -272,61 +283,67 @@ def _num(x: float | None, scale: float = 1.0, fmt: str = ".4g") -> str:
     return "n/a" if x is None else format(x * scale, fmt)
 
 
-def _stats(s: dict[str, Any], unit: str, scale: float = 1.0) -> str:
-    return f"rms {_num(s['rms'], scale)} {unit}, max {_num(s['max_abs'], scale)} {unit}"
+def _stats(s: ErrorStats, unit: str, scale: float = 1.0) -> str:
+    return f"rms {_num(s.rms, scale)} {unit}, max {_num(s.max_abs, scale)} {unit}"
 
 
-def _steady_lines(ss: dict[str, Any]) -> list[str]:
+def _steady_lines(ss: SteadyStateResult) -> list[str]:
     head = (
         f"  {'t [s]':>13} {'delta_d [mm]':>12} {'S_d [N/m]':>9} {'b':>6} {'F_int [N]':>10} "
         f"{'e_ss [mm]':>10} {'F/S_d [mm]':>10} {'error':>9} {'raised':>7}"
     )
     lines = [head]
-    for s in ss["segments"]:
-        rel = "n/a" if s["rel_error"] is None else f"{100 * s['rel_error']:+.3f}%"
-        flag = "" if s["settled"] else "  (not settled)"
-        e_ss = f"{s['e_ss'] * 1e3:>10.5f}"
-        if s.get("saturated"):  # no clean figure: the inputs were clipped
-            e_ss, rel = f"{'saturated':>10}", f"{100 * s['saturated_fraction']:.0f}% sat"
-            flag = f"  (saturated on {100 * s['saturated_fraction']:.1f} %: e_ss not Eq 28's)"
+    for s in ss.segments:
+        rel = "n/a" if s.rel_error is None else f"{100 * s.rel_error:+.3f}%"
+        flag = "" if s.settled else "  (not settled)"
+        e_ss = f"{s.e_ss * 1e3:>10.5f}"
+        if s.saturated:  # no clean figure: the inputs were clipped
+            e_ss, rel = f"{'saturated':>10}", f"{100 * s.saturated_fraction:.0f}% sat"
+            flag = f"  (saturated on {100 * s.saturated_fraction:.1f} %: e_ss not Eq 28's)"
         lines.append(
-            f"  {s['settled_from']:>6.2f}-{s['t_end']:<6.2f} {s['delta_d'] * 1e3:>12.3f} "
-            f"{s['S_d']:>9.4g} {s['b']:>6.4g} {s['F_int']:>10.4g} {e_ss} "
-            f"{s['F_int_over_S_d'] * 1e3:>10.5f} {rel:>9} {100 * s['raised_fraction']:>6.1f}%"
-            + flag
+            f"  {s.settled_from:>6.2f}-{s.t_end:<6.2f} {_mm(s.delta_d):>12.3f} "
+            f"{s.S_d:>9.4g} {s.b:>6.4g} {s.F_int:>10.4g} {e_ss} "
+            f"{s.F_int_over_S_d * 1e3:>10.5f} {rel:>9} {_pct(s.raised_fraction):>6.1f}%" + flag
         )
-    worst = ss["worst_rel_error"]
     lines.append(
         f"  worst |e_ss - F_int/S_d| / |F_int/S_d| over settled, unsaturated segments: "
-        f"{_num(worst, 100, '.3f')} %; {ss['too_short']} segment(s) too short to settle"
+        f"{_num(ss.worst_rel_error, 100, '.3f')} %; {ss.too_short} segment(s) too short to settle"
     )
     return lines
 
 
-def _voltage_line(v: dict[str, Any]) -> str:
+def _mm(x: float | None) -> float:
+    """x [m] in mm for a fixed-point column (NaN for None, printed as 'nan')."""
+    return math.nan if x is None else x * 1e3
+
+
+def _pct(x: float | None) -> float:
+    return math.nan if x is None else 100 * x
+
+
+def _voltage_line(v: VoltagesResult) -> str:
     parts = []
-    for i in (1, 2):
-        x = v[f"V{i}"]
+    for i, x in ((1, v.V1), (2, v.V2)):
         parts.append(
-            f"V{i} {_num(x['min'], 1, '.1f')}-{_num(x['max'], 1, '.0f')} V (at u_min "
-            f"{_num(x['at_u_min_fraction'], 100, '.1f')} %, at V_max "
-            f"{_num(x['at_v_max_fraction'], 100, '.1f')} %, at 0 V "
-            f"{_num(x['at_zero_fraction'], 100, '.1f')} %)"
+            f"V{i} {_num(x.min, 1, '.1f')}-{_num(x.max, 1, '.0f')} V (at u_min "
+            f"{_num(x.at_u_min_fraction, 100, '.1f')} %, at V_max "
+            f"{_num(x.at_v_max_fraction, 100, '.1f')} %, at 0 V "
+            f"{_num(x.at_zero_fraction, 100, '.1f')} %)"
         )
     return "voltages: " + "; ".join(parts)
 
 
-def _stiffness_line(s: dict[str, Any]) -> str:
-    sc = s["S_c"]
+def _stiffness_line(s: StiffnessResult) -> str:
+    sc = s.S_c
     return (
-        f"stiffness: S_c > S_d {100 * s['raised_fraction']:.1f} % of the time (S in the law "
-        f"raised {100 * s['S_raised_fraction']:.1f} %); S_c [N/m] min {_num(sc['min'])}, mean "
-        f"{_num(sc['mean'])}, p95 {_num(sc['p95'])}, max {_num(sc['max'])}; "
-        f"infeasible periods {s['infeasible_periods']}"
+        f"stiffness: S_c > S_d {100 * s.raised_fraction:.1f} % of the time (S in the law "
+        f"raised {100 * s.S_raised_fraction:.1f} %); S_c [N/m] min {_num(sc.min)}, mean "
+        f"{_num(sc.mean)}, p95 {_num(sc.p95)}, max {_num(sc.max)}; "
+        f"infeasible periods {s.infeasible_periods}"
     )
 
 
-def _loops_lines(loops: list[dict[str, Any]]) -> list[str]:
+def _loops_lines(loops: list[FPLoop]) -> list[str]:
     if not loops:
         return ["FP hysteresis loops: none (no periodic motion)"]
     lines = ["FP hysteresis loops (closed integral of F_int d(delta), last full cycle):",
@@ -334,37 +351,38 @@ def _loops_lines(loops: list[dict[str, Any]]) -> list[str]:
              f"{'loop area [mJ]':>15}"]  # fmt: skip
     for loop in loops:
         lines.append(
-            f"  {loop['V1'] / 1e3:>8.2f} {loop['V2'] / 1e3:>8.2f} {loop['frequency_hz']:>9.4g} "
-            f"{loop['amplitude'] * 1e3:>7.2f} {loop['cycles']:>6} {loop['loop_area'] * 1e3:>15.5f}"
+            f"  {loop.V1 / 1e3:>8.2f} {loop.V2 / 1e3:>8.2f} {loop.frequency_hz:>9.4g} "
+            f"{loop.amplitude * 1e3:>7.2f} {loop.cycles:>6} {loop.loop_area * 1e3:>15.5f}"
         )
     return lines
 
 
-def losses_line(losses: dict[str, dict[str, Any]], end_to_end: bool = False) -> str:
+def losses_line(losses: dict[str, StampLoss], end_to_end: bool = False) -> str:
     """One line: per topic, the messages missing by stamp gaps against its nominal rate. With
     the nodes' own counts in the bag (``end_to_end``) a gap may be a message never published
     (a period the controller skipped, a slow timer): the counts, on the next line, tell."""
     parts = []
     for topic, loss in losses.items():
-        if "missing" not in loss:
-            parts.append(f"{topic} n/a ({loss['received']} received)")
+        f = loss.figures
+        if f is None:
+            parts.append(f"{topic} n/a ({loss.received} received)")
             continue
-        share = 100 * loss["missing"] / max(loss["expected"], 1)
-        parts.append(f"{topic} {loss['missing']} of {loss['expected']} ({share:.1f} %)")
+        share = 100 * f.missing / max(f.expected, 1)
+        parts.append(f"{topic} {f.missing} of {f.expected} ({share:.1f} %)")
     if end_to_end:
         return "stamp gaps against the nominal rate (not published or lost): " + ", ".join(parts)
-    lost = any(loss.get("missing") for loss in losses.values())
+    lost = any(loss.figures is not None and loss.figures.missing for loss in losses.values())
     return ("LOSSES" if lost else "losses") + " (missing by stamp gaps): " + ", ".join(parts)
 
 
-def losses_note(losses: dict[str, dict[str, Any]]) -> str:
+def losses_note(losses: dict[str, StampLoss]) -> str:
     """The topics that lost messages, for a figure's title ('' when none did)."""
-    lost = [f"{topic}: {loss['missing']} of {loss['expected']} missing"
-            for topic, loss in losses.items() if loss.get("missing")]  # fmt: skip
+    lost = [f"{topic}: {f.missing} of {f.expected} missing" for topic, loss in losses.items()
+            if (f := loss.figures) is not None and f.missing]  # fmt: skip
     return "; ".join(lost)
 
 
-def _recording_lines(rec: dict[str, Any] | None) -> list[str]:
+def _recording_lines(rec: losses.LossReport | None) -> list[str]:
     """Published by the nodes vs in the bag (a recorder or bringup bag), WARNING lines."""
     if rec is None:
         return []
@@ -372,83 +390,84 @@ def _recording_lines(rec: dict[str, Any] | None) -> list[str]:
     def n(x: int | None) -> str:
         return "?" if x is None else str(x)
 
-    parts = [f"{t} {n(x['recorded'])}/{n(x['published'])}" for t, x in rec["topics"].items()]
-    head = "LOSSES" if rec["findings"] else "losses"
+    parts = [f"{x.topic} {n(x.recorded)}/{n(x.published)}" for x in rec.topics]
+    found = rec.findings
+    head = "LOSSES" if found else "losses"
     lines = [f"{head} (in the bag / published, by the nodes' own counts): " + ", ".join(parts)]
-    p = rec["periods"]
+    p = rec.periods
     if p:
         lines.append(f"  plant periods: {p.get('published', 0)} published, {p.get('missed', 0)} "
                      f"missed, {p.get('without_command', 0)} without a fresh command")  # fmt: skip
-    return lines + [f"WARNING: {line}" for line in rec["findings"]]
+    return lines + [f"WARNING: {line}" for line in found]
 
 
-def _topic_lines(rates: dict[str, dict[str, Any]], namespace: str) -> list[str]:
+def _topic_lines(rates: dict[str, TopicRate], namespace: str) -> list[str]:
     lines = [f"topics ({namespace}): {'messages':>9} {'rate [Hz]':>10} {'max gap [ms]':>13} "
              f"{'gaps':>6} {'missing':>8}"]  # fmt: skip
     for topic, r in rates.items():
+        f = r.figures
+        rate, longest = (None, None) if f is None else (f.rate_hz, f.max_interval)
+        gaps, missing = (0, 0) if f is None else (f.gaps, f.missing_estimate)
         lines.append(
-            f"  {topic:<18} {r['messages']:>9} {_num(r.get('rate_hz'), 1, '.1f'):>10} "
-            f"{_num(r.get('max_interval'), 1e3, '.2f'):>13} {r.get('gaps', 0):>6} "
-            f"{r.get('missing_estimate', 0):>8}"
+            f"  {topic:<18} {r.messages:>9} {_num(rate, 1, '.1f'):>10} "
+            f"{_num(longest, 1e3, '.2f'):>13} {gaps:>6} {missing:>8}"
         )
     return lines
 
 
-def _events_line(m: dict[str, Any]) -> list[str]:
-    f, d = m["faults"], m["diagnostics"]
-    trips = "n/a" if f is None else f"{f['onsets']} (faulted {100 * f['faulted_fraction']:.1f} %)"
-    kinds = ", ".join(f"{k} {n}" for k, n in d["by_kind"].items()) or "none"
-    lines = [f"faults: plant supply trips {trips}; /diagnostics: {d['statuses']} statuses, "
-             f"{d['events']} events ({kinds})"]  # fmt: skip
-    lines += [
-        f"  {e['t']:9.3f} s {e['level']:<5} {e['name']}: {e['message']}" for e in d["listed"]
-    ]
+def _events_line(m: Metrics) -> list[str]:
+    f, d = m.faults, m.diagnostics
+    trips = "n/a" if f is None else f"{f.onsets} (faulted {100 * f.faulted_fraction:.1f} %)"
+    kinds = ", ".join(f"{k} {n}" for k, n in d.by_kind.items()) or "none"
+    lines = [f"faults: plant supply trips {trips}; /diagnostics: {d.statuses} statuses, "
+             f"{d.events} events ({kinds})"]  # fmt: skip
+    lines += [f"  {e.t:9.3f} s {e.level:<5} {e.name}: {e.message}" for e in d.listed]
     return lines
 
 
-def format_table(m: dict[str, Any]) -> str:
+OBSERVER_UNITS = {"delta": ("mm", 1e3), "delta_dot": ("mm/s", 1e3), "gamma1": ("N", 1.0),
+                  "gamma2": ("N", 1.0), "F_ve": ("N", 1.0)}  # fmt: skip
+
+
+def format_table(m: Metrics) -> str:
     """The metrics as a plain-text table (positions in mm, the JSON stays SI)."""
     lines = [
-        f"bag: {m['bag']} (namespace {m['namespace']}): {m['samples']} samples over "
-        f"{m['duration']:.3f} s, aligned to {m['base_topic']}",
-        losses_line(m["losses"], end_to_end=m.get("recording") is not None),
+        f"bag: {m.bag} (namespace {m.namespace}): {m.samples} samples over "
+        f"{m.duration:.3f} s, aligned to {m.base_topic}",
+        losses_line(m.losses, end_to_end=m.recording is not None),
     ]
-    lines += _recording_lines(m.get("recording"))
-    tr = m["tracking"]
+    lines += _recording_lines(m.recording)
+    tr = m.tracking
     lines.append(
         "tracking error e = delta - delta_d: n/a (no reference)" if tr is None
-        else f"tracking error e = delta - delta_d ({tr['source']}): {_stats(tr, 'mm', 1e3)}"
+        else f"tracking error e = delta - delta_d ({tr.source}): {_stats(tr.stats, 'mm', 1e3)}"
     )  # fmt: skip
-    if m["steady_state"] is not None:
+    if m.steady_state is not None:
         lines.append("steady state vs F_int/S_d (Eq 28) per constant segment, after settling:")
-        lines += _steady_lines(m["steady_state"])
-    if m["stiffness"] is not None:
-        lines.append(_stiffness_line(m["stiffness"]))
-    if m["voltages"] is not None:
-        lines.append(_voltage_line(m["voltages"]))
-    ob = m["observer"]
+        lines += _steady_lines(m.steady_state)
+    if m.stiffness is not None:
+        lines.append(_stiffness_line(m.stiffness))
+    if m.voltages is not None:
+        lines.append(_voltage_line(m.voltages))
+    ob = m.observer
     lines.append(
         "observer error: n/a (needs controller_state and plant_state)" if ob is None
         else "observer error (estimate - truth): " + "; ".join(
-            f"{k} {_stats(v, u, s)}" for (k, v), (u, s) in zip(
-                ob.items(), [("mm", 1e3), ("mm/s", 1e3), ("N", 1), ("N", 1), ("N", 1)],
-                strict=True))
+            f"{f.name} {_stats(getattr(ob, f.name), *OBSERVER_UNITS[f.name])}"
+            for f in fields(ob))
     )  # fmt: skip
-    dob = m["dob"]
+    dob = m.dob
     lines.append(
         "disturbance observer: n/a (needs plant_state, controller_state, voltage_command)"
         if dob is None else
-        f"disturbance observer ({'on' if dob['active'] else 'off'}): F_dist_hat - F_dist "
-        f"{_stats(dob['error'], 'N')} (F_dist itself {_stats(dob['F_dist'], 'N')})"
+        f"disturbance observer ({'on' if dob.active else 'off'}): F_dist_hat - F_dist "
+        f"{_stats(dob.error, 'N')} (F_dist itself {_stats(dob.F_dist, 'N')})"
     )  # fmt: skip
-    lines += _loops_lines(m["hysteresis"])
+    lines += _loops_lines(m.hysteresis)
     lines += _events_line(m)
-    lines += _topic_lines(m["topics"], m["namespace"])
-    if m["other_topics"]:
-        lines.append(
-            "other topics: " + ", ".join(f"{k} ({v})" for k, v in m["other_topics"].items())
-        )
-    found = [findings.Finding(**f) for f in m.get("findings") or []]
-    lines += findings.findings_text(found).splitlines()
-    lines += [f"note: {n}" for n in m["notes"]]
+    lines += _topic_lines(m.topics, m.namespace)
+    if m.other_topics:
+        lines.append("other topics: " + ", ".join(f"{k} ({v})" for k, v in m.other_topics.items()))
+    lines += findings.findings_text(m.findings).splitlines()
+    lines += [f"note: {n}" for n in m.notes]
     return "\n".join(lines)

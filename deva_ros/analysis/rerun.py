@@ -15,6 +15,7 @@ recorded rows, so the commands are those of :class:`Controller`, bit for bit; on
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,7 @@ from numpy.typing import NDArray
 
 from deva_ros import contract as c
 from deva_ros.analysis.metrics import error_stats
+from deva_ros.analysis.results import json_ready
 from deva_ros.bag.reader import Aligned, Series
 from deva_ros.config_files import load_params
 from deva_ros.control.controller import NO_TRUTH
@@ -41,6 +43,29 @@ STATE_COLUMNS = c.COLUMNS["controller_state"]  # controller_<name>, CONTROLLER_S
 V_COLUMNS = [c.CONTROLLER_STATE_NAMES.index(name) for name in ("V1", "V2")]
 
 
+@dataclass(frozen=True)
+class RerunReport:
+    """How the rerun's commands differ from the recorded ones (``rerun``'s report; its JSON
+    is :func:`~deva_ros.analysis.results.json_ready` of it, its table one line per key)."""
+
+    periods: int  # measurements run (joint_states messages)
+    compared: int  # of them with a recorded command and a finite rerun one
+    V1_rms_difference_V: float | None  # V, RMS of V1 rerun - recorded
+    V1_max_difference_V: float | None  # V, max |V1 rerun - recorded|
+    V1_recorded_range_V: list[float] | None  # V, [min, max] of the recorded V1
+    V1_rerun_range_V: list[float] | None  # V, [min, max] of the rerun's V1
+    V2_rms_difference_V: float | None
+    V2_max_difference_V: float | None
+    V2_recorded_range_V: list[float] | None
+    V2_rerun_range_V: list[float] | None
+    changes: dict[str, object]  # the changed controller parameters (--set)
+    out: str  # the output folder
+
+    def lines(self) -> list[str]:
+        """The table: one line per key of the JSON."""
+        return [f"{key:28s} {value}" for key, value in json_ready(self).items()]
+
+
 @dataclass
 class Rerun:
     """The rerun's commands next to the recorded ones, per measurement."""
@@ -51,17 +76,17 @@ class Rerun:
     states: Array  # (n, 15) the controller's reports, CONTROLLER_STATE_NAMES order
     compiled: bool  # run by the compiled kernel (else through Controller)
 
-    def report(self) -> dict[str, Any]:
+    def report(self, changes: Mapping[str, object], out: Path) -> RerunReport:
+        """The differences, with the ``changes`` made and the ``out`` folder."""
         diff = self.rerun - self.recorded
         ok = np.isfinite(diff).all(axis=1)
-        out: dict[str, Any] = {"periods": len(self.t), "compared": int(ok.sum())}
-        for i, name in enumerate(("V1", "V2")):
-            stats = error_stats(diff[ok, i])
-            out[f"{name}_rms_difference_V"] = stats["rms"]
-            out[f"{name}_max_difference_V"] = stats["max_abs"]
-            out[f"{name}_recorded_range_V"] = _range(self.recorded[ok, i])
-            out[f"{name}_rerun_range_V"] = _range(self.rerun[ok, i])
-        return out
+        v1, v2 = (error_stats(diff[ok, i]) for i in (0, 1))
+        return RerunReport(
+            len(self.t), int(ok.sum()),
+            v1.rms, v1.max_abs, _range(self.recorded[ok, 0]), _range(self.rerun[ok, 0]),
+            v2.rms, v2.max_abs, _range(self.recorded[ok, 1]), _range(self.rerun[ok, 1]),
+            dict(changes), str(out),
+        )  # fmt: skip
 
 
 def _range(x: Array) -> list[float] | None:

@@ -46,6 +46,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from deva_ros import contract
     from deva_ros.analysis.rerun import NEEDED, base_params, rerun, write_outputs
+    from deva_ros.analysis.results import json_ready
     from deva_ros.bag.reader import read_topics
     from deva_ros.config_files import with_overrides
     from deva_ros.errors import DevaError
@@ -64,12 +65,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DevaError as err:
         print(f"rerun: error: {err}", file=sys.stderr)
         return 2
-    report = result.report() | {"changes": changes, "out": str(args.out)}
-    if args.json:
-        print(json.dumps(report, indent=2))
-    else:
-        for key, value in report.items():
-            print(f"{key:28s} {value}")
+    report = result.report(changes, args.out)
+    print(json.dumps(json_ready(report), indent=2) if args.json else "\n".join(report.lines()))
     return 0
 
 
