@@ -151,3 +151,42 @@ def test_members_equal_with_overrides_and_errors_read_the_same() -> None:
         with pytest.raises(ConfigError) as fast:
             apply_overrides(s.base, bad)
         assert str(fast.value) == str(slow.value)
+
+
+def test_the_record_reads_back_as_written_and_an_incomplete_one_is_refused(
+    tmp_path: Path,
+) -> None:
+    """sweep.json (SweepRecord): written and read back equal, keys in the documented order,
+    the summary only once there is one; a record missing a key is a ConfigError naming it."""
+    import json
+
+    from deva_ros.sweep.report import Summary
+    from deva_ros.sweep.store import ResultsFolder, RunEntry, new_record
+
+    s = build(SweepSpec("fig10", sets=("duration=0.3",), grids=("S_d.offset=40,60",),
+                        spreads=("plant.films.C1=0.05",), samples=2))  # fmt: skip
+    record = new_record(s, plan_chunks(s.members, 3), 3)
+    folder = ResultsFolder(tmp_path / "sw")
+    folder.write_record(record)
+    assert folder.read_record() == record
+    stored = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    assert list(stored) == ["format", "command", "spec", "scenario", "members", "axes",
+                            "spreads", "derived", "metrics", "chunk_size", "chunks", "versions",
+                            "runs", "status"]  # fmt: skip
+    assert stored["spec"] == s.spec.to_json() and stored["chunks"] == record.chunks
+    assert stored["axes"] == [{"column": "S_d.offset", "keys": ["S_d.offset"],
+                               "values": [40.0, 60.0]}]  # fmt: skip
+    record.runs.append(RunEntry("2026-01-01T00:00:00Z", "here", 1, 2, 1.5, 1.0, 0.9,
+                                "complete", [[["python", "3"]]]))  # fmt: skip
+    record.summary = Summary(4, 0, 0, float("nan"), None, [{"member": 0, "x": float("inf")}])
+    record.status = "complete"
+    folder.write_record(record)
+    stored = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    assert list(stored)[-2:] == ["status", "summary"]
+    assert stored["summary"]["worst_rank"] is None  # NaN: null
+    assert stored["summary"]["worst_rows"] == [{"member": 0, "x": None}]
+    assert stored["runs"][0]["chunks_run"] == 2
+    del stored["chunks"]
+    (tmp_path / "sw" / "sweep.json").write_text(json.dumps(stored))
+    with pytest.raises(ConfigError, match=r"not a complete sweep record.*chunks"):
+        folder.read_record()

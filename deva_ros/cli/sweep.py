@@ -11,7 +11,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from deva_ros.errors import DevaError
 
@@ -19,7 +19,7 @@ if TYPE_CHECKING:  # imported lazily below: `sweep --help` stays light
     from deva_ros.sweep.chunk import ChunkResult
     from deva_ros.sweep.engine import Cluster
     from deva_ros.sweep.spec import Sweep, SweepSpec
-    from deva_ros.sweep.store import ResultsFolder
+    from deva_ros.sweep.store import ResultsFolder, RunEntry, SweepRecord
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -204,26 +204,26 @@ class _Run:
     started: float = field(default_factory=time.time)
     worker_versions: list[list[list[str]]] = field(default_factory=list)
 
-    def entry(self, status: str) -> dict[str, Any]:
-        return {
-            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self.started)),
-            "where": self.where, "worker_threads": self.threads, "chunks_run": self.chunks_run,
-            "seconds": round(time.time() - self.started, 3),
-            "chunk_seconds": round(self.chunk_seconds, 3),
-            "task_seconds": round(self.task_seconds, 3), "status": status,
-            "worker_versions": self.worker_versions,
-        }  # fmt: skip
+    def entry(self, status: str) -> RunEntry:
+        from deva_ros.sweep.store import RunEntry
+
+        return RunEntry(
+            started=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(self.started)),
+            where=self.where, worker_threads=self.threads, chunks_run=self.chunks_run,
+            seconds=round(time.time() - self.started, 3),
+            chunk_seconds=round(self.chunk_seconds, 3),
+            task_seconds=round(self.task_seconds, 3), status=status,
+            worker_versions=self.worker_versions,
+        )  # fmt: skip
 
 
-def _prepare(
-    args: argparse.Namespace, folder: ResultsFolder
-) -> tuple[Sweep, dict[str, Any] | None]:
+def _prepare(args: argparse.Namespace, folder: ResultsFolder) -> tuple[Sweep, SweepRecord | None]:
     """(sweep, stored record or None) after every check that needs no cluster."""
     from deva_ros.errors import ConfigError
     from deva_ros.params import load_yaml_text
     from deva_ros.scenarios import scenario_from_mapping
     from deva_ros.sweep.chunk import check_batch_support
-    from deva_ros.sweep.spec import SweepSpec, build, support_cases
+    from deva_ros.sweep.spec import build, support_cases
 
     if not args.resume:
         if folder.has_record():
@@ -233,17 +233,17 @@ def _prepare(
         check_batch_support(support_cases(sweep))
         return sweep, None
     record = folder.read_record()
-    stored = SweepSpec.from_json(record["spec"])
+    stored = record.spec
     if _spec_given(args):
         given = _spec(args)
         diff = [k for k, v in given.to_json().items() if stored.to_json()[k] != v]
         if diff:
             raise ConfigError(f"--resume: {', '.join(diff)} differ from the sweep in "
-                              f"{folder.path} ({record['command']})")  # fmt: skip
-    if args.chunk_size is not None and args.chunk_size != record["chunk_size"]:
+                              f"{folder.path} ({record.command})")  # fmt: skip
+    if args.chunk_size is not None and args.chunk_size != record.chunk_size:
         raise ConfigError(f"--chunk-size: a resumed sweep keeps its chunks "
-                          f"({record['chunk_size']} members each)")  # fmt: skip
-    base = scenario_from_mapping(load_yaml_text(record["scenario"]), "sweep.json scenario")
+                          f"({record.chunk_size} members each)")  # fmt: skip
+    base = scenario_from_mapping(load_yaml_text(record.scenario), "sweep.json scenario")
     return build(stored, base, check_members=False), record  # type: ignore[arg-type]  # a stored sweep scenario is closed-loop
 
 
@@ -266,12 +266,12 @@ class _Chunks:
     """The chunks of one invocation: which to run, and each result as it arrives."""
 
     def __init__(
-        self, folder: ResultsFolder, sweep: Sweep, record: dict[str, Any], run: _Run
+        self, folder: ResultsFolder, sweep: Sweep, record: SweepRecord, run: _Run
     ) -> None:
         from deva_ros.sim.progress import progress_bar
 
         self.folder, self.sweep, self.record, self.run = folder, sweep, record, run
-        self.plan: list[list[int]] = record["chunks"]
+        self.plan = record.chunks
         finished = folder.done(self.plan)
         self.todo = [i for i in range(len(self.plan)) if i not in finished]
         self.done_members = sweep.size - sum(len(self.plan[i]) for i in self.todo)
@@ -318,8 +318,8 @@ class _Chunks:
             raise
         finally:
             self.run.chunk_seconds = time.monotonic() - t0
-            self.record["runs"].append(self.run.entry(status))
-            self.record["status"] = status
+            self.record.runs.append(self.run.entry(status))
+            self.record.status = status
             self.folder.write_record(self.record)
 
 
@@ -346,15 +346,15 @@ def run_sweep(args: argparse.Namespace) -> int:
                 folder.write_record(record)
             _Chunks(folder, sweep, record, run).execute(cluster)
     try:
-        table = folder.assemble(record["chunks"])
+        table = folder.assemble(record.chunks)
         figures = draw(table, sweep, folder.path)
     except KeyboardInterrupt:
         print(f"\nsweep: interrupted: every chunk is in {folder.chunks}; `sweep --resume "
               f"--out {folder.path}` writes the table and figures", file=sys.stderr)  # fmt: skip
         raise ReportedInterruptError from None
     summary = summarise(table)
-    record["summary"] = summary.to_json()
-    record["status"] = "complete"
+    record.summary = summary
+    record.status = "complete"
     folder.write_record(record)
     files = ", ".join([TABLE, CSV, RECORD, *(p.name for p in figures)])
     print(summary.line(time.monotonic() - started, run.where, f"{folder.path}/{{{files}}}"))
@@ -370,7 +370,7 @@ def run_member(args: argparse.Namespace) -> int:
     from deva_ros.errors import ConfigError
     from deva_ros.params import load_yaml_text
     from deva_ros.scenarios import scenario_from_mapping
-    from deva_ros.sweep.spec import SweepSpec, build
+    from deva_ros.sweep.spec import build
     from deva_ros.sweep.store import TABLE, ResultsFolder
 
     directory, row_text = args.member
@@ -380,8 +380,8 @@ def run_member(args: argparse.Namespace) -> int:
         raise ConfigError(f"--member: ROW must be an integer, got {row_text!r}") from err
     folder = ResultsFolder(Path(directory))
     record = folder.read_record()
-    base = scenario_from_mapping(load_yaml_text(record["scenario"]), "sweep.json scenario")
-    sweep = build(SweepSpec.from_json(record["spec"]), base, check_members=False)  # type: ignore[arg-type]  # closed-loop, as stored
+    base = scenario_from_mapping(load_yaml_text(record.scenario), "sweep.json scenario")
+    sweep = build(record.spec, base, check_members=False)  # type: ignore[arg-type]  # closed-loop, as stored
     scenario = sweep.member(row)
     given = ", ".join(f"{k}={v}" for k, v in sweep.parameters(row).items())
     print(f"member {row}: {given}")

@@ -33,21 +33,16 @@ def worst(table: pa.Table, n: int = 10) -> list[int]:
 
 @dataclass(frozen=True)
 class Summary:
-    """Counts and extremes of a finished table (``to_json`` goes into sweep.json)."""
+    """Counts and extremes of a finished table (sweep.json's summary)."""
 
     members: int
     diverged: int
     failed: int  # members the batch path could not run (their error: the failure column)
     worst_rank: float | None  # RMS(delta - delta_ideal) of the worst stable member [m]
     worst_member: int | None
-    worst_rows: list[dict[str, Any]]
+    worst_rows: list[dict[str, Any]]  # the table's rows of the worst members (its columns)
     predicted_unstable: int = 0  # members the stability check predicted to diverge
     mispredicted: int = 0  # members whose simulated stability differs from the prediction
-
-    def to_json(self) -> dict[str, Any]:
-        """JSON-ready (NaN becomes null)."""
-        rows = [{k: _json(v) for k, v in r.items()} for r in self.worst_rows]
-        return {**self.__dict__, "worst_rank": _json(self.worst_rank), "worst_rows": rows}
 
     def line(self, seconds: float, where: str, files: str) -> str:
         """The one-line summary printed at the end."""
@@ -61,12 +56,6 @@ class Summary:
                  f"{self.mispredicted} simulated otherwise)")  # fmt: skip
         return (f"sweep: {self.members} members in {seconds:.1f} s on {where}: {stable} stable, "
                 f"{self.diverged} diverged{check}{failed}{worst_text}; wrote {files}")  # fmt: skip
-
-
-def _json(value: Any) -> Any:
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
 
 
 def summarise(table: pa.Table) -> Summary:

@@ -1,7 +1,8 @@
 """The results folder of a sweep.
 
-- ``sweep.json``: the spec, the base scenario (YAML, ``--set`` applied), the chunk plan,
-  versions, the runs and their status: enough to re-run the sweep exactly.
+- ``sweep.json`` (:class:`SweepRecord`): the spec, the base scenario (YAML, ``--set``
+  applied), the chunk plan, versions, the runs and their status, the summary once complete:
+  enough to re-run the sweep exactly.
 - ``chunks/NNNNN.parquet``: one file per finished chunk, written (atomically) as it arrives;
   ``--resume`` runs the chunks without a file.
 - ``sweep.parquet`` and ``sweep.csv``: the table, one row per member, in member order.
@@ -15,6 +16,7 @@ import os
 import platform
 import shlex
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -24,9 +26,11 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
+from deva_ros.analysis.results import OPTIONAL, json_ready
 from deva_ros.config_files import to_yaml
 from deva_ros.errors import ConfigError
 from deva_ros.sweep.columns import FAILURE, METRICS, SEGMENT_PREFIX
+from deva_ros.sweep.report import Summary
 from deva_ros.sweep.spec import Sweep, SweepSpec
 
 RECORD = "sweep.json"
@@ -54,7 +58,7 @@ class ResultsFolder:
         """Whether a sweep was started here."""
         return (self.path / RECORD).is_file()
 
-    def read_record(self) -> dict[str, Any]:
+    def read_record(self) -> SweepRecord:
         """sweep.json; ConfigError if it is missing or not a sweep record."""
         path = self.path / RECORD
         try:
@@ -65,12 +69,15 @@ class ResultsFolder:
             raise ConfigError(f"{path}: cannot read the sweep record ({err})") from err
         if not isinstance(record, dict) or record.get("format") != FORMAT:
             raise ConfigError(f"{path}: not a sweep record of this version ({FORMAT})")
-        return record
+        try:
+            return SweepRecord.from_json(record)
+        except (KeyError, TypeError) as err:
+            raise ConfigError(f"{path}: not a complete sweep record ({err!r} is wrong)") from err
 
-    def write_record(self, record: dict[str, Any]) -> None:
+    def write_record(self, record: SweepRecord) -> None:
         """Write sweep.json (atomically)."""
         self.path.mkdir(parents=True, exist_ok=True)
-        text = json.dumps(record, indent=1, allow_nan=False) + "\n"
+        text = json.dumps(json_ready(record), indent=1, allow_nan=False) + "\n"
         _write_atomic(self.path / RECORD, lambda p: p.write_text(text, encoding="utf-8"))
 
     def chunk_path(self, index: int) -> Path:
@@ -143,34 +150,94 @@ def versions() -> tuple[tuple[str, str], ...]:
     return tuple(out)
 
 
-def new_record(sweep: Sweep, plan: list[list[int]], chunk_size: int) -> dict[str, Any]:
+@dataclass(frozen=True)
+class AxisRecord:
+    """A grid axis of sweep.json: its column, the keys it sets, its values."""
+
+    column: str
+    keys: list[str]
+    values: list[Any]  # each key's type (float, int, bool, str)
+
+
+@dataclass(frozen=True)
+class SpreadRecord:
+    """A Monte-Carlo spread of sweep.json: the factor 1 + rel z of a key's nominal value."""
+
+    key: str
+    rel: float
+    distribution: str  # uniform or normal
+    nominal: float  # the key's value in the base scenario (its unit)
+
+
+@dataclass(frozen=True)
+class RunEntry:
+    """One invocation of ``sweep`` on the folder (sweep.json's runs)."""
+
+    started: str  # UTC, ISO 8601
+    where: str  # the cluster's description
+    worker_threads: int
+    chunks_run: int
+    seconds: float  # s, wall time of the invocation
+    chunk_seconds: float  # s, from submitting the chunks to the last result
+    task_seconds: float  # s, compute time the tasks reported
+    status: str  # complete, interrupted, failed
+    worker_versions: list[list[list[str]]]  # each distinct versions() the workers ran
+
+
+@dataclass
+class SweepRecord:
+    """sweep.json (see the module docs); its JSON is ``json_ready`` of it, in field order."""
+
+    format: str  # FORMAT
+    command: str  # the sweep command that gives the spec
+    spec: SweepSpec
+    scenario: str  # the base scenario as YAML (--set applied)
+    members: int
+    axes: list[AxisRecord]
+    spreads: list[SpreadRecord]
+    derived: list[str]  # "KEY = 1 - c0 - c1"
+    metrics: dict[str, dict[str, str]]  # column -> unit, description
+    chunk_size: int  # members per chunk
+    chunks: list[list[int]]  # the members of each chunk
+    versions: dict[str, str]  # of this process (versions())
+    runs: list[RunEntry]
+    status: str  # running, complete, interrupted, failed
+    summary: Summary | None = field(default=None, metadata=OPTIONAL)  # once complete
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> SweepRecord:
+        """The record of a parsed sweep.json; KeyError / TypeError when it is not one."""
+        summary = data.get("summary")
+        return cls(
+            data["format"], data["command"], SweepSpec.from_json(data["spec"]),
+            data["scenario"], data["members"], [AxisRecord(**a) for a in data["axes"]],
+            [SpreadRecord(**x) for x in data["spreads"]], data["derived"], data["metrics"],
+            data["chunk_size"], data["chunks"], data["versions"],
+            [RunEntry(**r) for r in data["runs"]], data["status"],
+            None if summary is None else Summary(**summary),
+        )  # fmt: skip
+
+
+def new_record(sweep: Sweep, plan: list[list[int]], chunk_size: int) -> SweepRecord:
     """sweep.json of a new sweep (status running, no run yet)."""
-    return {
-        "format": FORMAT,
-        "command": command_line(sweep.spec),
-        "spec": sweep.spec.to_json(),
-        "scenario": to_yaml(sweep.base),
-        "members": sweep.size,
-        "axes": [
-            {"column": a.name, "keys": list(a.keys), "values": list(a.values)} for a in sweep.axes
+    return SweepRecord(
+        format=FORMAT,
+        command=command_line(sweep.spec),
+        spec=sweep.spec,
+        scenario=to_yaml(sweep.base),
+        members=sweep.size,
+        axes=[AxisRecord(a.name, list(a.keys), list(a.values)) for a in sweep.axes],
+        spreads=[
+            SpreadRecord(s.key, s.rel, s.distribution.value, s.nominal) for s in sweep.spreads
         ],
-        "spreads": [
-            {
-                "key": s.key,
-                "rel": s.rel,
-                "distribution": s.distribution.value,
-                "nominal": s.nominal,
-            }
-            for s in sweep.spreads
-        ],
-        "derived": [f"{k} = 1 - c0 - c1" for k in sweep.derived],
-        "metrics": {m.name: {"unit": m.unit, "description": m.description} for m in METRICS},
-        "chunk_size": chunk_size,
-        "chunks": plan,
-        "versions": dict(versions()),
-        "runs": [],
-        "status": "running",
-    }
+        derived=[f"{k} = 1 - c0 - c1" for k in sweep.derived],
+        metrics={m.name: {"unit": m.unit, "description": m.description} for m in METRICS},
+        chunk_size=chunk_size,
+        chunks=plan,
+        versions=dict(versions()),
+        runs=[],
+        status="running",
+    )
 
 
 def command_line(spec: SweepSpec) -> str:
