@@ -398,6 +398,18 @@ def test_unknown_override_key_exits_2(tmp_path: Path, capsys: pytest.CaptureFixt
     assert err.count("\n") == 1 and "controller.x" in err and "unknown key" in err
 
 
+def test_a_run_shorter_than_one_period_exits_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """duration < T: nothing to run (the fused kernel refuses it too): exit 2, one line,
+    nothing written (it was a traceback)."""
+    argv = ["--scenario", "fig8", "--out", str(tmp_path), "--set", "duration=0.0004"]
+    assert sim.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "shorter than one control period (0.001 s)" in err, err
+    assert not (tmp_path / "fig8_bag").exists()
+
+
 def test_existing_bag_is_not_overwritten(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -95,6 +95,10 @@ def run_closed_loop_case(
     from deva_ros.sim.output import write_outputs
     from deva_ros.sim.progress import note_compiling, progress_bar
 
+    period = scenario.controller.period
+    if round(scenario.duration / period) < 1:
+        raise ConfigError(f"duration: {scenario.duration:g} s is shorter than one control "
+                          f"period ({period:g} s): nothing to run")  # fmt: skip
     bag = out / f"{name}_bag"
     if bag.exists():
         raise BagError(f"{bag}: already exists; remove it or choose another --out")
