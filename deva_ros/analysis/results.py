@@ -165,7 +165,7 @@ class ObserverResult:
 
     delta: ErrorStats  # m
     delta_dot: ErrorStats  # m/s
-    gamma1: ErrorStats  # N (internal variable of film 1)
+    gamma1: ErrorStats  # N, the films' internal (viscoelastic) states gamma (Eq 14)
     gamma2: ErrorStats  # N
     F_ve: ErrorStats  # N
 
