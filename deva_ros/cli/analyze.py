@@ -5,17 +5,15 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from deva_ros.errors import BagError, DevaError
+from deva_ros.cli import frame
 
 if TYPE_CHECKING:
     from deva_ros.analysis.metrics import Model
     from deva_ros.analysis.report import Analysis
-
-EXIT_DAMAGED = 1
-EXIT_USAGE = 2
 
 EPILOG = """\
 metrics: tracking error; steady-state error against F_int/S_d per segment of constant
@@ -77,67 +75,75 @@ def _model(scenario: str | None) -> Model:
     return Model.of(loaded.controller)
 
 
-def _name(args: argparse.Namespace) -> str:
-    return args.bag.name.removesuffix(".mcap") or "bag"
+@dataclass(frozen=True)
+class Args:
+    """The command line of ``analyze``."""
+
+    bag: Path
+    namespace: str | None
+    scenario: str | None
+    out: Path | None
+    json: bool
+    no_csv: bool
+    no_plots: bool
+    csv_every: int
+
+    def __post_init__(self) -> None:
+        if self.csv_every < 1:
+            raise frame.UsageError("--csv-every: must be >= 1")
+
+    @property
+    def name(self) -> str:
+        """NAME of the files: the bag's."""
+        return self.bag.name.removesuffix(".mcap") or "bag"
 
 
-def _csv_path(args: argparse.Namespace) -> Path | None:
+def _csv_path(args: Args) -> Path | None:
     """Where the aligned CSV goes (None: not asked for)."""
     if args.out is None or args.no_csv:
         return None
     args.out.mkdir(parents=True, exist_ok=True)
-    return args.out / f"{_name(args)}.csv"
+    return args.out / f"{args.name}.csv"
 
 
-def _write_files(analysis: Analysis, args: argparse.Namespace) -> list[Path]:
+def _write_files(analysis: Analysis, args: Args, out: Path) -> list[Path]:
     from deva_ros.analysis.output import metrics_json, write_plots
 
-    args.out.mkdir(parents=True, exist_ok=True)
-    name = _name(args)
-    written = [] if args.no_csv else [args.out / f"{name}.csv"]
+    out.mkdir(parents=True, exist_ok=True)
+    written = [] if args.no_csv else [out / f"{args.name}.csv"]
     if not args.no_plots:
-        written += write_plots(analysis, args.out, name)
-    metrics = args.out / f"{name}_metrics.json"
+        written += write_plots(analysis, out, args.name)
+    metrics = out / f"{args.name}_metrics.json"
     metrics.write_text(metrics_json(analysis) + "\n", encoding="utf-8")
     return [*written, metrics]
 
 
-def run(args: argparse.Namespace) -> str:
-    """Analyse the bag; the text to print."""
+def run(args: Args) -> int:
+    """Analyse the bag and print the table (or the JSON)."""
     from deva_ros.analysis.output import metrics_json
     from deva_ros.analysis.report import analyse_bag, format_table
 
     model = _model(args.scenario)
     csv = _csv_path(args)
     analysis = analyse_bag(args.bag, args.namespace, model, csv=csv, csv_every=args.csv_every)
-    written = _write_files(analysis, args) if args.out is not None else []
+    written = _write_files(analysis, args, args.out) if args.out is not None else []
     if args.json:
-        return metrics_json(analysis)
+        print(metrics_json(analysis))
+        return frame.Exit.OK
     text = format_table(analysis.metrics)
-    return text + ("\nwrote " + ", ".join(map(str, written)) if written else "")
+    print(text + ("\nwrote " + ", ".join(map(str, written)) if written else ""))
+    return frame.Exit.OK
+
+
+def _errors() -> frame.Errors:
+    from deva_ros.bag.reader import BagDamagedError
+
+    return ((BagDamagedError, frame.Exit.FAILED), *frame.USAGE_ERRORS)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``analyze``; a user mistake or bad bag is one line on stderr."""
-    args = _parser().parse_args(argv)
-    if args.csv_every < 1:
-        _parser().error("--csv-every: must be >= 1")
-    from deva_ros.bag.reader import BagDamagedError  # (after parsing: --help stays quick)
-
-    try:
-        print(run(args))
-    except BagDamagedError as err:
-        return _fail(err, EXIT_DAMAGED)
-    except (BagError, DevaError, OSError) as err:
-        return _fail(err, EXIT_USAGE)
-    return 0
-
-
-def _fail(err: Exception, status: int) -> int:
-    """Print the error as one line on stderr; return the exit status."""
-    text = " ".join(str(err).split()) or type(err).__name__
-    print(f"analyze: error: {text}", file=sys.stderr)
-    return status
+    return frame.main(_parser(), Args, run, argv, errors=_errors)
 
 
 if __name__ == "__main__":

@@ -6,16 +6,15 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from deva_ros.errors import BagError, DevaError, IdentificationError
+from deva_ros.cli import frame
+from deva_ros.errors import DevaError, IdentificationError
 
 if TYPE_CHECKING:
     from deva_ros.physics.params import PlantParams
-
-EXIT_FAILED = 1
-EXIT_USAGE = 2
 
 EPILOG = """\
 The model: along the measured position delta(t), with the supplies driven by the recorded
@@ -78,8 +77,21 @@ def base_plant(scenario: str | None) -> PlantParams:
     return PlantParams() if scenario is None else load_scenario(scenario).plant
 
 
-def command(args: argparse.Namespace) -> str:
-    """Identify; the text to print. Raises DevaError / BagError for what exits non-zero."""
+@dataclass(frozen=True)
+class Args:
+    """The command line of ``identify``."""
+
+    bag: Path
+    out: Path
+    scenario: str | None
+    params: str | None
+    namespace: str | None
+
+
+def run(args: Args) -> int:
+    """Identify and print the table. DevaError / BagError for what exits non-zero."""
+    # the fit's matrices are small: BLAS threads only contend (60x slower here when busy)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from deva_ros.identify.fit import fit, parse_names
     from deva_ros.identify.model import ForceModel
     from deva_ros.identify.output import identified_plant, table, write_files
@@ -96,30 +108,19 @@ def command(args: argparse.Namespace) -> str:
     except DevaError as err:
         raise IdentificationError(f"the estimates leave the model's valid range: {err}") from err
     paths = write_files(result, plant, model, args.out)
-    return table(result) + "\nwrote " + ", ".join(map(str, paths))
+    print(table(result) + "\nwrote " + ", ".join(map(str, paths)))
+    return frame.Exit.OK
+
+
+def _errors() -> frame.Errors:
+    from deva_ros.bag.reader import BagDamagedError
+
+    return (((BagDamagedError, IdentificationError), frame.Exit.FAILED), *frame.USAGE_ERRORS)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``identify``; a user mistake or bad bag is one line on stderr."""
-    args = _parser().parse_args(argv)
-    # the fit's matrices are small: BLAS threads only contend (60x slower here when busy)
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    from deva_ros.bag.reader import BagDamagedError  # (after parsing: --help stays quick)
-
-    try:
-        print(command(args))
-    except (BagDamagedError, IdentificationError) as err:
-        return _fail(err, EXIT_FAILED)
-    except (BagError, DevaError, OSError) as err:
-        return _fail(err, EXIT_USAGE)
-    return 0
-
-
-def _fail(err: Exception, status: int) -> int:
-    """Print the error as one line on stderr; return the exit status."""
-    text = " ".join(str(err).split()) or type(err).__name__
-    print(f"identify: error: {text}", file=sys.stderr)
-    return status
+    return frame.main(_parser(), Args, run, argv, errors=_errors)
 
 
 if __name__ == "__main__":

@@ -7,12 +7,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
-from deva_ros.errors import BagError
+from deva_ros.cli import frame
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="repair",
         description="Rebuild what a crashed recorder did not write (MCAP summary, "
@@ -20,19 +21,31 @@ def main(argv: Sequence[str] | None = None) -> int:
         "message is kept; the bag is changed in place.",
     )
     parser.add_argument("bag", type=Path, help="bag folder")
-    args = parser.parse_args(argv)
-    from deva_ros.bag.repair import repair  # (after parsing: --help stays quick)
+    return parser
 
-    try:
-        reports = repair(args.bag)
-    except BagError as err:
-        print(f"repair: error: {err}", file=sys.stderr)
-        return 2
+
+@dataclass(frozen=True)
+class Args:
+    """The command line of ``repair``."""
+
+    bag: Path
+
+
+def run(args: Args) -> int:
+    """Repair the bag; print a line per file and the total."""
+    from deva_ros.bag.repair import repair
+
+    reports = repair(args.bag)
     for r in reports:
         state = "intact" if r.complete else f"rebuilt ({r.dropped_bytes} trailing bytes dropped)"
         print(f"{r.path.name}: {r.messages} messages, {state}")
     print(f"{args.bag}: metadata.yaml rebuilt, {sum(r.messages for r in reports)} messages")
-    return 0
+    return frame.Exit.OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``repair``; a bad path or a file that is no bag is one line (exit 2)."""
+    return frame.main(_parser(), Args, run, argv)
 
 
 if __name__ == "__main__":

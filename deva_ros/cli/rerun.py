@@ -15,7 +15,10 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+
+from deva_ros.cli import frame
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -29,45 +32,53 @@ def _parser() -> argparse.ArgumentParser:
     source = parser.add_mutually_exclusive_group()
     source.add_argument("--scenario", help="the run's controller parameters from a scenario")
     source.add_argument("--params", type=Path, help="... or from a controller params file")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="change a controller parameter",
-    )
+    frame.add_set(parser, "change a controller parameter")
     parser.add_argument("--namespace", help="the actuator's namespace (default: /deva)")
-    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument(
+        "--json", dest="as_json", action="store_true", help="print the report as JSON"
+    )
     return parser  # fmt: skip
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+@dataclass(frozen=True)
+class Args:
+    """The command line of ``rerun``."""
+
+    bag: Path
+    out: Path
+    scenario: str | None
+    params: Path | None
+    overrides: list[str]
+    namespace: str | None
+    as_json: bool
+
+
+def run(args: Args) -> int:
+    """Rerun the bag with the changed parameters; print the report."""
     from deva_ros import contract
     from deva_ros.analysis.rerun import NEEDED, base_params, rerun, write_outputs
     from deva_ros.analysis.results import json_ready
     from deva_ros.bag.reader import read_topics
     from deva_ros.config_files import with_overrides
     from deva_ros.errors import DevaError
-    from deva_ros.params import parse_override
 
-    try:
-        changes = dict(parse_override(text) for text in args.overrides)
-        changes = {k.removeprefix("controller."): v for k, v in changes.items()}
-        params = with_overrides(base_params(args.scenario, args.params), changes)
-        fixed: dict[str, float] = {k: float(changes[k]) for k in ("S_d", "b") if k in changes}
-        if (args.out / "rerun_bag").exists():  # (before the work, not after)
-            raise DevaError(f"{args.out / 'rerun_bag'}: already exists; choose another --out")
-        topics = read_topics(args.bag, args.namespace or contract.NAMESPACE, NEEDED)
-        result = rerun(topics, params, fixed)
-        write_outputs(result, topics, args.out)
-    except DevaError as err:
-        print(f"rerun: error: {err}", file=sys.stderr)
-        return 2
+    changes = frame.overrides(args.overrides)
+    changes = {k.removeprefix("controller."): v for k, v in changes.items()}
+    params = with_overrides(base_params(args.scenario, args.params), changes)
+    fixed: dict[str, float] = {k: float(changes[k]) for k in ("S_d", "b") if k in changes}
+    if (args.out / "rerun_bag").exists():  # (before the work, not after)
+        raise DevaError(f"{args.out / 'rerun_bag'}: already exists; choose another --out")
+    topics = read_topics(args.bag, args.namespace or contract.NAMESPACE, NEEDED)
+    result = rerun(topics, params, fixed)
+    write_outputs(result, topics, args.out)
     report = result.report(changes, args.out)
-    print(json.dumps(json_ready(report), indent=2) if args.json else "\n".join(report.lines()))
-    return 0
+    print(json.dumps(json_ready(report), indent=2) if args.as_json else "\n".join(report.lines()))
+    return frame.Exit.OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``rerun``; a user mistake or bad bag is one line on stderr (exit 2)."""
+    return frame.main(_parser(), Args, run, argv)
 
 
 if __name__ == "__main__":

@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from deva_ros.errors import BagError, ConfigError, DevaError
+from deva_ros.cli import frame
+from deva_ros.errors import BagError, ConfigError
 
 if TYPE_CHECKING:
     from deva_ros.scenarios import ClosedLoopScenario, ForcePositionScenario, ImposedMotionScenario
@@ -28,17 +30,15 @@ def _parser() -> argparse.ArgumentParser:
         help="a scenario name from config/scenarios (e.g. fig5) or a path to a scenario YAML",
     )
     parser.add_argument("--out", type=Path, help="output folder (created)")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario or plant value by dotted key, e.g. amplitude=0.02 "
+    frame.add_set(
+        parser,
+        "override a scenario or plant value by dotted key, e.g. amplitude=0.02 "
         "or plant.films.C1=3e4, or a whole group from a parameter file, e.g. "
         "plant=out/id/plant.yaml (repeatable; validated like the file)",
     )
-    parser.add_argument("--list", action="store_true", help="list the shipped scenarios")
+    parser.add_argument(
+        "--list", dest="list_scenarios", action="store_true", help="list the shipped scenarios"
+    )
     parser.add_argument("--no-csv", action="store_true", help="with a bag: skip NAME.csv")
     parser.add_argument("--no-plots", action="store_true", help="with a bag: skip NAME.png")
     parser.add_argument(
@@ -137,11 +137,25 @@ def run_imposed_motion_case(
     return imposed_motion.summary(result) + "\nwrote " + ", ".join(str(p) for p in paths)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``sim``; user mistakes give one line on stderr and exit status 2."""
-    parser = _parser()
-    args = parser.parse_args(argv)
-    from deva_ros.params import parse_override  # (after parsing: --help stays quick)
+@dataclass(frozen=True)
+class Args:
+    """The command line of ``sim``."""
+
+    scenario: str | None
+    out: Path | None
+    overrides: list[str]
+    list_scenarios: bool
+    no_csv: bool
+    no_plots: bool
+    allow_unstable: bool
+
+    def __post_init__(self) -> None:
+        if not self.list_scenarios and (self.scenario is None or self.out is None):
+            raise frame.UsageError("--scenario and --out are required")
+
+
+def run(args: Args) -> int:
+    """List the scenarios, or run one into ``args.out`` and print its report."""
     from deva_ros.scenarios import (
         ClosedLoopScenario,
         ImposedMotionScenario,
@@ -150,28 +164,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario_path,
     )
 
-    if args.list:
+    if args.list_scenarios:
         print("\n".join(scenario_names()))
-        return 0
-    if args.scenario is None or args.out is None:
-        parser.error("--scenario and --out are required")
-    try:
-        scenario = load_scenario(args.scenario, dict(map(parse_override, args.overrides)))
-        name = scenario_path(args.scenario).stem
-        args.out.mkdir(parents=True, exist_ok=True)
-        files = {"csv": not args.no_csv, "png": not args.no_plots}
-        if isinstance(scenario, ClosedLoopScenario):
-            report = run_closed_loop_case(scenario, args.out, name, **files,
-                                          allow_unstable=args.allow_unstable)  # fmt: skip
-        elif isinstance(scenario, ImposedMotionScenario):
-            report = run_imposed_motion_case(scenario, args.out, name, **files)
-        else:
-            report = run_force_position_case(scenario, args.out, name)
-    except (DevaError, OSError) as err:
-        print(f"sim: error: {err}", file=sys.stderr)
-        return 2
+        return frame.Exit.OK
+    assert args.scenario is not None and args.out is not None  # (Args checked)
+    scenario = load_scenario(args.scenario, frame.overrides(args.overrides))
+    name = scenario_path(args.scenario).stem
+    args.out.mkdir(parents=True, exist_ok=True)
+    files = {"csv": not args.no_csv, "png": not args.no_plots}
+    if isinstance(scenario, ClosedLoopScenario):
+        report = run_closed_loop_case(scenario, args.out, name, **files,
+                                      allow_unstable=args.allow_unstable)  # fmt: skip
+    elif isinstance(scenario, ImposedMotionScenario):
+        report = run_imposed_motion_case(scenario, args.out, name, **files)
+    else:
+        report = run_force_position_case(scenario, args.out, name)
     print(f"{scenario.description}\n{report}")
-    return 0
+    return frame.Exit.OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sim``; user mistakes give one line on stderr and exit status 2."""
+    return frame.main(_parser(), Args, run, argv)
 
 
 if __name__ == "__main__":

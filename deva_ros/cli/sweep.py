@@ -13,18 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from deva_ros.errors import DevaError
+from deva_ros.cli import frame
+from deva_ros.errors import BagError, ConfigError, DevaError
 
 if TYPE_CHECKING:  # imported lazily below: `sweep --help` stays light
     from deva_ros.sweep.chunk import ChunkResult
     from deva_ros.sweep.engine import Cluster
     from deva_ros.sweep.spec import Sweep, SweepSpec
     from deva_ros.sweep.store import ResultsFolder, RunEntry, SweepRecord
-
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_USAGE = 2
-EXIT_INTERRUPTED = 130
 
 EPILOG = """\
 keys: the dotted keys of `sim --set` (b.offset, S_d.offset, plant.mass, plant.films.C1,
@@ -107,14 +103,7 @@ def _parser() -> argparse.ArgumentParser:
         help="a Monte-Carlo spread (repeatable)",
     )
     p.add_argument("--seed", type=int, default=None, help="seed of the draws (default 0)")
-    p.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="fix a value as in `sim --set` (repeatable)",
-    )
+    frame.add_set(p, "fix a value as in `sim --set` (repeatable)")
     p.add_argument(
         "--record-every",
         type=int,
@@ -155,19 +144,37 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _spec_given(args: argparse.Namespace) -> bool:
-    return bool(args.scenario or args.grid or args.spread or args.sets or args.monte_carlo
+@dataclass(frozen=True)
+class Args:
+    """The command line of ``sweep``."""
+
+    scenario: str | None
+    out: Path | None
+    grid: list[str]
+    monte_carlo: int
+    spread: list[str]
+    seed: int | None
+    overrides: list[str]
+    record_every: int | None
+    scheduler: str | None
+    workers: int | None
+    chunk_size: int | None
+    resume: bool
+    member: list[str] | None
+
+
+def _spec_given(args: Args) -> bool:
+    return bool(args.scenario or args.grid or args.spread or args.overrides or args.monte_carlo
                 or args.seed is not None or args.record_every is not None)  # fmt: skip
 
 
-def _spec(args: argparse.Namespace) -> SweepSpec:
-    from deva_ros.errors import ConfigError
+def _spec(args: Args) -> SweepSpec:
     from deva_ros.sweep.spec import DEFAULT_RECORD_EVERY, SweepSpec
 
     if not args.scenario:
         raise ConfigError("--scenario is required (or --resume / --member)")
     return SweepSpec(
-        scenario=args.scenario, sets=tuple(args.sets), grids=tuple(args.grid),
+        scenario=args.scenario, sets=tuple(args.overrides), grids=tuple(args.grid),
         spreads=tuple(args.spread), samples=args.monte_carlo,
         seed=0 if args.seed is None else args.seed,
         record_every=DEFAULT_RECORD_EVERY if args.record_every is None else args.record_every,
@@ -217,9 +224,8 @@ class _Run:
         )  # fmt: skip
 
 
-def _prepare(args: argparse.Namespace, folder: ResultsFolder) -> tuple[Sweep, SweepRecord | None]:
+def _prepare(args: Args, folder: ResultsFolder) -> tuple[Sweep, SweepRecord | None]:
     """(sweep, stored record or None) after every check that needs no cluster."""
-    from deva_ros.errors import ConfigError
     from deva_ros.params import load_yaml_text
     from deva_ros.scenarios import scenario_from_mapping
     from deva_ros.sweep.chunk import check_batch_support
@@ -247,8 +253,8 @@ def _prepare(args: argparse.Namespace, folder: ResultsFolder) -> tuple[Sweep, Sw
     return build(stored, base, check_members=False), record  # type: ignore[arg-type]  # a stored sweep scenario is closed-loop
 
 
-def _check_execution(args: argparse.Namespace) -> None:
-    from deva_ros.errors import ConfigError
+def _check_execution(args: Args) -> Path:
+    """The --out folder, after checking the execution options."""
     from deva_ros.sweep.engine import check_address
 
     if args.out is None:
@@ -260,6 +266,7 @@ def _check_execution(args: argparse.Namespace) -> None:
     for flag, value in (("--workers", args.workers), ("--chunk-size", args.chunk_size)):
         if value is not None and value < 1:
             raise ConfigError(f"{flag}: must be >= 1, got {value}")
+    return args.out
 
 
 class _Chunks:
@@ -323,7 +330,7 @@ class _Chunks:
             self.folder.write_record(self.record)
 
 
-def run_sweep(args: argparse.Namespace) -> int:
+def run_sweep(args: Args) -> int:
     """Validate, run the missing chunks, assemble and draw; returns the exit status."""
     from deva_ros.sweep import engine
     from deva_ros.sweep.figures import draw
@@ -331,8 +338,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     from deva_ros.sweep.spec import auto_chunk_size, plan_chunks
     from deva_ros.sweep.store import CSV, RECORD, TABLE, ResultsFolder, new_record
 
-    _check_execution(args)
-    folder = ResultsFolder(args.out)
+    folder = ResultsFolder(_check_execution(args))
     sweep, record = _prepare(args, folder)
     started, run = time.monotonic(), _Run()
     if record is not None and not _Chunks(folder, sweep, record, run).todo:
@@ -358,22 +364,21 @@ def run_sweep(args: argparse.Namespace) -> int:
     folder.write_record(record)
     files = ", ".join([TABLE, CSV, RECORD, *(p.name for p in figures)])
     print(summary.line(time.monotonic() - started, run.where, f"{folder.path}/{{{files}}}"))
-    return EXIT_OK
+    return frame.Exit.OK
 
 
-def run_member(args: argparse.Namespace) -> int:
+def run_member(args: Args, member: Sequence[str]) -> int:
     """``--member DIR ROW``: one member as a sim run (bag, CSV, PNG)."""
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     from deva_ros.cli.sim import run_closed_loop_case
-    from deva_ros.errors import ConfigError
     from deva_ros.params import load_yaml_text
     from deva_ros.scenarios import scenario_from_mapping
     from deva_ros.sweep.spec import build
     from deva_ros.sweep.store import TABLE, ResultsFolder
 
-    directory, row_text = args.member
+    directory, row_text = member
     try:
         row = int(row_text)
     except ValueError as err:
@@ -397,33 +402,32 @@ def run_member(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     name = f"{Path(sweep.spec.scenario).stem}_member{row}"
     print(run_closed_loop_case(scenario, out, name, allow_unstable=True))  # (as it ran)
-    return EXIT_OK
+    return frame.Exit.OK
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``sweep``: one line on stderr for a mistake (exit 2) or a failure
-    (exit 1); 130 after Ctrl-C / SIGTERM."""
-    args = _parser().parse_args(argv)
-    from deva_ros.errors import BagError, ConfigError
-
+def run(args: Args) -> int:
+    """The sweep (or ``--member``); SIGTERM stops it like Ctrl-C."""
     try:
         with _sigterm_interrupts():
             if args.member is not None:
                 if args.resume or _spec_given(args):
                     raise ConfigError("--member DIR ROW takes no spec (and no --resume)")
-                return run_member(args)
+                return run_member(args, args.member)
             return run_sweep(args)
     except ReportedInterruptError:
-        return EXIT_INTERRUPTED
-    except KeyboardInterrupt:
-        print("\nsweep: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except (ConfigError, BagError) as err:
-        print(f"sweep: error: {err}", file=sys.stderr)
-        return EXIT_USAGE
-    except (DevaError, OSError) as err:  # SweepError: the cluster failed the sweep
-        print(f"sweep: error: {err}", file=sys.stderr)
-        return EXIT_FAILED
+        return frame.Exit.INTERRUPTED
+
+
+def _errors() -> frame.Errors:
+    # SweepError (a DevaError): the cluster failed the sweep
+    return (((ConfigError, BagError), frame.Exit.USAGE), ((DevaError, OSError), frame.Exit.FAILED))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sweep``: one line on stderr for a mistake (exit 2) or a failure
+    (exit 1); 130 after Ctrl-C / SIGTERM."""
+    return frame.main(_parser(), Args, run, argv, errors=_errors,
+                      interrupted="\nsweep: interrupted")  # fmt: skip
 
 
 if __name__ == "__main__":
