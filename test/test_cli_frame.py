@@ -17,7 +17,7 @@ import pytest
 from deva_ros.cli import frame
 from deva_ros.errors import BagError, ConfigError, DevaError, ProcessError
 
-CLIS = ("sim", "analyze", "rerun", "repair", "sweep", "identify")
+CLIS = ("sim", "bringup", "analyze", "replay", "rerun", "repair", "sweep", "identify")
 
 
 @pytest.mark.parametrize("name", CLIS)

@@ -29,15 +29,16 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from deva_ros.cli import frame
 from deva_ros.config_files import to_ros_yaml, to_yaml
 from deva_ros.contract import NAMESPACE
 from deva_ros.errors import BagError, DevaError, ProcessError
 from deva_ros.node_params import ControllerNodeParams, PlantNodeParams, RecorderNodeParams
 from deva_ros.nodes.lifecycle_client import LifecycleClient
-from deva_ros.params import parse_override
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
 
 START_ORDER = ("recorder", "controller", "reference", "plant")  # the plant (the clock) last
@@ -62,10 +63,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--ns", default=NAMESPACE, help="namespace of the nodes and topics")
-    parser.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="override a scenario value by dotted key, as for sim",
-    )  # fmt: skip
+    frame.add_set(parser, "override a scenario value by dotted key, as for sim")
     parser.add_argument(
         "--priority", type=int, default=PRIORITY, choices=range(0, 100), metavar="0-99",
         help="realtime: SCHED_FIFO priority of plant and controller, the recorder 5 below "
@@ -194,9 +192,22 @@ def _wait_for_plant(
         client.spin(0.1)
 
 
-def run(args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class Args:
+    """The command line of ``bringup``."""
+
+    scenario: str
+    mode: str
+    out: Path
+    ns: str
+    overrides: list[str]
+    priority: int
+    strict: bool
+
+
+def run(args: Args) -> int:
     """Run the scenario, print the report; the exit status."""
-    scenario = load_scenario(args.scenario, dict(map(parse_override, args.overrides)))
+    scenario = load_scenario(args.scenario, frame.overrides(args.overrides))
     if not isinstance(scenario, ClosedLoopScenario):
         raise DevaError(f"scenario {args.scenario!r}: bringup runs closed-loop scenarios only")
     name = scenario_path(args.scenario).stem
@@ -277,18 +288,9 @@ def _report(bag_path: Path, out: Path, name: str, scenario: ClosedLoopScenario, 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``bringup``."""
-    args = _parser().parse_args(argv)
-    try:
-        return run(args)
-    except ProcessError as err:
-        print(f"bringup: error: {err}", file=sys.stderr)
-        return 1
-    except (DevaError, OSError) as err:
-        print(f"bringup: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("bringup: interrupted", file=sys.stderr)
-        return 130
+    errors = ((ProcessError, frame.Exit.FAILED), *frame.USAGE_ERRORS)
+    return frame.main(_parser(), Args, run, argv, errors=lambda: errors,
+                      interrupted="bringup: interrupted")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -3,11 +3,10 @@ paced loop that publishes a bag's recorded CDR bytes (see deva_ros/cli/replay.py
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import rclpy
 from rclpy.duration import Duration
@@ -22,6 +21,9 @@ from deva_ros.bag.reader import READ_ERRORS, check_bag_path
 from deva_ros.bag.writer import TYPESTORE
 from deva_ros.contract import message_class
 from deva_ros.errors import BagError
+
+if TYPE_CHECKING:
+    from deva_ros.cli.replay import Args
 
 LINGER = 0.5  # s the publishers stay after the last message (reliable retransmissions)
 # history a reliable topic keeps at least: KEEP_LAST drops the oldest sample a slow reader has
@@ -50,7 +52,7 @@ def publisher_qos(conn: Connection) -> QoSProfile:
 class Player:
     """Publishers for a bag's connections, and the paced loop."""
 
-    def __init__(self, node: Node, conns: Sequence[Connection], args: argparse.Namespace) -> None:
+    def __init__(self, node: Node, conns: Sequence[Connection], args: Args) -> None:
         self.node = node
         self.args = args
         self.pubs: dict[int, Any] = {}
@@ -112,7 +114,7 @@ def _clock(ns: int) -> Clock:
     return msg
 
 
-def replay(args: argparse.Namespace) -> int:
+def replay(args: Args) -> int:
     check_bag_path(args.bag)
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node("replay")

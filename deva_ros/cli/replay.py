@@ -24,7 +24,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from deva_ros.errors import BagError
+from deva_ros.cli import frame
+from deva_ros.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -86,20 +87,34 @@ def _parser() -> argparse.ArgumentParser:
     return parser  # fmt: skip
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    if args.rate <= 0:
-        print("replay: error: --rate must be > 0", file=sys.stderr)
-        return 2
+@dataclass(frozen=True)
+class Args:
+    """The command line of ``replay``."""
+
+    bag: Path
+    rate: float
+    fast: bool
+    clock: float
+    remap: list[Remap]
+    topics: list[str] | None
+    wait_subscribers: int
+    delay: float
+
+    def __post_init__(self) -> None:
+        if self.rate <= 0:
+            raise ConfigError("--rate must be > 0")
+
+
+def run(args: Args) -> int:
+    """Publish the bag; the exit status."""
     from deva_ros.cli.player import replay  # (rclpy and rosbags: after parsing)
 
-    try:
-        return replay(args)
-    except BagError as err:
-        print(f"replay: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
+    return replay(args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``replay``: one line on stderr for a mistake (exit 2); 130 on Ctrl-C."""
+    return frame.main(_parser(), Args, run, argv, interrupted="")
 
 
 if __name__ == "__main__":
