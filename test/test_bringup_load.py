@@ -125,7 +125,9 @@ def test_realtime_under_load_without_priority_counts_what_is_missing(
     stamps = read_topics(bag)["plant_state"]["t"]
     state = next(x for x in report.topics if x.topic == "plant_state")
     assert _grid_gaps(stamps) == report.periods["missed"] + state.missing, text  # each slot
-    lost_any = any(x.missing for x in report.topics)
+    lost_any = any(x.missing for x in report.topics) or any(  # in the bag, or on a node's way in
+        n for lost in report.inputs_lost.values() for n in lost.values()
+    )
     overload = report.periods["missed"] > 0.01 * (report.periods["published"] +
                                                   report.periods["missed"])  # fmt: skip
     assert ("WARNING" in ran.stderr) == (lost_any or overload), ran.stderr  # said, if any
