@@ -40,8 +40,9 @@ SPEC = SweepSpec(
     record_every=5,
 )  # fmt: skip
 CHUNKS = 8
-# Ctrl-C after the first chunk must land while others still run: 6 chunks of one 120 s
-# member each (~0.3-3 s apiece here), where SPEC's chunks take milliseconds after the first
+# Ctrl-C after the first chunk, or a worker killed while it holds one, must land while
+# others still run: 6 chunks of one 120 s member each (~0.3-3 s apiece here), where SPEC's
+# chunks take milliseconds after the first (ci of stop 22: all 8 were done before a poll)
 RESUME_SPEC = SweepSpec(
     "fig10", sets=("duration=120", "plant.initial_delta=0.002"), grids=("b.offset=100,200",),
     spreads=("plant.films.C1=0.1",), samples=3, seed=7, record_every=50,
@@ -75,6 +76,12 @@ def in_process_table(spec: SweepSpec, folder: ResultsFolder, batches: int) -> pa
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> pa.Table:
     return in_process_table(SPEC, ResultsFolder(tmp_path_factory.mktemp("in_process")), 4)
+
+
+@pytest.fixture(scope="module")
+def resume_reference(tmp_path_factory: pytest.TempPathFactory) -> pa.Table:
+    folder = ResultsFolder(tmp_path_factory.mktemp("in_process_resume"))
+    return in_process_table(RESUME_SPEC, folder, 2)
 
 
 def assert_same_table(table: pa.Table, expected: pa.Table) -> None:
@@ -281,36 +288,39 @@ def test_fig10_grid_over_b_diverges_above_the_sampled_data_bound(reference: pa.T
 
 @pytest.mark.slow
 def test_dask_scheduler_and_workers_with_one_killed_mid_sweep(
-    reference: pa.Table, tmp_path: Path
+    resume_reference: pa.Table, tmp_path: Path
 ) -> None:
     """A ``dask scheduler`` and two ``dask worker`` processes started here: one worker is
     killed (SIGKILL) while it holds a chunk; Dask runs that chunk on the other one and the
     table is the in-process batch's, exactly."""
     out = tmp_path / "out"
+    flags = [*spec_flags(RESUME_SPEC), "--chunk-size", "1", "--out", str(out)]
     with dask_cluster(tmp_path, workers=2) as (address, client):
         pids = client.run(os.getpid)  # {worker address: pid}
-        sweep = Sweep([*spec_flags(), "--out", str(out), "--scheduler", address],
-                      tmp_path / "sweep.log")  # fmt: skip
+        sweep = Sweep([*flags, "--scheduler", address], tmp_path / "sweep.log")
+
+        def busy() -> str | None:  # a worker running (or holding) a chunk of the sweep now
+            held = client.processing().items()
+            return next((w for w, keys in held if any("sweep-chunk-" in str(k) for k in keys)),
+                        None)  # fmt: skip
+
         try:
-            wait_for(lambda: list((out / "chunks").glob("*.parquet")), 120.0, "a chunk")
-
-            def busy() -> str | None:  # a worker running (or holding) a chunk now
-                return next((w for w, keys in client.processing().items() if keys), None)
-
-            victim = wait_for(busy, 60.0, "a busy worker")
+            victim = wait_for(busy, 120.0, "a worker holding a chunk")
             done_before = len(list((out / "chunks").glob("*.parquet")))
             os.kill(pids[victim], signal.SIGKILL)
         finally:
             status, text = sweep.finish()
-        assert done_before < CHUNKS  # killed mid-sweep, holding a chunk
+        assert done_before < RESUME_CHUNKS  # killed mid-sweep, holding a chunk
         assert status == 0, text
         assert f"on {address}" in text
         assert victim not in client.nthreads()  # the killed worker is gone
-    assert_same_table(table_of(out), reference)
+    assert_same_table(table_of(out), resume_reference)
 
 
 @pytest.mark.slow
-def test_resume_after_ctrl_c_runs_only_the_missing_chunks(tmp_path: Path) -> None:
+def test_resume_after_ctrl_c_runs_only_the_missing_chunks(
+    resume_reference: pa.Table, tmp_path: Path
+) -> None:
     out = tmp_path / "out"
     flags = [*spec_flags(RESUME_SPEC), "--chunk-size", "1", "--out", str(out)]
     sweep = Sweep([*flags, "--workers", "1"], tmp_path / "first.log")
@@ -334,5 +344,4 @@ def test_resume_after_ctrl_c_runs_only_the_missing_chunks(tmp_path: Path) -> Non
     record = json.loads((out / "sweep.json").read_text())
     assert [r["chunks_run"] for r in record["runs"]] == [done, left]
     assert record["status"] == "complete"
-    expected = in_process_table(RESUME_SPEC, ResultsFolder(tmp_path / "in_process"), 2)
-    assert_same_table(table_of(out), expected)
+    assert_same_table(table_of(out), resume_reference)
