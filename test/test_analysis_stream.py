@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_bag_reader import _changed_layouts, _recording, _write
+from bag_samples import changed_layouts, recording, write_messages
 
 from deva_ros.analysis.metrics import Model
 from deva_ros.analysis.output import metrics_json
@@ -89,12 +89,12 @@ def test_late_messages_are_aligned_and_reported(
     """A load-cell message logged 3 s after its stamp (beyond the 1 s the aligner waits) is
     still counted; the note says how many came late."""
     monkeypatch.setattr(reader, "CHUNKS_PER_BATCH", 1)  # (a batch per 1 MiB chunk)
-    messages = _recording(seed=3, n=6000)
+    messages = recording(seed=3, n=6000)
     late = next(i for i, m in enumerate(messages) if m[0] == "/deva/load_cell")
     topic, msgtype, log_ns, raw = messages.pop(late)
     messages.append((topic, msgtype, log_ns + 3_000_000_000, raw))
     messages.sort(key=lambda m: m[2])
-    _write(tmp_path / "late", messages)
+    write_messages(tmp_path / "late", messages)
     m, _ = _metrics(tmp_path / "late", tmp_path, window=100)
     assert any(note.startswith("load_cell: 1 messages stamped") for note in m["notes"])
     assert m["topics"]["load_cell"]["messages"] == 6000
@@ -103,14 +103,14 @@ def test_late_messages_are_aligned_and_reported(
 def test_losses_and_rates_of_a_recording(tmp_path: Path) -> None:
     """joint_states misses 10 periods of 3000 (by its stamps); the rates of a run whose
     layouts change on the way have no gap and run forwards (each batch in log order)."""
-    _write(tmp_path / "run", _recording(seed=1))
+    write_messages(tmp_path / "run", recording(seed=1))
     m, _ = _metrics(tmp_path / "run", tmp_path)
     js = m["losses"]["joint_states"]
     assert (js["received"], js["missing"], js["expected"], js["gaps"]) == (2990, 10, 3000, 1)
     assert js["nominal_period"] == pytest.approx(1e-3)
     assert m["losses"]["plant_state"]["missing"] == 0
     assert m["losses"]["reference"]["nominal_period"] == pytest.approx(0.1)
-    _write(tmp_path / "changing", _changed_layouts())
+    write_messages(tmp_path / "changing", changed_layouts())
     m, _ = _metrics(tmp_path / "changing", tmp_path)
     for name in ("joint_states", "plant_state", "reference", "impedance"):
         rates, losses = m["topics"][name], m["losses"][name]
@@ -118,7 +118,7 @@ def test_losses_and_rates_of_a_recording(tmp_path: Path) -> None:
 
 
 def test_table_shows_losses(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    _write(tmp_path / "run", _recording(seed=1))
+    write_messages(tmp_path / "run", recording(seed=1))
     assert analyze.main([str(tmp_path / "run")]) == 0
     line = capsys.readouterr().out.splitlines()[1]
     assert line.startswith("LOSSES (missing by stamp gaps):")

@@ -6,7 +6,7 @@ alone, not from the project's kernels: the plant (Eq 6, 14-21 and the HV supply'
 lag and slew limit of §8), the controller evaluated continuously (the open-loop gamma copy of
 Eq 14 driven by delta, the true delta', the law of §5 with co-contraction, the DOB of §6 in its
 momentum form, L = 100 1/s), integrated by LSODA; delta_ideal is Eq 28 integrated the same way
-(test_ideal_response.eq28).
+(test/lsoda_reference.py).
 The project's default DOB must give RMS(delta - delta_ideal) within 10 % of the reference and
 max |delta - delta_ideal| within 15 %.
 """
@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from lsoda_reference import eq28, piecewise
 from numpy.typing import NDArray
-from test_ideal_response import eq28, piecewise
 
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.closed_loop import run_closed_loop

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_bag_reader import assert_readers_decode_every_message
+from bag_samples import assert_readers_decode_every_message
 
 from deva_ros import contract as c
 from deva_ros.analysis import rerun as analysis_rerun
