@@ -15,7 +15,7 @@ from deva_ros.physics.plant import Plant
 from deva_ros.scenarios import load_scenario
 from deva_ros.sim.closed_loop import run_closed_loop
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 from baseline_lsoda import run_lsoda_loop
 
 SHORT = {"duration": 1.0, "external_force.step_times": [0.2, 0.4, 0.6, 45.0],

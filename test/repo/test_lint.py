@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parents[2]
 PACKAGE = REPO_ROOT / "deva_ros"
 MAX_LINES = 450  # beyond: the module docstring has a line "Long because: ..."
 PARAMS_MAX_LINES = 250  # params.py is the framework only; the sets live beside their owners

@@ -9,7 +9,7 @@ import pytest
 
 from deva_ros import contract
 
-DOC = (Path(__file__).resolve().parent.parent / "msg_docs" / "README.md").read_text("utf-8")
+DOC = (Path(__file__).resolve().parents[2] / "msg_docs" / "README.md").read_text("utf-8")
 QOS = (contract.SENSOR_QOS, contract.COMMAND_QOS, contract.STATE_QOS, contract.SETPOINT_QOS)
 
 

@@ -112,7 +112,7 @@ def test_the_frame_imports_nothing_heavy() -> None:
     heavy = "{'numpy', 'scipy', 'matplotlib', 'rclpy', 'yaml'}"
     code = f"import sys, deva_ros.cli.frame\nprint(sorted({heavy} & set(sys.modules)))"
     ran = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, cwd=Path(__file__).parents[1], check=True)  # fmt: skip
+                         timeout=120, cwd=Path(__file__).parents[2], check=True)  # fmt: skip
     assert ran.stdout.strip() == "[]"
 
 

@@ -30,7 +30,7 @@ from deva_ros.sweep.chunk import run_chunk
 from deva_ros.sweep.spec import SweepSpec, build, plan_chunks
 from deva_ros.sweep.store import ResultsFolder, chunk_table
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 DASK = Path(sys.executable).parent / "dask"
 # fig10 from a 2 mm offset for 0.15 s, b T / m = 1, 2, 2.5, 3 (m = 0.1 kg), 3 Monte-Carlo
 # members over the plant's C1 each: 12 members, 4 batches (one per b), 8 chunks of <= 2

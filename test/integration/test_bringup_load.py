@@ -35,7 +35,7 @@ from deva_ros.scenarios import load_scenario
 from deva_ros.sim.closed_loop import run_closed_loop
 
 pytestmark = [pytest.mark.integration]
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 HOG = "while True: pass"
 PERIOD = 1e-3  # s: fig8's control period
 # periods with a fresh command: issue 13 asks 97 % (an idle bare ping-pong misses ~1.3 %);

@@ -17,7 +17,7 @@ from deva_ros.analysis.losses import RECORDER_REPORT, loss_report
 from deva_ros.bag.writer import TYPESTORE, rosbags_qos
 
 KIT = c.RosbagsKit(TYPESTORE)
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _status(name: str, values: dict[str, object]) -> Any:

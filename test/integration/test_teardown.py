@@ -18,7 +18,7 @@ from deva_ros import contract as c
 from deva_ros.bag.writer import TYPESTORE
 from deva_ros.nodes.teardown import BACKSTOP, STEP_LIMIT
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _python(code: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:

@@ -204,7 +204,7 @@ def test_modes_are_the_enums_names(key: str, modes: type[Mode]) -> None:
         from_mapping(ControllerParams, {key: spec.choices[0].replace("_", "-") + "x"})
 
 
-CONFIG = Path(__file__).resolve().parent.parent / "config"
+CONFIG = Path(__file__).resolve().parents[2] / "config"
 
 
 def test_a_group_takes_a_parameter_file(tmp_path: Path) -> None:

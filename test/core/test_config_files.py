@@ -11,7 +11,7 @@ from deva_ros.config_files import load_params
 from deva_ros.node_params import ControllerNodeParams, PlantNodeParams, ReferenceNodeParams
 from deva_ros.scenarios import load_scenario, scenario_names
 
-CONFIG = Path(__file__).resolve().parent.parent / "config"
+CONFIG = Path(__file__).resolve().parents[2] / "config"
 
 
 @pytest.mark.parametrize("name", sorted(config_files.GENERATED))
