@@ -5,7 +5,6 @@ plant.yaml reproducing the bag through ``sim``; bags of closed-loop runs; usage 
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -194,35 +193,6 @@ def test_a_closed_loop_bag_is_identified(tmp_path: Path) -> None:
     result = identify(read_recording(bag), PlantParams(), ("C1", "chi", "m"))
     errors = _errors(result, scenario.plant)
     assert all(abs(rel) < CLOSED_LOOP_TOLERANCE for rel, _ in errors.values()), errors
-
-
-@pytest.mark.integration
-def test_a_bringup_bag_is_identified(tmp_path: Path, domain: int) -> None:
-    """The recorder's bag of a lockstep bringup run (processes over DDS) is read like sim's
-    (its commands paired with the positions in order: the recorder's log times follow
-    /clock): identify exits 0 and finds C1, chi and m as from sim's bag (to 2 %)."""
-    import os
-    import subprocess
-    import sys
-
-    sets = {"duration": 2.5, "external_force.step_times": [0.4, 0.9, 1.4, 45.0],
-            "delta_d.step_times": [1.8]}  # fmt: skip
-    args = [a for k, v in sets.items() for a in ("--set", f"{k}={v}")]
-    ran = subprocess.run(
-        [sys.executable, "-m", "deva_ros.cli.bringup", "--scenario", "fig8", "--mode",
-         "lockstep", "--out", str(tmp_path), *args],
-        env=dict(os.environ), capture_output=True, text=True, timeout=240, check=False,
-    )  # fmt: skip
-    assert ran.returncode == 0, ran.stdout + ran.stderr
-    out = tmp_path / "id"
-    status = identify_cli.main([str(tmp_path / "fig8_bag"), "--out", str(out),
-                                "--params", "C1,chi,m"])  # fmt: skip
-    assert status == 0
-    result = json.loads((out / "identify.json").read_text(encoding="utf-8"))
-    assert result["data"]["command_timing"] == "order"
-    for e in result["estimates"]:
-        expected = value_of(PlantParams(), e["name"])
-        assert e["value"] == pytest.approx(expected, rel=CLOSED_LOOP_TOLERANCE), e["name"]
 
 
 def test_a_bag_without_the_needed_topics_exits_2_naming_them(

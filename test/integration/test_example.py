@@ -1,4 +1,5 @@
-"""The README's example of driving the actuator from another node is real and works."""
+"""The README's example of driving the actuator from another node works over DDS (that the
+README shows it verbatim: test/repo/test_readme.py)."""
 
 from __future__ import annotations
 
@@ -13,11 +14,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "drive_actuator.py"
-
-
-def test_readme_shows_the_example_verbatim() -> None:
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    assert f"```python\n{EXAMPLE.read_text(encoding='utf-8')}```" in readme
 
 
 @pytest.mark.integration

@@ -1,12 +1,10 @@
-"""Nothing hangs: a shutdown step that never returns ends the process within its bound
-(deva_ros.nodes.teardown), by the Python watchdog with the intended status and the step named,
-or, when the stuck call holds the GIL as rclpy's destroy calls do, by the C backstop with
-every thread's stack; a recorder whose DDS teardown hangs has closed its bag before."""
+"""Nothing hangs over DDS: a recorder whose node destruction never returns (the simulated Fast
+DDS teardown deadlock) ends within its shutdown step's bound (deva_ros.nodes.teardown) with
+its bag closed before; the watchdog itself: test/nodes/test_teardown_watchdog.py."""
 
 from __future__ import annotations
 
 import signal
-import subprocess
 import sys
 import textwrap
 from pathlib import Path
@@ -16,47 +14,7 @@ from rosbags.highlevel import AnyReader
 
 from deva_ros import contract as c
 from deva_ros.bag.writer import TYPESTORE
-from deva_ros.nodes.teardown import BACKSTOP, STEP_LIMIT
-
-REPO = Path(__file__).resolve().parents[2]
-
-
-def _python(code: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], cwd=REPO, text=True,
-                          capture_output=True, timeout=timeout, check=False)  # fmt: skip
-
-
-def test_a_step_stuck_in_python_ends_the_process_with_its_status_naming_the_step() -> None:
-    done = _python("""
-        import threading
-        from deva_ros.nodes.teardown import Teardown
-        teardown = Teardown("prog", status=3)
-        teardown.step("quick step", lambda: print("quick step done"), 5.0)
-        teardown.step("stuck step", threading.Event().wait, 0.5)
-        print("after the stuck step")
-    """)
-    assert done.returncode == 3, done.stderr
-    assert done.stdout.splitlines() == ["quick step done"]
-    assert "prog: shutdown step 'stuck step' did not return within 0.5 s" in done.stderr
-    assert "Timeout (" not in done.stderr  # the Python watchdog, not the backstop
-
-
-def test_a_step_stuck_holding_the_gil_ends_by_the_backstop_with_the_stacks() -> None:
-    done = _python("""
-        import re
-        from deva_ros.nodes.teardown import Teardown
-
-        def hold_the_gil():  # exponential backtracking: the regex engine never lets go
-            re.match(r"(a+)+$", "a" * 64 + "b")
-
-        Teardown("prog", status=0).step("stuck step", hold_the_gil, 0.5)
-        print("after the stuck step")
-    """)
-    assert done.returncode == 1, done.stderr  # faulthandler's exit
-    assert done.stdout == ""
-    assert f"Timeout (0:00:0{0.5 + BACKSTOP:g}" in done.stderr, done.stderr
-    assert "in hold_the_gil" in done.stderr and "in step" in done.stderr, done.stderr
-    assert "did not return" not in done.stderr  # no Python thread could run meanwhile
+from deva_ros.nodes.teardown import STEP_LIMIT
 
 
 @pytest.mark.integration
