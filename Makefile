@@ -1,5 +1,6 @@
 # Developer and CI entry points. Everything installs into $(VENV) from the pinned files.
 #   make test                       all tests (PYTEST_ARGS='-m "not slow"' to pass options)
+#   make test-fast                  all but the multi-process tier (test/integration/)
 #   make run                        Fig 5 offline, then fig8 over ROS 2 in real time (out/)
 #   make figures                    re-simulate the paper scenarios, refresh doc/*.png
 #   make config                     regenerate config/plant.yaml from the parameter declarations
@@ -12,7 +13,7 @@ VENV := .venv
 STAMP := $(VENV)/.stamp
 PYTEST_ARGS ?=
 
-.PHONY: all venv run test lint config figures bench soak lock clean
+.PHONY: all venv run test test-fast lint config figures bench soak lock clean
 
 all: test
 
@@ -36,9 +37,13 @@ run: $(STAMP)
 
 # pytest exits 5 when it collected no test: that is a failure here, loudly. A test that hung
 # in C code ends the run (test/hang_guard.py): its stacks are in out/test-hang.log, shown here.
+# test-fast leaves out the multi-process tier: test/integration/ (node processes over DDS, Dask
+# clusters), and any test marked integration elsewhere.
 HANG_LOG := out/test-hang.log
-test: $(STAMP)
-	@status=0; $(VENV)/bin/python -m pytest $(PYTEST_ARGS) || status=$$?; \
+test: PYTEST_SELECT :=
+test-fast: PYTEST_SELECT := test --ignore=test/integration -m "not integration"
+test test-fast: $(STAMP)
+	@status=0; $(VENV)/bin/python -m pytest $(PYTEST_SELECT) $(PYTEST_ARGS) || status=$$?; \
 	if [ $$status -eq 5 ]; then \
 		echo 'ERROR: pytest collected no tests' >&2; exit 1; \
 	fi; \
