@@ -202,7 +202,7 @@ def main() -> None:
 {commands}
 The loop alone (issue 6). Target: >= 100x real time and >= 5x the baseline.
 The fused loop (`deva_ros/sim/loop.py`) runs the plant and controller kernels of the class
-path in one compiled loop (equal results, `test/test_fused_loop.py`); the class path is the
+path in one compiled loop (equal results, `test/sim/test_fused_loop.py`); the class path is the
 per-period `ClosedLoop` (Plant, Controller objects, as the ROS nodes run them).
 
 {head}

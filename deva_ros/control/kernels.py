@@ -441,7 +441,7 @@ def input_caps(delta: float, control: Control, film: Film) -> tuple[float, float
 # and the state observer, blind to F_dist, lags the true velocity while F_dist moves (b e' and
 # p both use it). With ``predict`` (the default) both use the estimate one period ahead with
 # x held, F_dist_hat_{k+1|k} = phi F_dist_hat_k + (1 - phi) x_k, and the observer predicts the
-# motion with it. On fig10 with a 20 % film mismatch (test/test_dob_continuous.py) this
+# motion with it. On fig10 with a 20 % film mismatch (test/control/test_dob_continuous.py) this
 # brings RMS(delta - delta_ideal) from 28 % to 5 % above the continuous-time DOB (22.7 um);
 # the lead doubles the weight of the newest (noisy) sample, so position noise shakes the
 # voltages about twice as much from period to period.

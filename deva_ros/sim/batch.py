@@ -9,7 +9,7 @@ a Monte-Carlo study over model uncertainty::
     result.delta  # (periods / 10, 1000) m, the true output of each member at t_k
 
 Each member runs the fused loop's period (``sim.loop.period``) from the same constants, so
-member i equals ``run_closed_loop(members[i])`` (``test/test_batch.py``), for every
+member i equals ``run_closed_loop(members[i])`` (``test/sim/test_batch.py``), for every
 admissibility mode, observer and DOB variant, with the contact wall, noisy sensors (each
 member's own seeded stream) and faults. The members are spread over the cores by numba's
 ``prange`` (its threading layer: tbb, omp or workqueue, whichever is installed;

@@ -4,7 +4,7 @@
 :func:`period` does what ``sim.closed_loop.ClosedLoop.advance`` does with the objects the ROS
 nodes use (``Plant.set_inputs``, ``measure``, ``state``, ``Controller.step``,
 ``Plant.step``), in the same order and with the same kernels, so the results are equal
-(``test/test_fused_loop.py``); the batch driver (``sim.batch``) runs the same period for many
+(``test/sim/test_fused_loop.py``); the batch driver (``sim.batch``) runs the same period for many
 members at once.
 
 The table the fused driver writes has one row per period (values at t_k), its columns named by

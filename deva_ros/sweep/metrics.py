@@ -3,7 +3,7 @@
 Everything is computed over the recorded samples (every ``record_every``-th period, at t_k):
 fractions are of those samples. The definitions follow ``deva_ros.analysis.metrics`` (the
 raise tolerance, the settling rule of the steady-state segments) and the ideal response of
-Eq 28 (``deva_ros.sim.closed_loop.ideal_response``); ``test/test_sweep_metrics.py`` checks
+Eq 28 (``deva_ros.sim.closed_loop.ideal_response``); ``test/sweep/test_sweep_metrics.py`` checks
 them against ``analyze``'s metrics of the same run.
 """
 
