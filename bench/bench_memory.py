@@ -18,7 +18,9 @@ from pathlib import Path
 
 import numpy as np
 from common import machine, table, write_section
-from ros_procs import BENCH_DIR, Procs, ros_run, vm_rss_kib
+from ros_procs import BENCH_DIR, Procs, ros_run
+
+from deva_ros.processes import status_kib
 
 WATCHED = ("plant", "controller", "recorder")
 WARMUP = 10.0  # s: imports, discovery, first bag chunks
@@ -40,7 +42,7 @@ def sample(procs: Procs, seconds: float) -> dict[str, np.ndarray]:
     while (now := time.monotonic() - t0) < seconds:
         procs.alive()
         for name in WATCHED:
-            kib = vm_rss_kib(procs.procs[name].pid)
+            kib = status_kib(procs.procs[name].pid)
             if kib is not None:
                 rows[name].append((now, kib / 1024))
         time.sleep(max(0.0, 1.0 - (time.monotonic() - t0 - now)))
@@ -100,10 +102,8 @@ Target (growth < 5 %): **{"met" if worst < 0.05 else "not met"}**.
 
 
 def _hwm_mib(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
+    kib = status_kib(pid, "VmHWM")
+    return float("nan") if kib is None else kib / 1024
 
 
 if __name__ == "__main__":

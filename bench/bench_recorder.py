@@ -58,7 +58,7 @@ def recorder_step(domain: int, rate: float, seconds: float, logs: Path) -> dict[
         procs.stop(["recorder"])
         found = SUMMARY.search((logs / "recorder.err").read_text())
         if not found:
-            raise RuntimeError(f"no recorder summary: {procs.tail('recorder')}")
+            raise RuntimeError(f"no recorder summary: {procs.log_tail('recorder')}")
     shutil.rmtree(bag, ignore_errors=True)
     written, received, dropped = map(int, found.groups())
     return _figures(sent, written) | {"dropped": dropped, "received": received}

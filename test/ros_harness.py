@@ -2,9 +2,10 @@
 and a test node that observes and drives them (fixtures ``domain`` and ``ros`` in conftest.py).
 
 Each test has its own ROS domain (claimed: see DOMAINS) and rclpy context, localhost discovery
-only, and stops every process it started (SIGINT, SIGKILL after 5 s; logs in the test's
-tmp_path/logs). Nothing waits on a fixed sleep: the test node spins until a condition on the
-received messages holds or a deadline passes, then fails saying what it saw.
+only, and stops every process it started (SIGINT, SIGKILL after STOP_GRACE; logs in the test's
+tmp_path/logs): the processes are deva_ros.processes's, as bringup's. Nothing waits on a fixed
+sleep: the test node spins until a condition on the received messages holds or a deadline
+passes, then fails saying what it saw.
 Environment: DEVA_TEST_RT_RATE_HZ (real-time loop rate, default 250), DEVA_TEST_DOMAIN_BASE
 (first domain tried), DEVA_TEST_EXECUTOR=single (the test node on rclpy's
 SingleThreadedExecutor instead of the cheaper EventsExecutor).
@@ -13,14 +14,9 @@ SingleThreadedExecutor instead of the cheaper EventsExecutor).
 from __future__ import annotations
 
 import bisect
-import contextlib
-import fcntl
-import itertools
 import math
 import os
-import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
@@ -42,10 +38,11 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from deva_ros import contract as c
-from deva_ros.cli.bringup import die_with_parent
 from deva_ros.contract import RclpyKit
+from deva_ros.errors import ProcessError
 from deva_ros.nodes.common import to_qos
 from deva_ros.params import read_yaml
+from deva_ros.processes import Domains, Processes, node_command, node_env
 from deva_ros.scenarios import ClosedLoopScenario, scenario_path
 from deva_ros.sim.closed_loop import run_closed_loop
 
@@ -60,8 +57,7 @@ TEARDOWN_LIMIT = 15.0  # s each step of the test node's own DDS teardown may tak
 # suites, leftover processes): cross-talk would make nodes of two tests drive each other.
 DOMAINS = range(100, 231)
 _START = int(os.environ.get("DEVA_TEST_DOMAIN_BASE", 100 + 16 * (os.getpid() % 8)))
-_CANDIDATES = itertools.cycle([*range(_START, DOMAINS.stop), *range(DOMAINS.start, _START)])
-LOCK_DIR = Path(os.environ.get("TMPDIR", "/tmp"))
+_DOMAINS = Domains(DOMAINS, _START, "test")
 
 # The real-time closed loop of the tests runs at RT_RATE_HZ (plant sensor rate = controller
 # rate): 250 Hz by default, so that a loaded 2-core machine (three 1 kHz Python processes plus
@@ -130,16 +126,10 @@ class Ros:
     def __init__(self, domain: int, logs: Path) -> None:
         self.domain = domain
         self.logs = logs
-        logs.mkdir(parents=True, exist_ok=True)
-        self.env = dict(
-            os.environ,
-            ROS_DOMAIN_ID=str(domain),
-            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-            PYTHONUNBUFFERED="1",
-        )
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.processes = Processes(logs, node_env(domain), cwd=REPO)  # logs/NAME.out, .err
+        self.env = self.processes.env
+        self.procs = self.processes.procs
         self.watched: set[str] = set()  # processes that must stay alive
-        self._files: list[Any] = []
         self.ctx = rclpy.Context()
         rclpy.init(
             context=self.ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO
@@ -156,20 +146,7 @@ class Ros:
 
     def start(self, name: str, cmd: Sequence[str], *, watch: bool = True) -> subprocess.Popen:
         """Start ``cmd`` in its own process group, stdout/stderr to logs/NAME.out/.err."""
-        out = (self.logs / f"{name}.out").open("w", encoding="utf-8")
-        err = (self.logs / f"{name}.err").open("w", encoding="utf-8")
-        self._files += [out, err]
-        proc = subprocess.Popen(
-            list(cmd),
-            cwd=REPO,
-            env=self.env,
-            stdout=out,
-            stderr=err,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-            preexec_fn=die_with_parent,  # (a run ended by hang_guard leaves none behind)
-        )
-        self.procs[name] = proc
+        proc = self.processes.start(name, cmd)
         if watch:
             self.watched.add(name)
         return proc
@@ -183,49 +160,24 @@ class Ros:
         name: str | None = None,
     ) -> subprocess.Popen:
         """``python -m deva_ros.nodes.KIND_node --ros-args [--params-file F] -p k:=v ...``."""
-        cmd = [sys.executable, "-m", f"deva_ros.nodes.{kind}_node", "--ros-args"]
-        if params_file is not None:
-            cmd += ["--params-file", str(params_file)]
+        args = [] if params_file is None else ["--params-file", str(params_file)]
         for key, value in (params or {}).items():
-            cmd += ["-p", f"{key}:={ros_value(value)}"]
-        return self.start(name or kind, cmd)
+            args += ["-p", f"{key}:={ros_value(value)}"]
+        return self.start(name or kind, node_command(kind, *args))
 
     def log_tail(self, name: str, lines: int = 8) -> str:
-        text = ""
-        for ext in ("err", "out"):
-            path = self.logs / f"{name}.{ext}"
-            if path.exists():
-                kept = [x for x in path.read_text(errors="replace").splitlines() if x.strip()]
-                text += f"\n  [{name}.{ext}] " + "\n  ".join(kept[-lines:])
-        return text
+        return self.processes.log_tail(name, lines)
 
     def check_alive(self) -> None:
-        for name in sorted(self.watched):
-            proc = self.procs[name]
-            if proc.poll() is not None:
-                self.watched.discard(name)
-                pytest.fail(f"{name} exited with status {proc.returncode}{self.log_tail(name)}")
+        for name, status in self.processes.exited(sorted(self.watched)).items():
+            self.watched.discard(name)
+            pytest.fail(f"{name} exited with status {status}{self.log_tail(name)}")
 
     def stop(self, names: Iterable[str] | None = None) -> dict[str, int]:
         """SIGINT to each process group, SIGKILL after STOP_GRACE s; their exit statuses."""
-        chosen = [n for n in (self.procs if names is None else names) if n in self.procs]
-        for name in chosen:
-            self.watched.discard(name)
-            proc = self.procs[name]
-            if proc.poll() is None:
-                _signal_group(proc, signal.SIGINT)
-        deadline = time.monotonic() + STOP_GRACE
-        codes = {}
-        for name in chosen:
-            proc = self.procs[name]
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                _signal_group(proc, signal.SIGKILL)
-                proc.wait(timeout=10)
-            _signal_group(proc, signal.SIGKILL)  # leftovers of the group (bringup's nodes)
-            codes[name] = proc.returncode
-        return codes
+        chosen = list(self.procs if names is None else names)
+        self.watched.difference_update(chosen)
+        return self.processes.stop(chosen, grace=STOP_GRACE)
 
     def close(self) -> None:
         """Destroy the test node first, while the processes it talks to are alive (a
@@ -239,11 +191,7 @@ class Ros:
                 with hang_guard.within(TEARDOWN_LIMIT, f"Ros.close: {step}"):
                     call()
         finally:
-            try:
-                self.stop()
-            finally:
-                for f in self._files:
-                    f.close()
+            self.stop()
 
     # observing
 
@@ -297,31 +245,6 @@ class Ros:
         future = client.call_async(request)
         self.spin_until(future.done, timeout, f"the answer of {name}")
         return future.result()
-
-
-def _signal_group(proc: subprocess.Popen, sig: int) -> None:
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(proc.pid, sig)
-
-
-def _domain_in_use(number: int, listen: float = 0.6) -> list[str]:
-    """Names of the ROS nodes found in a domain within ``listen`` s (localhost)."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=number, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        probe = Node("domain_probe", context=ctx)
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(probe)
-        end = time.monotonic() + listen
-        names: list[str] = []
-        while time.monotonic() < end and not names:
-            executor.spin_once(timeout_sec=0.05)
-            names = [n for n in probe.get_node_names() if n != "domain_probe"]
-        executor.shutdown()
-        probe.destroy_node()
-        return names
-    finally:
-        ctx.try_shutdown()
 
 
 # --- helpers --------------------------------------------------------------------------------
@@ -457,34 +380,13 @@ def compare_to_offline(
     )
 
 
-def fifo_permitted() -> bool:
-    """Whether this process may use SCHED_FIFO (root, or an rtprio limit): the real-time
-    tests that count periods need the loop's priority."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except (PermissionError, OSError):
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
-
-
 def claim_domain() -> tuple[int, Any]:
-    """A free ROS domain and the open lock file that holds it (close it to release)."""
-    busy = []
-    for _ in range(len(DOMAINS)):
-        number = next(_CANDIDATES)
-        lock = (LOCK_DIR / f"deva_ros_test_domain_{number}.lock").open("w")
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            lock.close()
-            continue
-        found = _domain_in_use(number)
-        if not found:
-            return number, lock
-        busy.append(f"{number}: {', '.join(found[:3])}")
-        lock.close()
-    pytest.fail(f"no free ROS domain in {DOMAINS}; in use: {'; '.join(busy)}")
+    """A free ROS domain (of DOMAINS) and what holds it (close it to release)."""
+    try:
+        claim = _DOMAINS.claim()
+    except ProcessError as err:
+        pytest.fail(str(err))
+    return claim.number, claim
 
 
 # --- managed (lifecycle) nodes ----------------------------------------------------------------

@@ -24,7 +24,6 @@ import argparse
 import json
 import os
 import re
-import signal
 import subprocess
 import sys
 import time
@@ -37,6 +36,8 @@ sys.path.insert(0, str(TEST_DIR))
 sys.path.insert(0, str(REPO))
 
 from ros_harness import claim_domain, write_scenario  # noqa: E402
+
+from deva_ros.processes import Processes, node_env, status_kib  # noqa: E402
 
 MARK_START, MARK_END = "<!-- soak:start -->", "<!-- soak:end -->"
 FORCES = (0.05, -0.05, 0.1, -0.1)  # N, fig8's F_int steps
@@ -55,33 +56,6 @@ def soak_scenario(path: Path, seconds: float) -> Path:
     })  # fmt: skip
 
 
-def rss_kib(pid: int) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    return 0
-
-
-def start(name: str, cmd: list[str], env: dict[str, str], logs: Path) -> subprocess.Popen:
-    out = (logs / f"{name}.log").open("w")
-    return subprocess.Popen(cmd, cwd=REPO, env=env, stdout=out, stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
-
-
-def stop(procs: dict[str, subprocess.Popen]) -> dict[str, int | None]:
-    for proc in procs.values():
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-    codes = {}
-    for name, proc in procs.items():
-        try:
-            codes[name] = proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            codes[name] = proc.wait(timeout=10)
-    return codes
-
-
 def run(minutes: float, out: Path) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
@@ -89,16 +63,15 @@ def run(minutes: float, out: Path) -> dict[str, Any]:
     seconds = minutes * 60.0
     scenario = soak_scenario(out / "soak.yaml", seconds)
     domain, lock = claim_domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    nodes = Processes(logs, node_env(domain), cwd=REPO, joined=True)
     py = [sys.executable, "-m"]
-    procs = {
-        "recorder": start("recorder", [*py, "deva_ros.nodes.recorder_node", "-o",
-                                       str(out / "soak_bag"), "--overwrite"], env, logs),
-        "plant": start("plant", [*py, "deva_ros.nodes.plant_node"], env, logs),
-        "controller": start("controller", [*py, "deva_ros.nodes.controller_node"], env, logs),
-        "reference": start("reference", [*py, "deva_ros.nodes.reference_node", "--ros-args",
-                                         "-p", f"scenario:={scenario}"], env, logs),
-    }  # fmt: skip
+    nodes.start("recorder", [*py, "deva_ros.nodes.recorder_node", "-o", str(out / "soak_bag"),
+                             "--overwrite"])  # fmt: skip
+    nodes.start("plant", [*py, "deva_ros.nodes.plant_node"])
+    nodes.start("controller", [*py, "deva_ros.nodes.controller_node"])
+    nodes.start("reference", [*py, "deva_ros.nodes.reference_node", "--ros-args",
+                              "-p", f"scenario:={scenario}"])  # fmt: skip
+    procs = nodes.procs
     samples: dict[str, list[tuple[float, int]]] = {name: [] for name in procs}
     t0 = time.monotonic()
     died = ""
@@ -108,10 +81,10 @@ def run(minutes: float, out: Path) -> dict[str, Any]:
                 if proc.poll() is not None:
                     died = f"{name} exited with {proc.returncode}"
                     break
-                samples[name].append((elapsed, rss_kib(proc.pid)))
+                samples[name].append((elapsed, status_kib(proc.pid) or 0))
             time.sleep(min(SAMPLE_EVERY, max(0.0, seconds - elapsed)))
     finally:
-        codes = stop(procs)
+        codes = nodes.stop(grace=60.0)
         lock.close()
     return {
         "minutes": minutes, "domain": domain, "died": died, "codes": codes, "rss": samples,

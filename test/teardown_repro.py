@@ -22,7 +22,6 @@ C backstop (status 1 with stacks), or had to be killed from outside (a hang: the
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import signal
@@ -31,6 +30,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from deva_ros.processes import Processes, signal_group
 
 REPO = Path(__file__).resolve().parent.parent
 CYCLE_LIMIT = 90.0  # s: a worker still running after this is a hang (killed, counted)
@@ -61,20 +62,11 @@ def _env(domain: int, lease: float, tmp: Path) -> dict[str, str]:
 
 def _node(kind: str, env: dict[str, str], log: Path, *params: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", f"deva_ros.nodes.{kind}_node", *params]
-    with log.open("w") as out:
-        return subprocess.Popen(
-            cmd, env=env, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            start_new_session=True, cwd=REPO,
-        )  # fmt: skip
+    return Processes(log.parent, env, cwd=REPO, joined=True).start(log.stem, cmd)
 
 
 def _rt(rate: float) -> list[str]:
     return ["--ros-args", "-p", f"sensor_rate_hz:={rate}", "-p", f"control_rate_hz:={rate}"]
-
-
-def _kill(proc: subprocess.Popen, sig: int) -> None:
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(proc.pid, sig)
 
 
 def worker(delay: float) -> int:
@@ -107,7 +99,7 @@ def worker(delay: float) -> int:
     while len(got) < 200 and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.05)
     for proc in procs:
-        _kill(proc, signal.SIGKILL)
+        signal_group(proc, signal.SIGKILL)
     end = time.monotonic() + delay
     while time.monotonic() < end:
         executor.spin_once(timeout_sec=0.05)
@@ -126,17 +118,17 @@ def nodes_cycle(env: dict[str, str], delay: float, tmp: Path) -> dict[str, objec
         "controller": _node("controller", env, tmp / "controller.log", *_rt(1000.0)),
     }
     time.sleep(6.0)  # (a script, not a test: the nodes match and run)
-    _kill(procs["controller"], signal.SIGKILL)
+    signal_group(procs["controller"], signal.SIGKILL)
     time.sleep(delay)
     t0 = time.monotonic()
     for name in ("plant", "recorder"):
-        _kill(procs[name], signal.SIGINT)
+        signal_group(procs[name], signal.SIGINT)
     result: dict[str, object] = {}
     for name in ("plant", "recorder"):
         try:
             code = procs[name].wait(timeout=CYCLE_LIMIT)
         except subprocess.TimeoutExpired:
-            _kill(procs[name], signal.SIGKILL)
+            signal_group(procs[name], signal.SIGKILL)
             code = "hung"
         log = (tmp / f"{name}.log").read_text(errors="replace")
         result[name] = {"status": code, "watchdog": WATCHDOG_LINE in log,
@@ -184,7 +176,7 @@ def main() -> int:
                     row = {"status": proc.returncode, "out": out.strip()[-200:],
                            "err": err.strip()[-300:] if kind != "normal" else ""}  # fmt: skip
                 except subprocess.TimeoutExpired:
-                    _kill(proc, signal.SIGKILL)
+                    signal_group(proc, signal.SIGKILL)
                     kind, row = "hung", {"status": "killed after the cycle limit"}
         tally[kind] += 1
         print(json.dumps({"cycle": k, "delay_s": round(delay, 3), "end": kind, **row}),

@@ -26,11 +26,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_harness import fifo_permitted
 
 from deva_ros.analysis.losses import LossReport, loss_report
 from deva_ros.bag.reader import read_topics
-from deva_ros.cli.bringup import die_with_parent
+from deva_ros.processes import die_with_parent, fifo_permitted
 from deva_ros.scenarios import load_scenario
 from deva_ros.sim.closed_loop import run_closed_loop
 

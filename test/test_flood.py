@@ -31,7 +31,6 @@ from ros_harness import (  # noqa: E402
     REPO,
     Ros,
     controller_state,
-    fifo_permitted,
     force_publisher,
     plant_state,
     settled,
@@ -40,6 +39,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from deva_ros import contract as c  # noqa: E402
+from deva_ros.processes import fifo_permitted  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 NEEDS_FIFO = pytest.mark.skipif(not fifo_permitted(), reason="the 1 kHz loop's share of "

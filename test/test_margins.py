@@ -3,9 +3,7 @@ spectral radius against the rule of thumb, against simulation, and in ``sim``.""
 
 from __future__ import annotations
 
-import contextlib
 import math
-import signal
 import time
 from pathlib import Path
 
@@ -16,6 +14,7 @@ from deva_ros.cli import sim
 from deva_ros.config_files import with_overrides
 from deva_ros.control import margins
 from deva_ros.control.params import ControllerParams
+from deva_ros.processes import Processes, node_env
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_names
 from deva_ros.sim.closed_loop import run_closed_loop
 
@@ -313,11 +312,10 @@ def test_controller_refuses_a_destabilising_impedance(ros: object) -> None:
 def test_controller_refuses_to_start_unstable(domain: int, tmp_path: Path) -> None:
     """The controller node with m = 0.001 kg (b T / m = 10) exits 2 with one line giving the
     reason; with allow_unstable it starts."""
-    import os
     import subprocess
     import sys
 
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = node_env(domain)
     cmd = [sys.executable, "-m", "deva_ros.nodes.controller_node", "--ros-args", "-p",
            "mass:=0.001"]  # fmt: skip
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60, check=False)
@@ -327,9 +325,8 @@ def test_controller_refuses_to_start_unstable(domain: int, tmp_path: Path) -> No
     assert "the loop would diverge" in lines[0] and "b T / m = 10" in lines[0], lines[0]
     log = tmp_path / "allowed.log"
     active = "lifecycle: inactive -> active"  # (autostart: configured, then activated)
-    with open(log, "w") as out:
-        started = subprocess.Popen([*cmd, "-p", "allow_unstable:=true"], env=env, stdout=out,
-                                   stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+    nodes = Processes(tmp_path, env, joined=True)
+    started = nodes.start("allowed", [*cmd, "-p", "allow_unstable:=true"])
     try:
         deadline = time.monotonic() + 40.0
         while active not in log.read_text() and time.monotonic() < deadline:
@@ -337,11 +334,4 @@ def test_controller_refuses_to_start_unstable(domain: int, tmp_path: Path) -> No
             time.sleep(0.1)
         assert active in log.read_text(), log.read_text()
     finally:  # (the node may have died already: the assertion above says why)
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(started.pid, signal.SIGINT)
-        try:
-            started.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(started.pid, signal.SIGKILL)
-            started.wait(timeout=10)
+        nodes.stop(grace=30.0)

@@ -15,17 +15,14 @@ lifecycle_client); a node that goes through error processing during the run ends
 Nothing is lost to DDS matching: every node's start gate waits for its readers (the recorder
 among them) and the plant's period 0 for the recorder's ready message; in lockstep the plant
 also waits for the recorder's acknowledgements (reader_ack). Besides that client (its DDS
-teardown bounded as the nodes' are), bringup starts, watches and stops processes (each in a
-session of its own, ended with bringup: PR_SET_PDEATHSIG).
+teardown bounded as the nodes' are), bringup starts, watches and stops processes
+(deva_ros.processes: each in a session of its own, ended with bringup: PR_SET_PDEATHSIG).
 """
 
 from __future__ import annotations
 
 import argparse
-import ctypes
 import os
-import signal
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
@@ -39,6 +36,7 @@ from deva_ros.contract import NAMESPACE
 from deva_ros.errors import BagError, DevaError, ProcessError
 from deva_ros.node_params import ControllerNodeParams, PlantNodeParams, RecorderNodeParams
 from deva_ros.nodes.lifecycle_client import LifecycleClient
+from deva_ros.processes import Processes, node_command, node_env
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
 
 START_ORDER = ("recorder", "controller", "reference", "plant")  # the plant (the clock) last
@@ -50,7 +48,6 @@ READERS = 2  # each loop topic's readers: the node at the other end and the reco
 PRIORITY = 10  # SCHED_FIFO of plant and controller (the recorder: RECORDER_BELOW lower)
 RECORDER_BELOW = 5
 START_ALLOWANCE = 60.0  # s for the processes to start and match (a loaded machine)
-PR_SET_PDEATHSIG = 1
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -127,68 +124,36 @@ def node_params(
     return texts
 
 
-def die_with_parent() -> None:
-    """In a child, before exec (``preexec_fn``): SIGTERM when its parent dies, even by
-    SIGKILL (Linux PR_SET_PDEATHSIG): no node outlives the process that started it."""
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+def _stop(nodes: Processes, groups: Sequence[Sequence[str]] = STOP_ORDER) -> None:
+    """SIGINT to each group of nodes in turn (their process groups), waiting for the group;
+    SIGKILL after STOP_GRACE."""
+
+    def killed(name: str) -> None:
+        print(f"bringup: {name} did not exit within {STOP_GRACE:g} s: killed", file=sys.stderr)
+
+    nodes.stop_in_order(groups, grace=STOP_GRACE, on_kill=killed)
 
 
-def _spawn(name: str, params: Path, ns: str, extra: Sequence[str], log: Path) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", f"deva_ros.nodes.{name}_node", "--ros-args",
-           "--params-file", str(params), "-r", f"__ns:={ns}", *extra]  # fmt: skip
-    with log.open("w", encoding="utf-8") as stream:
-        return subprocess.Popen(
-            cmd, stdout=stream, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            start_new_session=True, preexec_fn=die_with_parent,
-        )  # fmt: skip
-
-
-def _stop(
-    procs: dict[str, subprocess.Popen], groups: Sequence[Sequence[str]] = STOP_ORDER
-) -> None:
-    """SIGINT to each group of nodes in turn, waiting for the group; SIGKILL after STOP_GRACE."""
-    for group in groups:
-        running = {n: procs[n] for n in group if n in procs}
-        for proc in running.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + STOP_GRACE
-        for name, proc in running.items():
-            try:
-                proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                print(f"bringup: {name} did not exit within {STOP_GRACE:g} s: killed",
-                      file=sys.stderr)  # fmt: skip
-                proc.kill()
-                proc.wait()
-
-
-def _check_processes(procs: dict[str, subprocess.Popen], logs: Path) -> bool:
+def _check_processes(nodes: Processes) -> bool:
     """Whether the plant has exited 0 (the scenario's end); any other exit is an error."""
-    for name, proc in procs.items():
-        status = proc.poll()
-        if status is None:
-            continue
+    for name, status in nodes.exited().items():
         if name == "plant" and status == 0:
             return True
-        raise ProcessError(f"{name} exited with status {status} (see {logs / name}.log)")
+        raise ProcessError(f"{name} exited with status {status} (see {nodes.log_paths(name)[0]})")
     return False
 
 
-def _wait_for_plant(
-    procs: dict[str, subprocess.Popen], limit: float, logs: Path, client: LifecycleClient
-) -> None:
+def _wait_for_plant(nodes: Processes, limit: float, client: LifecycleClient) -> None:
     """Until the plant exits at the scenario's end; any node exiting first, or going through
     error processing (its transition_event), is an error."""
     deadline = time.monotonic() + limit
-    while not _check_processes(procs, logs):
+    while not _check_processes(nodes):
         if client.errors():
             raise ProcessError(f"error processing: {'; '.join(client.errors())} "
-                               f"(see {logs}/*.log)")  # fmt: skip
+                               f"(see {nodes.logs}/*.log)")  # fmt: skip
         if time.monotonic() > deadline:
             raise ProcessError(f"the plant did not reach the scenario's end within {limit:g} s "
-                            f"(see {logs}/*.log)")  # fmt: skip
+                            f"(see {nodes.logs}/*.log)")  # fmt: skip
         client.spin(0.1)
 
 
@@ -217,8 +182,8 @@ def run(args: Args) -> int:
         raise BagError(f"{bag_path}: already exists; remove it or choose another --out")
     (out / "params").mkdir(parents=True, exist_ok=True)
     logs = out / "logs"
-    logs.mkdir(exist_ok=True)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # (the client's, too)
+    nodes = Processes(logs, node_env(localhost=False), joined=True)  # logs/NAME.log
     files = {}
     for node, text in node_params(scenario, args.mode, bag_path.resolve(), args.priority).items():
         files[node] = out / "params" / f"{node}.yaml"
@@ -226,21 +191,20 @@ def run(args: Args) -> int:
     played = out / "params" / "scenario.yaml"  # the scenario with the --set overrides applied
     played.write_text(to_yaml(scenario), "utf-8")
     extra = {"reference": ["-p", f"scenario:={played.resolve()}"]}
-    procs: dict[str, subprocess.Popen] = {}
     interrupted = False
     client = None
     try:
         for node in START_ORDER:
-            procs[node] = _spawn(node, files[node], args.ns, extra.get(node, []),
-                                 logs / f"{node}.log")  # fmt: skip
+            ros_args = ["--params-file", str(files[node]), "-r", f"__ns:={args.ns}"]
+            nodes.start(node, node_command(node, *ros_args, *extra.get(node, [])))
         client = LifecycleClient("bringup", args.ns, MANAGED)
         try:
             client.bring_up(time.monotonic() + START_ALLOWANCE,
-                            lambda: _check_processes(procs, logs),
+                            lambda: _check_processes(nodes),
                             lambda line: print(f"bringup: {line}", file=sys.stderr))  # fmt: skip
         except ProcessError as err:  # (a refused configure: the reason is in the node's log)
             raise ProcessError(f"{err} (see {logs}/*.log)") from None
-        _wait_for_plant(procs, START_ALLOWANCE + 3.0 * scenario.duration, logs, client)
+        _wait_for_plant(nodes, START_ALLOWANCE + 3.0 * scenario.duration, client)
     except KeyboardInterrupt:
         interrupted = True
         print("bringup: interrupted; stopping the nodes", file=sys.stderr)
@@ -249,7 +213,7 @@ def run(args: Args) -> int:
             if client is not None:
                 client.close(130 if interrupted else 1)
         finally:
-            _stop(procs)
+            _stop(nodes)
     if not bag_path.exists():
         raise ProcessError(f"the recorder wrote no bag (see {logs}/recorder.log)")
     status = _report(bag_path, out, name, scenario, args.ns, args.strict)
