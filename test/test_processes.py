@@ -38,23 +38,23 @@ def _gone(pid: int, timeout: float = 20.0) -> bool:
     return False
 
 
-def _wait_line(path: Path, timeout: float = 30.0) -> str:
-    """The first line a child wrote into ``path`` (it is ready)."""
+def _wait_line(path: Path, timeout: float = 30.0, index: int = 0) -> str:
+    """Line ``index`` of what children wrote into ``path`` (they are ready), once there."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         lines = path.read_text().splitlines() if path.exists() else []
-        if lines:
-            return lines[0]
+        if len(lines) > index:
+            return lines[index]
         time.sleep(0.05)
     raise AssertionError(f"{path.name} stayed empty for {timeout:g} s")
 
 
-IGNORES_SIGINT = """
+IGNORES_SIGINT = textwrap.dedent("""
     import signal, time
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     print("ready", flush=True)
     time.sleep(120)
-"""
+""")
 
 
 def test_a_process_group_is_stopped_whole(tmp_path: Path) -> None:
@@ -68,6 +68,7 @@ def test_a_process_group_is_stopped_whole(tmp_path: Path) -> None:
         time.sleep(120)
     """))  # fmt: skip
     grandchild = int(_wait_line(tmp_path / "parent.out"))
+    assert _wait_line(tmp_path / "parent.out", index=1) == "ready"  # (the grandchild's)
     codes = procs.stop(grace=30.0)
     assert codes == {"parent": -signal.SIGINT}  # (KeyboardInterrupt, uncaught)
     assert _gone(grandchild), f"the grandchild {grandchild} outlived its group's stop"
