@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import sys
 import textwrap
 import time
@@ -194,3 +195,11 @@ def test_status_sizes(tmp_path: Path) -> None:
     proc.wait(timeout=60)
     assert status_kib(proc.pid) is None
     assert status_kib(os.getpid(), "NoSuchField") is None
+
+
+def test_ros_free_at_import() -> None:
+    """bringup's, the tests' and the benchmarks' process layer imports no ROS."""
+    code = "import sys, deva_ros.processes; print(sorted(m for m in sys.modules if 'rcl' in m))"
+    proc = subprocess.run([PY, "-c", code], cwd=REPO, capture_output=True, text=True,
+                          timeout=60, check=True)  # fmt: skip
+    assert proc.stdout.strip() == "[]", proc.stdout
