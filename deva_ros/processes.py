@@ -52,7 +52,8 @@ def node_command(kind: str, *ros_args: str) -> list[str]:
 
 def die_with_parent() -> None:
     """In a child, before exec (``preexec_fn``): SIGTERM when its parent dies, even by
-    SIGKILL (Linux PR_SET_PDEATHSIG): no node outlives the process that started it."""
+    SIGKILL (Linux PR_SET_PDEATHSIG; strictly, when the thread that started it ends: start
+    nodes from a thread that lives as long as they should): no node outlives its starter."""
     libc = ctypes.CDLL(None, use_errno=True)
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
