@@ -11,7 +11,8 @@ Publishes voltage_command, controller_state and /diagnostics. The reference come
 `reference` (one point: a setpoint; several points with time_from_start: a trajectory that
 is interpolated), the impedance on `impedance` [S_d, b] and as parameters S_d, b. Parameters
 S_d, b, dob_gain (L), admissibility, u_min, dob_enabled change at run time, validated.
-Service ~/enable (std_srvs/SetBool): disabled commands 0 V.
+Service ~/enable (std_srvs/SetBool): disabled commands 0 V (until ~/enable true or the
+parameter enabled is set; a run-time change of another parameter leaves it disabled).
 
 Safety: measurements older than stale_timeout (real time) make it command 0 V and report;
 the 0 V holds until a measurement stamped within stale_timeout of now comes in (older ones,
@@ -92,6 +93,7 @@ class ControllerNode(ManagedNode):
         self.gate: StartGate | None = None
         self.active = False  # a command per measurement
         self.enabled = self.cfg.current.enabled
+        self._enabled_set = False  # the parameter change being made sets `enabled`
         self._stale = False
         self.last_state: ControllerState | None = None
         self._reset_counts()
@@ -274,6 +276,7 @@ class ControllerNode(ManagedNode):
         """A parameter change is refused with the reason when the stability check predicts
         the loop with the new parameters diverges; the last valid ones stay in force."""
         updates = {p.name: p.value for p in changes if p.name in self.cfg.specs}
+        self._enabled_set = "enabled" in updates  # (else ~/enable's state stays: _on_params)
         if not updates:
             return SetParametersResult(successful=True)
         try:
@@ -297,7 +300,8 @@ class ControllerNode(ManagedNode):
         self.controller.reconfigure(params)
         if (params.S_d, params.b) != (old.S_d, old.b):
             self.impedance = Impedance(params.S_d, params.b)
-        self.enabled = params.enabled
+        if self._enabled_set:  # only a change of `enabled` itself overrides ~/enable
+            self.enabled = params.enabled
 
     def _on_enable(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
         self.enabled = bool(req.data)

@@ -321,6 +321,24 @@ def test_enable_service_disables_to_0_volts_and_back(tier: Tier) -> None:
     assert min(min(pair) for pair in run(loop, oracle, range(20, 30))) > 0.0
 
 
+def test_a_disabled_controller_stays_disabled_through_other_parameter_changes(
+    tier: Tier,
+) -> None:
+    """~/enable false, then S_d changed at run time: still 0 V every period (the change of
+    another parameter does not re-enable it); setting the enabled parameter true does."""
+    loop = Loop(tier)
+    loop.start()
+    oracle = Oracle()
+    run(loop, oracle, range(5))
+    name = loop.node.get_fully_qualified_name()
+    assert tier.call(SetBool, f"{name}/enable", SetBool.Request(data=False)).success
+    assert inprocess.set_parameters(tier, name, {"S_d": 60.0}) == [""]
+    oracle.reconfigure(S_d=60.0)
+    assert run(loop, oracle, range(5, 10), enabled=False) == [(0.0, 0.0)] * 5
+    assert inprocess.set_parameters(tier, name, {"enabled": True}) == [""]
+    assert min(min(pair) for pair in run(loop, oracle, range(10, 15))) > 0.0
+
+
 # --- stale measurements ----------------------------------------------------------------------
 
 
@@ -485,7 +503,8 @@ COVERED: dict[str, Sequence[str]] = {
     "impedance": ("test_impedance_message_and_its_stability_check",),
     "/clock": ("test_lockstep_on_sim_time_pairs_by_stamp_and_dates_references_by_clock",),
     # services: the node's own
-    "enable": ("test_enable_service_disables_to_0_volts_and_back",),
+    "enable": ("test_enable_service_disables_to_0_volts_and_back",
+               "test_a_disabled_controller_stays_disabled_through_other_parameter_changes"),
     # services: lifecycle (rclpy.lifecycle)
     "change_state": ("test_deactivate_commands_0_volts_once_and_ignores_measurements",
                      "test_lifecycle_services_report_and_refuse"),
