@@ -474,6 +474,32 @@ def test_lockstep_on_sim_time_pairs_by_stamp_and_dates_references_by_clock(tier:
     assert len(loop.commands) == 3
 
 
+def test_lockstep_synchronised_setpoints_step_each_period_with_its_own(tier: Tier) -> None:
+    """lockstep_sync_setpoints: period k steps only once its measurement pair, its reference
+    (stamped t_k) and one impedance message are all in, with those; an impedance the stability
+    check refuses is replaced by the last one queued."""
+    loop = Loop(tier, time_mode="lockstep", lockstep_sync_setpoints=True)
+    loop.start()
+    oracle = Oracle()
+    impedances = [(50.0, 10.0), (51.0, 10.0), (52.0, 10.0), (60.0, 1000.0)]
+    for k, (S_d, b) in enumerate(impedances):
+        t = 1.0 + k * T
+        delta, force = motion(k)
+        n = len(loop.commands)
+        loop.send(loop.load, "load_cell", c.load_cell(KIT, t, force))
+        loop.send(loop.joint, "joint_states", c.joint_states(KIT, t, delta))
+        loop.send(loop.reference, "reference", c.reference(KIT, t, 1e-3 * k, 0.0, 0.0))
+        tier.settle()
+        assert len(loop.commands) == n, f"period {k} stepped without its impedance"
+        loop.send(loop.impedance, "impedance", c.impedance(KIT, S_d, b))
+        tier.spin_until(lambda: len(loop.commands) > n, f"the command of period {k}")  # noqa: B023
+        used = Impedance(S_d, b) if b < 1000.0 else Impedance(*impedances[k - 1])
+        want = oracle.step(round(t * 1e9) * 1e-9, delta, force, Reference(1e-3 * k), used)
+        assert loop.command() == want, k
+    assert dict(loop.node.intake["impedance"].refused) == {"unstable": 1}
+    assert loop.node.impedance == Impedance(52.0, 10.0)
+
+
 def test_parameter_services(tier: Tier) -> None:
     """list / describe / get / get_types / set / set_atomically on the controller."""
     node = tier.add(ControllerNode)
@@ -499,8 +525,10 @@ COVERED: dict[str, Sequence[str]] = {
     "load_cell": ("test_each_measurement_gives_the_offline_controllers_command",
                   "test_lockstep_on_sim_time_pairs_by_stamp_and_dates_references_by_clock"),
     "reference": ("test_reference_setpoint_and_trajectory",
-                  "test_lockstep_on_sim_time_pairs_by_stamp_and_dates_references_by_clock"),
-    "impedance": ("test_impedance_message_and_its_stability_check",),
+                  "test_lockstep_on_sim_time_pairs_by_stamp_and_dates_references_by_clock",
+                  "test_lockstep_synchronised_setpoints_step_each_period_with_its_own"),
+    "impedance": ("test_impedance_message_and_its_stability_check",
+                  "test_lockstep_synchronised_setpoints_step_each_period_with_its_own"),
     "/clock": ("test_lockstep_on_sim_time_pairs_by_stamp_and_dates_references_by_clock",),
     # services: the node's own
     "enable": ("test_enable_service_disables_to_0_volts_and_back",
