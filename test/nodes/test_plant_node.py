@@ -40,13 +40,13 @@ BAND = SUPPLY.slew_rate / DECAY  # V: above this error the slew limit holds
 RAMP = min(SUPPLY.watchdog_ramp_rate, SUPPLY.slew_rate)  # V/s, the watchdog's ramp
 
 
-def rise(target: float, tau: float) -> float:
-    """Output [V] tau [s] after a command ``target`` from 0 V (MODEL.md §8): slewing at
-    slew_rate while the error exceeds slew_rate / (2 pi f_c), then first order."""
-    slewing = max(target - BAND, 0.0) / SUPPLY.slew_rate
+def rise(target: float, tau: float, v0: float = 0.0) -> float:
+    """Output [V] tau [s] after a command ``target`` above the output v0 (MODEL.md §8):
+    slewing at slew_rate while the error exceeds slew_rate / (2 pi f_c), then first order."""
+    slewing = max(target - v0 - BAND, 0.0) / SUPPLY.slew_rate
     if tau <= slewing:
-        return SUPPLY.slew_rate * tau
-    error = min(target, BAND)
+        return v0 + SUPPLY.slew_rate * tau
+    error = min(target - v0, BAND)
     return target - error * math.exp(-DECAY * (tau - slewing))
 
 
@@ -113,13 +113,13 @@ def test_voltage_command_drives_the_supplies_at_their_slew_rate_and_bandwidth(ti
         assert row["V2"] == pytest.approx(rise(1500.0, k * T), abs=1e-6), k
     assert loop.row()["V1"] > 1999.0
     assert loop.node.model.state.command == (2000.0, 1500.0)
-    loop.node.model.reset()  # from 0 V again: the clamped command
-    loop.node.model.t = 8 * T  # (the lockstep grid goes on)
-    t0 = loop.node.model.t
-    for _ in range(6):
+    start = loop.row()
+    for _ in range(6):  # above v_max: clamped to it, the slew from 2000 / 1500 V towards it
         row = loop.period(12000.0, 15000.0)
-        assert row["V1"] == pytest.approx(rise(SUPPLY.v_max, row["t"] - t0), abs=1e-6)
-        assert row["V2"] == row["V1"]
+        tau = row["t"] - start["t"]
+        assert row["V1"] == pytest.approx(rise(SUPPLY.v_max, tau, start["V1"]), abs=1e-6)
+        assert row["V2"] == pytest.approx(rise(SUPPLY.v_max, tau, start["V2"]), abs=1e-6)
+    assert row["V1"] > 9000.0
     assert loop.node.model.state.command == (SUPPLY.v_max, SUPPLY.v_max)
     assert loop.node.counts == {"commands": 14, "rejected": 0, "ignored": 0, "overruns": 0}
     status = tier.report(loop.node, "plant: supply1")
