@@ -148,11 +148,11 @@ def _values(s: Any) -> dict[str, str]:
 
 
 def module_domain() -> Iterator[int]:
-    """A ROS domain of one test module alone, as conftest's ``domain`` claims one for a test
-    (ros_harness.claim_domain: a lock file, and no node found in it), with localhost-only
-    discovery: the body of each module's ``module_domain`` fixture. Per module, not per test:
-    the claim's probe listens 0.6 s, more than most tests of this tier take; each test still
-    gets a context and nodes of its own."""
+    """A ROS domain of one test module alone, as test/conftest.py's ``domain`` claims one for
+    a test (ros_harness.claim_domain: a lock file, and no node found in it), with
+    localhost-only discovery: the body of the ``module_domain`` fixture (conftest.py here).
+    Per module, not per test: the claim's probe listens 0.6 s, more than most tests of this
+    tier take; each test still gets a context and nodes of its own."""
     from ros_harness import claim_domain
 
     number, lock = claim_domain()
@@ -166,8 +166,8 @@ def module_domain() -> Iterator[int]:
 
 
 def open_tier(domain: int) -> Iterator[Tier]:
-    """The in-process tier of a test in ``domain``, closed whatever happens: the body of
-    each test module's ``tier`` fixture."""
+    """The in-process tier of a test in ``domain``, closed whatever happens: the body of the
+    ``tier`` fixture (conftest.py here)."""
     t = Tier(domain)
     try:
         yield t

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import pytest
@@ -40,16 +40,6 @@ from deva_ros.physics.plant import Measurement  # noqa: E402
 
 T = 1e-3  # s, the control period (one measurement per period)
 QUIET = {"stale_timeout": 30.0}  # s: no stale reaction while a test takes its time
-
-
-@pytest.fixture(scope="module")
-def module_domain() -> Iterator[int]:
-    yield from inprocess.module_domain()
-
-
-@pytest.fixture
-def tier(module_domain: int) -> Iterator[Tier]:
-    yield from inprocess.open_tier(module_domain)
 
 
 class Loop:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import itertools
 import math
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from types import SimpleNamespace
 from typing import Any
 
@@ -53,16 +53,6 @@ def rise(target: float, tau: float, v0: float = 0.0) -> float:
 def fall(v0: float, tau: float) -> float:
     """Output [V] tau [s] into the watchdog's ramp from v0."""
     return max(v0 - RAMP * tau, 0.0)
-
-
-@pytest.fixture(scope="module")
-def module_domain() -> Iterator[int]:
-    yield from inprocess.module_domain()
-
-
-@pytest.fixture
-def tier(module_domain: int) -> Iterator[Tier]:
-    yield from inprocess.open_tier(module_domain)
 
 
 class Lockstep:
