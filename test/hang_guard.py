@@ -52,8 +52,20 @@ _GUARD = _Guard()
 
 
 def install() -> None:
-    """SIGUSR1: every thread's stack into HANG_LOG (the run goes on)."""
+    """SIGUSR1: every thread's stack into HANG_LOG (the run goes on). A node's shutdown step
+    in this process (deva_ros.nodes.teardown) takes faulthandler's one timer over; the
+    test's bound is re-armed after it."""
+    from deva_ros.nodes import teardown
+
     faulthandler.register(signal.SIGUSR1, file=_GUARD.log, all_threads=True)
+    teardown.after_step = _resume
+
+
+def _resume() -> None:
+    """Re-arm the test's bound, if one is armed, with what is left of it."""
+    left = _GUARD.left()
+    if left is not None:
+        _GUARD.rearm(left, _GUARD.what)
 
 
 def arm(seconds: float, what: str) -> None:

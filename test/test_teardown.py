@@ -59,6 +59,30 @@ def test_a_step_stuck_holding_the_gil_ends_by_the_backstop_with_the_stacks() -> 
     assert "did not return" not in done.stderr  # no Python thread could run meanwhile
 
 
+def test_the_test_bound_of_the_hang_guard_holds_after_a_teardown_step(tmp_path: Path) -> None:
+    """A node's shutdown step inside the test process takes faulthandler's one timer over;
+    the hang guard's bound on the test is re-armed after it and still ends a hang."""
+    log = tmp_path / "hang.log"
+    code = f"""
+        import re, sys, time
+        sys.path.insert(0, {str(REPO / "test")!r})
+        import hang_guard
+        from deva_ros.nodes.teardown import Teardown
+        hang_guard.HANG_LOG = __import__("pathlib").Path({str(log)!r})
+        hang_guard.install()
+        hang_guard.arm(2.0, "the test")
+        Teardown("prog", status=0).step("quick step", lambda: None, 5.0)
+        print("after the step", flush=True)
+        re.match(r"(a+)+$", "a" * 64 + "b")  # holds the GIL for ever
+    """
+    done = _python(code, timeout=30.0)
+    assert done.returncode == 1, done.stderr  # faulthandler's exit, from the guard's bound
+    assert done.stdout == "after the step\n"
+    text = log.read_text()
+    assert text.startswith("hung: the test (no progress for 2 s)"), text
+    assert "most recent call first" in text, text
+
+
 @pytest.mark.integration
 @pytest.mark.timeout(120)
 def test_recorder_whose_node_destruction_hangs_exits_with_its_bag_closed(

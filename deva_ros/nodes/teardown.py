@@ -26,6 +26,10 @@ from typing import IO
 
 STEP_LIMIT = 5.0  # s a DDS destruction step may take (normally a few ms)
 BACKSTOP = 1.0  # s after a step's limit: faulthandler's stack dump and exit 1
+# faulthandler has one watchdog timer, which each step takes over. A process that runs a
+# watchdog of its own on it (the test suite's hang guard) sets this to re-arm that one after
+# every step; otherwise a step leaves no timer behind.
+after_step: Callable[[], None] | None = None
 
 
 class Teardown:
@@ -59,6 +63,8 @@ class Teardown:
             faulthandler.cancel_dump_traceback_later()
             timer.cancel()
             self.current = ""
+            if after_step is not None:
+                after_step()
 
     def _expired(self, name: str, limit: float, generation: int) -> None:
         if generation != self._generation or self.current != name:
