@@ -4,12 +4,12 @@ node that would start unstable refusing to (exit 2 with the reason) unless allow
 
 from __future__ import annotations
 
-import contextlib
-import signal
 import time
 from pathlib import Path
 
 import pytest
+
+from deva_ros.processes import Processes, node_env
 
 
 @pytest.mark.integration
@@ -100,11 +100,10 @@ def test_controller_refuses_a_destabilising_impedance(ros: object) -> None:
 def test_controller_refuses_to_start_unstable(domain: int, tmp_path: Path) -> None:
     """The controller node with m = 0.001 kg (b T / m = 10) exits 2 with one line giving the
     reason; with allow_unstable it starts."""
-    import os
     import subprocess
     import sys
 
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = node_env(domain)
     cmd = [sys.executable, "-m", "deva_ros.nodes.controller_node", "--ros-args", "-p",
            "mass:=0.001"]  # fmt: skip
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=60, check=False)
@@ -114,9 +113,8 @@ def test_controller_refuses_to_start_unstable(domain: int, tmp_path: Path) -> No
     assert "the loop would diverge" in lines[0] and "b T / m = 10" in lines[0], lines[0]
     log = tmp_path / "allowed.log"
     active = "lifecycle: inactive -> active"  # (autostart: configured, then activated)
-    with open(log, "w") as out:
-        started = subprocess.Popen([*cmd, "-p", "allow_unstable:=true"], env=env, stdout=out,
-                                   stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+    nodes = Processes(tmp_path, env, joined=True)
+    started = nodes.start("allowed", [*cmd, "-p", "allow_unstable:=true"])
     try:
         deadline = time.monotonic() + 40.0
         while active not in log.read_text() and time.monotonic() < deadline:
@@ -124,11 +122,4 @@ def test_controller_refuses_to_start_unstable(domain: int, tmp_path: Path) -> No
             time.sleep(0.1)
         assert active in log.read_text(), log.read_text()
     finally:  # (the node may have died already: the assertion above says why)
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(started.pid, signal.SIGINT)
-        try:
-            started.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(started.pid, signal.SIGKILL)
-            started.wait(timeout=10)
+        nodes.stop(grace=30.0)
