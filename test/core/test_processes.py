@@ -18,7 +18,7 @@ from deva_ros.errors import ProcessError
 from deva_ros.processes import Domains, Processes, node_env, status_kib
 
 PY = sys.executable
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _child(code: str) -> list[str]:
