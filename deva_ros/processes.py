@@ -58,6 +58,19 @@ def die_with_parent() -> None:
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
+def _in_child() -> None:
+    """In a child, before exec (``preexec_fn``): ``die_with_parent``, and SIGINT back to its
+    default action. A process started with SIGINT ignored (a background job of a
+    non-interactive shell, as CI runs the suite) passes that on through exec, and its
+    children would not stop on ``stop``'s SIGINT. (libc's signal(): Python's signal module
+    may be used only in the main thread, and Popen may be called from another.)"""
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.signal.restype = ctypes.c_void_p
+    libc.signal.argtypes = (ctypes.c_int, ctypes.c_void_p)
+    libc.signal(signal.SIGINT, None)  # SIG_DFL
+    die_with_parent()
+
+
 def signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
     """Send ``sig`` to the process group ``proc`` leads (nothing if it is gone)."""
     with contextlib.suppress(ProcessLookupError, PermissionError):
@@ -66,8 +79,8 @@ def signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
 
 class Processes:
     """Named child processes, each in a session (process group) of its own that ends with this
-    process, stdin from /dev/null; output to ``logs``/NAME.out and NAME.err, or with
-    ``joined`` both to NAME.log."""
+    process, SIGINT at its default action, stdin from /dev/null; output to ``logs``/NAME.out
+    and NAME.err, or with ``joined`` both to NAME.log."""
 
     def __init__(
         self,
@@ -101,7 +114,7 @@ class Processes:
                 list(cmd), cwd=self.cwd, env=dict(self.env if env is None else env),
                 stdin=subprocess.DEVNULL, stdout=streams[-1],
                 stderr=subprocess.STDOUT if self.joined else streams[0],
-                start_new_session=True, preexec_fn=die_with_parent,
+                start_new_session=True, preexec_fn=_in_child,
             )  # fmt: skip
         self.procs[name] = proc
         return proc

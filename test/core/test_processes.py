@@ -154,6 +154,20 @@ def test_exit_statuses_and_log_tails(tmp_path: Path) -> None:
         assert p.stop(grace=30.0) == {"failing": 3, "running": -signal.SIGINT}
 
 
+def test_a_child_stops_on_sigint_though_started_with_sigint_ignored(tmp_path: Path) -> None:
+    """A starter that ignores SIGINT (a background job of a non-interactive shell: how CI runs
+    the suite) passes that on through exec; the children get SIGINT's default back, so
+    ``stop``'s SIGINT still ends them (not the SIGKILL after the grace)."""
+    procs = Processes(tmp_path)
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        procs.start("node", _child("import time; print('ready', flush=True); time.sleep(120)"))
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert _wait_line(procs.log_paths("node")[-1]) == "ready"
+    assert procs.stop(grace=30.0) == {"node": -signal.SIGINT}
+
+
 def test_the_domain_claim_skips_locked_and_busy_domains(tmp_path: Path) -> None:
     heard = {6: ["plant"]}
     probed: list[int] = []
