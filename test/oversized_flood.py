@@ -4,7 +4,8 @@ namespace, as fast as it can, for a while.
 ``python test/oversized_flood.py --topic voltage_command --kind huge --seconds 3``
 waits for a subscriber, publishes until the time is up (the message is built once: each
 publish still serialises it) and prints one JSON line {"sent": n, "seconds": s, "bytes": b,
-"start": t0, "end": t1} (the flood's span in ROS time: system time [s]).
+"start": t0, "end": t1, "acked": a} (the flood's span in ROS time: system time [s]; a: whether
+its readers acknowledged all of it within ``--wait-acked`` s, false without it).
 Kinds: ``huge`` (voltage_command / impedance: 1 000 000 values, 8 MB; joint_states: 100 000
 names; reference: 100 000 joint names), ``wrong`` (contract-sized, wrong shape: 3 values, a
 trajectory without points), ``mega`` (10 MB: 1 310 720 values).
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import serialize_message
 
@@ -51,6 +53,14 @@ def main() -> int:
     parser.add_argument("--kind", choices=("huge", "wrong", "mega"), default="huge")
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--namespace", default=c.NAMESPACE)
+    parser.add_argument(
+        "--wait-acked",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="after the flood, wait up to SECONDS for a reliable topic's "
+        "readers to acknowledge it (else the writer goes with all it holds)",
+    )
     args = parser.parse_args()
     rclpy.init()
     node = Node("oversized_flood", namespace=args.namespace)
@@ -67,8 +77,9 @@ def main() -> int:
         pub.publish(msg)
         sent += 1
     seconds, end = time.monotonic() - t0, time.time()
+    acked = args.wait_acked > 0 and pub.wait_for_all_acked(Duration(seconds=args.wait_acked))
     print(json.dumps({"sent": sent, "seconds": seconds, "bytes": size, "start": start,
-                      "end": end}), flush=True)  # fmt: skip
+                      "end": end, "acked": acked}), flush=True)  # fmt: skip
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

@@ -65,12 +65,14 @@ def loop(ros: Ros) -> tuple[Any, Any, list[Any]]:
     return ps, cs, diags
 
 
-def flood(ros: Ros, name: str, topic: str, kind: str, seconds: float = 3.0) -> dict[str, Any]:
+def flood(ros: Ros, name: str, topic: str, kind: str, seconds: float = 3.0,
+          wait_acked: float = 0.0) -> dict[str, Any]:  # fmt: skip
     """Run oversized_flood.py; its result, with the ROS-time window [s] it flooded in."""
-    proc = ros.start(name, [*FLOOD, "--topic", topic, "--kind", kind, "--seconds",
-                            str(seconds)], watch=False)  # fmt: skip
-    ros.spin_until(lambda: proc.poll() is not None, seconds + 90.0, f"{name} to finish",
-                   lambda: ros.log_tail(name))  # fmt: skip
+    args = ["--topic", topic, "--kind", kind, "--seconds", str(seconds),
+            "--wait-acked", str(wait_acked)]  # fmt: skip
+    proc = ros.start(name, [*FLOOD, *args], watch=False)
+    ros.spin_until(lambda: proc.poll() is not None, seconds + wait_acked + 90.0,
+                   f"{name} to finish", lambda: ros.log_tail(name))  # fmt: skip
     result = json.loads((ros.logs / f"{name}.out").read_text().strip().splitlines()[-1])
     return result | {"window": (result["start"], result["end"])}
 
@@ -213,7 +215,10 @@ def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_pa
     bag = tmp_path / "flood_bag"
     start_recorder(ros, bag)
     contract = ros.start("contract", [*CONTRACT_FLOOD, "--rate", "1000", "--duration", "6"])
-    big = flood(ros, "big", "voltage_command", "mega", seconds=4.0)
+    # the flooder waits for the recorder's acknowledgements: a 10 MB sample takes a while on
+    # a busy machine, and a writer destroyed first takes what it holds along (ci22: none of
+    # them had reached the recorder, which then had nothing to refuse)
+    big = flood(ros, "big", "voltage_command", "mega", seconds=4.0, wait_acked=60.0)
     ros.spin_until(lambda: contract.poll() is not None, 90.0, "the contract flood to finish")
     ros.watched.discard("contract")
     published = json.loads((ros.logs / "contract.out").read_text().splitlines()[-1])["published"]
@@ -229,5 +234,5 @@ def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_pa
     missed = {t: (v["lost"], v["late"]) for t, v in recorder_report(bag).items() if v["lost"]}
     print(f"recorder: lost (counted) {missed}")
     assert "refused (over max_message_bytes)" in summary and " 0 dropped" in summary, summary
-    assert big["bytes"] > 10_000_000
+    assert big["bytes"] > 10_000_000 and big["acked"], big
     print(f"recorder under {big['sent']} x {big['bytes']} B: {summary.strip().splitlines()[-1]}")
