@@ -198,8 +198,8 @@ def test_deactivate_commands_0_volts_once_and_ignores_measurements(tier: Tier) -
     for k in range(10, 15):
         delta, _ = motion(k)
         loop.send(loop.joint, "joint_states", c.joint_states(KIT, loop.t0 + k * T, delta))
-    tier.settle()
-    assert len(loop.commands) == n and loop.node.ignored == 5
+    tier.spin_until(lambda: loop.node.ignored == 5, "5 joint_states ignored while inactive")
+    assert len(loop.commands) == n
     status = tier.report(loop.node, "controller: control")
     assert status["level"] == "1" and status["message"].startswith("inactive"), status
     assert tier.change_state(loop.node, "activate")
@@ -351,8 +351,12 @@ def test_stale_measurements_command_0_volts_until_a_fresh_one(tier: Tier) -> Non
     loop.send(loop.load, "load_cell", c.load_cell(KIT, now - 1.0, 0.02))
     n = len(loop.commands)
     loop.send(loop.joint, "joint_states", c.joint_states(KIT, now - 1.0, 0.0))
-    tier.settle()
-    assert len(loop.commands) == n and loop.node.intake["joint_states"].refused["stale"] == 1
+
+    def stale() -> int:
+        return loop.node.intake["joint_states"].refused["stale"]
+
+    tier.spin_until(lambda: stale() == 1, "the old joint_states refused as stale")
+    assert len(loop.commands) == n
     now = loop.node.get_clock().now().nanoseconds * 1e-9
     loop.send(loop.load, "load_cell", c.load_cell(KIT, now, 0.02))
     loop.send(loop.joint, "joint_states", c.joint_states(KIT, now, 0.0))
