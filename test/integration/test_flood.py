@@ -215,12 +215,13 @@ def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_pa
     bag = tmp_path / "flood_bag"
     start_recorder(ros, bag)
     contract = ros.start("contract", [*CONTRACT_FLOOD, "--rate", "1000", "--duration", "6"])
-    # the flooder waits for the recorder's acknowledgements: a 10 MB sample takes a while on
-    # a busy machine, and a writer destroyed first takes what it holds along (ci22: none of
-    # them had reached the recorder, which then had nothing to refuse)
-    big = flood(ros, "big", "voltage_command", "mega", seconds=4.0, wait_acked=60.0)
+    big = flood(ros, "big", "voltage_command", "mega", seconds=4.0)
     ros.spin_until(lambda: contract.poll() is not None, 90.0, "the contract flood to finish")
+    # one more 10 MB sample, acknowledged: the flood's writer may go before any of its samples
+    # reached the recorder (ci22), and waiting for them all during the contract flood held the
+    # recorder up until the contract writers overwrote what it had not taken (ci24)
     ros.watched.discard("contract")
+    last = flood(ros, "last", "voltage_command", "mega", seconds=0.001, wait_acked=60.0)
     published = json.loads((ros.logs / "contract.out").read_text().splitlines()[-1])["published"]
     proc = ros.procs["recorder"]
     ros.watched.discard("recorder")
@@ -234,5 +235,5 @@ def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_pa
     missed = {t: (v["lost"], v["late"]) for t, v in recorder_report(bag).items() if v["lost"]}
     print(f"recorder: lost (counted) {missed}")
     assert "refused (over max_message_bytes)" in summary and " 0 dropped" in summary, summary
-    assert big["bytes"] > 10_000_000 and big["acked"], big
+    assert big["bytes"] > 10_000_000 and last["acked"], last
     print(f"recorder under {big['sent']} x {big['bytes']} B: {summary.strip().splitlines()[-1]}")
