@@ -29,6 +29,10 @@ from typing import IO
 from deva_ros.errors import ProcessError
 
 PR_SET_PDEATHSIG = 1  # prctl option (linux/prctl.h)
+# libc, opened once here: the children's pre-exec code then opens nothing after the fork
+_LIBC = ctypes.CDLL(None, use_errno=True)
+_LIBC.signal.restype = ctypes.c_void_p
+_LIBC.signal.argtypes = (ctypes.c_int, ctypes.c_void_p)
 
 
 def node_env(
@@ -54,8 +58,7 @@ def die_with_parent() -> None:
     """In a child, before exec (``preexec_fn``): SIGTERM when its parent dies, even by
     SIGKILL (Linux PR_SET_PDEATHSIG; strictly, when the thread that started it ends: start
     nodes from a thread that lives as long as they should): no node outlives its starter."""
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    _LIBC.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def _in_child() -> None:
@@ -64,10 +67,7 @@ def _in_child() -> None:
     non-interactive shell, as CI runs the suite) passes that on through exec, and its
     children would not stop on ``stop``'s SIGINT. (libc's signal(): Python's signal module
     may be used only in the main thread, and Popen may be called from another.)"""
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.signal.restype = ctypes.c_void_p
-    libc.signal.argtypes = (ctypes.c_int, ctypes.c_void_p)
-    libc.signal(signal.SIGINT, None)  # SIG_DFL
+    _LIBC.signal(signal.SIGINT, None)  # SIG_DFL
     die_with_parent()
 
 
