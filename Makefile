@@ -1,6 +1,6 @@
 # Developer and CI entry points. Everything installs into $(VENV) from the pinned files.
-#   make test                       all tests (PYTEST_ARGS='-m "not slow"' to pass options)
-#   make test-fast                  all but the multi-process tier (test/integration/)
+#   make test                       all tests, in two tiers (PYTEST_ARGS='-m "not slow"': options)
+#   make test-fast                  the in-process tier: all but test/integration/ (JOBS=2 workers)
 #   make run                        Fig 5 offline, then fig8 over ROS 2 in real time (out/)
 #   make figures                    re-simulate the paper scenarios, refresh doc/*.png
 #   make config                     regenerate config/plant.yaml from the parameter declarations
@@ -35,22 +35,39 @@ run: $(STAMP)
 	ROS_DOMAIN_ID=$(RUN_DOMAIN) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
 		$(VENV)/bin/bringup --scenario fig8 --mode realtime --out out/run
 
-# pytest exits 5 when it collected no test: that is a failure here, loudly. A test that hung
-# in C code ends the run (test/hang_guard.py): its stacks are in out/test-hang.log, shown here.
-# test-fast leaves out the multi-process tier: test/integration/ (node processes over DDS, Dask
-# clusters), and any test marked integration elsewhere.
-HANG_LOG := out/test-hang.log
-test: PYTEST_SELECT :=
-test-fast: PYTEST_SELECT := test --ignore=test/integration -m "not integration"
-test test-fast: $(STAMP)
-	@status=0; $(VENV)/bin/python -m pytest $(PYTEST_SELECT) $(PYTEST_ARGS) || status=$$?; \
-	if [ $$status -eq 5 ]; then \
-		echo 'ERROR: pytest collected no tests' >&2; exit 1; \
-	fi; \
-	if [ $$status -ne 0 ] && grep -qs 'most recent call first' $(HANG_LOG); then \
-		echo "ERROR: a test hung; the stacks from $(HANG_LOG):" >&2; cat $(HANG_LOG) >&2; \
-	fi; \
-	exit $$status
+# Two tiers: the in-process one (all but test/integration/) on JOBS pytest-xdist workers, each
+# test file whole on one worker; then the multi-process tier (test/integration/: node processes
+# over DDS, Dask clusters, a colcon build) alone, one test at a time, since its timing figures
+# need the cores. `make test` runs both, `make test-fast` the first.
+# pytest exits 5 when it collected no test: that is a failure here, loudly (for `make test`:
+# when neither tier collected one). A test that hung in C code ends its run or its worker
+# (test/hang_guard.py): the stacks are in out/test-hang*.log, shown here.
+JOBS ?= 2
+FAST_TIER := test --ignore=test/integration -m "not integration" \
+	$(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadfile --max-worker-restart 0)
+PYTEST := $(VENV)/bin/python -m pytest
+define tier_status
+if [ $$status -eq 5 ]; then \
+	echo 'ERROR: pytest collected no tests' >&2; exit 1; \
+fi; \
+if [ $$status -ne 0 ] && grep -qs 'most recent call first' out/test-hang*.log; then \
+	echo "ERROR: a test hung; the stacks from out/test-hang*.log:" >&2; \
+	cat out/test-hang*.log >&2; \
+fi; \
+exit $$status
+endef
+test-fast: $(STAMP)
+	@rm -f out/test-hang*.log; status=0; \
+	$(PYTEST) $(FAST_TIER) $(PYTEST_ARGS) || status=$$?; \
+	$(tier_status)
+test: $(STAMP)
+	@rm -f out/test-hang*.log; fast=0; multi=0; \
+	$(PYTEST) $(FAST_TIER) $(PYTEST_ARGS) || fast=$$?; \
+	$(PYTEST) test/integration $(PYTEST_ARGS) || multi=$$?; \
+	if [ $$fast -eq 5 ]; then status=$$multi; \
+	elif [ $$multi -eq 5 ] || [ $$fast -ne 0 ]; then status=$$fast; \
+	else status=$$multi; fi; \
+	$(tier_status)
 
 # mypy's settings (strict for the science core) are in pyproject.toml; its cache: .mypy_cache/
 lint: $(STAMP)

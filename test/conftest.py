@@ -23,7 +23,7 @@ def pytest_configure(config: pytest.Config) -> None:
 def _hang_backstop(request: pytest.FixtureRequest) -> Iterable[None]:
     """The C-level watchdog (hang_guard) over the whole test, its fixtures' teardown included
     (autouse: set up first, torn down last): a hang that pytest-timeout cannot interrupt ends
-    the run with every thread's stack in out/test-hang.log instead of freezing it."""
+    the run with every thread's stack in out/test-hang*.log instead of freezing it."""
     marker = request.node.get_closest_marker("timeout")
     timeout = (
         float(marker.args[0])

@@ -5,21 +5,26 @@ that keeps the GIL, such as a Fast DDS deadlock while rclpy destroys a node
 (deva_ros.nodes.teardown), cannot be interrupted that way: no signal handler and no Python
 thread runs again. faulthandler's C watchdog needs no GIL: armed per test (conftest.py) and
 tighter around the harness's own DDS teardown (``within``), it writes the test's id and every
-thread's stack to ``HANG_LOG`` and ends the run with status 1. ``SIGUSR1`` writes the stacks
-there too, without ending the run (``.ci/run`` sends it to a run over its time limit).
+thread's stack to ``HANG_LOG`` and ends the run with status 1 (a pytest-xdist worker: its own
+log, ``out/test-hang-gw0.log``, ...; the worker ends and xdist reports its test as failed).
+``SIGUSR1`` writes the stacks there too, without ending the run (``.ci/run`` sends it to a run
+over its time limit).
 """
 
 from __future__ import annotations
 
 import contextlib
 import faulthandler
+import os
 import signal
 import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-HANG_LOG = Path(__file__).resolve().parent.parent / "out" / "test-hang.log"
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "")  # "gw0", ... in an xdist worker
+_LOG_NAME = f"test-hang-{_WORKER}.log" if _WORKER else "test-hang.log"
+HANG_LOG = Path(__file__).resolve().parent.parent / "out" / _LOG_NAME
 
 
 class _Guard:

@@ -1,6 +1,7 @@
 """test/ mirrors the package: each test file sits in the folder of the subpackage it tests
 (core/: the top-level modules, repo/: the whole repository), the multi-process tests in
-integration/ (what ``make test-fast`` leaves out), no test file at test/ itself."""
+integration/ (nodes over DDS, Dask clusters, colcon; what ``make test-fast`` leaves out), no
+test file at test/ itself."""
 
 from __future__ import annotations
 
