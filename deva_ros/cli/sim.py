@@ -183,9 +183,16 @@ def run(args: Args) -> int:
     return frame.Exit.OK
 
 
+def _errors() -> frame.Errors:
+    from deva_ros.errors import SimulationError
+
+    return ((SimulationError, frame.Exit.FAILED), *frame.USAGE_ERRORS)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``sim``; user mistakes give one line on stderr and exit status 2."""
-    return frame.main(_parser(), Args, run, argv)
+    """Entry point of ``sim``; user mistakes give one line on stderr and exit status 2, a
+    simulation that cannot go on (SimulationError) exit status 1."""
+    return frame.main(_parser(), Args, run, argv, errors=_errors)
 
 
 if __name__ == "__main__":
