@@ -9,6 +9,8 @@ from typing import Any
 
 import orjson
 
+from deva_ros.analysis.results import json_ready
+
 
 @dataclass(frozen=True)
 class Estimate:
@@ -86,19 +88,9 @@ class IdentifyResult:
         return next(e for e in self.estimates if e.name == name)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain values (JSON: non-finite numbers as null)."""
-        return _finite(dataclasses.asdict(self))
+        """Plain values (JSON: non-finite numbers as null), field by field (``json_ready`` of
+        the whole would call ``to_json``)."""
+        return {f.name: json_ready(getattr(self, f.name)) for f in dataclasses.fields(self)}
 
     def to_json(self) -> str:
         return orjson.dumps(self.to_dict(), option=orjson.OPT_INDENT_2).decode()
-
-
-def _finite(value: Any) -> Any:
-    """NaN and infinities as None, recursively (JSON has no such numbers)."""
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
