@@ -263,6 +263,9 @@ class PlantNode(ManagedNode):
             self.plant.environment = Environment(params.environment)
 
     def _on_reset(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        """At rest, supplies off, model time 0; real time: the grid restarts now. Lockstep:
+        /clock goes back to 0 (with lockstep_sync_inputs the next period waits for an
+        external_force stamped 0: README, plant)."""
         self.model.reset()
         if not self.lockstep:
             self._restart_clock()
