@@ -15,6 +15,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import pytest
+from analysis_helpers import Completed, call
 from numpy.typing import NDArray
 from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -51,19 +52,19 @@ def _read_csv(path: Path) -> Columns:
     return {name: body[:, i] for i, name in enumerate(rows[0])}
 
 
-def run_analyze(*args: str | Path) -> subprocess.CompletedProcess[str]:
-    """``python -m deva_ros.cli.analyze ARGS`` in a fresh process."""
-    return subprocess.run(
-        [sys.executable, "-m", "deva_ros.cli.analyze", *map(str, args)],
-        capture_output=True, text=True, timeout=240, check=False,
-    )  # fmt: skip
+def run_analyze(*args: str | Path) -> Completed:
+    """``analyze ARGS`` in this process (analysis_helpers.call)."""
+    return call(analyze.main, *args)
 
 
-def _simulate(folder: Path, scenario: str, sets: list[str]) -> Run:
+def _simulate(folder: Path, scenario: str, sets: list[str], *options: str) -> Run:
+    """sim (no figures: only its CSV and bag are read), then analyze ``options``."""
     out = folder / "sim"
-    assert sim.main(["--scenario", scenario, "--out", str(out), *sets]) == 0
+    assert sim.main(["--scenario", scenario, "--out", str(out), *sets, "--no-plots"]) == 0
     bag = out / f"{scenario}_bag"
-    result = run_analyze(bag, "--json", "--out", folder / "analysis", "--scenario", scenario)
+    result = run_analyze(
+        bag, "--json", "--out", folder / "analysis", "--scenario", scenario, *options
+    )
     assert result.returncode == 0, result.stderr
     assert result.stderr == ""
     return Run(_read_csv(out / f"{scenario}.csv"), bag, folder / "analysis",
@@ -78,8 +79,8 @@ def fig8(tmp_path_factory: pytest.TempPathFactory) -> Run:
 
 @pytest.fixture(scope="module")
 def fig10(tmp_path_factory: pytest.TempPathFactory) -> Run:
-    """fig10 shortened: model mismatch, DOB on."""
-    return _simulate(tmp_path_factory.mktemp("fig10"), "fig10", FIG10)
+    """fig10 shortened: model mismatch, DOB on (its CSV is read, not its figures)."""
+    return _simulate(tmp_path_factory.mktemp("fig10"), "fig10", FIG10, "--no-plots")
 
 
 def _rms(x: NDArray[np.float64]) -> float:
@@ -196,17 +197,20 @@ def test_table_output(fig8: Run, capsys: pytest.CaptureFixture[str]) -> None:
 
 def _write_fp_bag(path: Path) -> list[Any]:
     """The fig5 curves one after the other, as an imposed-motion experiment records them:
-    measured delta, load-cell force, voltage command."""
+    measured delta, load-cell force, voltage command; written in bulk (write_periods: the
+    bytes of writing each message: test/bag/test_bag_bulk.py)."""
     curves = run_force_position(load_scenario("fig5"))
-    offset = 0.0
+    offset, parts = 0.0, []
+    for curve in curves:
+        t = curve.t + offset
+        v = np.ones_like(t)
+        parts.append((t, curve.delta, curve.force, curve.v1 * v, curve.v2 * v))
+        offset = t[-1] + (curve.t[1] - curve.t[0])
+    t, delta, force, v1, v2 = map(np.concatenate, zip(*parts, strict=True))
+    columns = {"delta_measured": delta, "force_measured": force, "V1_command": v1,
+               "V2_command": v2}  # fmt: skip
     with ContractBagWriter(path) as bag:
-        for curve in curves:
-            times = (curve.t + offset).tolist()
-            for t, d, f in zip(times, curve.delta.tolist(), curve.force.tolist(), strict=True):
-                bag.write("joint_states", t, c.joint_states(KIT, t, d))
-                bag.write("load_cell", t, c.load_cell(KIT, t, f))
-                bag.write("voltage_command", t, c.voltage_command(KIT, curve.v1, curve.v2))
-            offset = times[-1] + (curve.t[1] - curve.t[0])
+        bag.write_periods(t, columns, ("joint_states", "load_cell", "voltage_command"))
     return curves
 
 
@@ -408,7 +412,20 @@ def _copy(fig8: Run, folder: Path, change: Callable[[Path], None]) -> Path:
 
 
 def test_missing_path(tmp_path: Path) -> None:
-    _fails(tmp_path / "nope", 2, "no such file or directory")
+    """The one test of analyze as a fresh process (``python -m deva_ros.cli.analyze``): the
+    entry point, its exit status and its one line on stderr; the others call main()."""
+    path = tmp_path / "nope"
+    result = subprocess.run(
+        [sys.executable, "-m", "deva_ros.cli.analyze", str(path)],
+        capture_output=True, text=True, timeout=240, check=False,
+    )  # fmt: skip
+    assert result.returncode == 2, result.stdout + result.stderr
+    err = result.stderr
+    assert err.count("\n") == 1 and err.startswith("analyze: error: "), err
+    assert "Traceback" not in err and str(path) in err
+    assert "no such file or directory" in err, err
+    assert result.stdout == ""
+    _fails(path, 2, "no such file or directory")  # (the same in this process)
 
 
 def test_corrupt_bag(tmp_path: Path, fig8: Run) -> None:

@@ -5,19 +5,25 @@ messages published (the nodes' last traffic status) against the bag and the reco
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
+from analysis_helpers import Completed, call
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from deva_ros import contract as c
 from deva_ros.analysis.losses import RECORDER_REPORT, loss_report
 from deva_ros.bag.writer import TYPESTORE, rosbags_qos
+from deva_ros.cli import analyze, sim
 
 KIT = c.RosbagsKit(TYPESTORE)
-REPO = Path(__file__).resolve().parents[2]
+
+
+def _analyze(*args: str | Path) -> Completed:
+    """``analyze ARGS`` in this process; it must succeed (as check=True did)."""
+    result = call(analyze.main, *args)
+    assert result.returncode == 0, result.stderr
+    return result
 
 
 def _status(name: str, values: dict[str, object]) -> Any:
@@ -108,17 +114,11 @@ def test_missing_messages_are_findings_with_the_recorders_reason(tmp_path: Path)
     found = [f for f in report.findings if f.startswith("controller_state")]
     assert found == ["controller_state (reliable): 3 of 100 published messages not in the bag "
                      "(3 lost before the recorder)"]  # fmt: skip
-    analyzed = subprocess.run(
-        [sys.executable, "-m", "deva_ros.cli.analyze", str(tmp_path / "bag"), "--json"],
-        cwd=REPO, capture_output=True, text=True, timeout=120, check=True,
-    )  # fmt: skip
+    analyzed = _analyze(tmp_path / "bag", "--json")
     recording = json.loads(analyzed.stdout)["recording"]
     assert recording["topics"]["controller_state"]["missing"] == 3
     assert recording["findings"] == report.findings
-    table = subprocess.run(
-        [sys.executable, "-m", "deva_ros.cli.analyze", str(tmp_path / "bag")],
-        cwd=REPO, capture_output=True, text=True, timeout=120, check=True,
-    ).stdout  # fmt: skip
+    table = _analyze(tmp_path / "bag").stdout
     assert "LOSSES (in the bag / published" in table and "controller_state 97/100" in table
     assert f"WARNING: {found[0]}" in table
 
@@ -126,15 +126,11 @@ def test_missing_messages_are_findings_with_the_recorders_reason(tmp_path: Path)
 def test_a_bag_without_counts_has_no_recording_section(tmp_path: Path) -> None:
     """A sim bag (no node ever ran): nothing to set against, no section, no finding."""
     out = tmp_path / "sim"
-    subprocess.run([sys.executable, "-m", "deva_ros.cli.sim", "--scenario", "fig8", "--out",
-                    str(out), "--set", "duration=0.2", "--no-plots", "--no-csv"],
-                   cwd=REPO, check=True, capture_output=True, timeout=180)  # fmt: skip
+    assert sim.main(["--scenario", "fig8", "--out", str(out), "--set", "duration=0.2",
+                     "--no-plots", "--no-csv"]) == 0  # fmt: skip
     report = loss_report(out / "fig8_bag")
     assert not report.known and report.findings == []
-    analyzed = subprocess.run(
-        [sys.executable, "-m", "deva_ros.cli.analyze", str(out / "fig8_bag"), "--json"],
-        cwd=REPO, capture_output=True, text=True, timeout=120, check=True,
-    )  # fmt: skip
+    analyzed = _analyze(out / "fig8_bag", "--json")
     assert json.loads(analyzed.stdout)["recording"] is None
 
 
