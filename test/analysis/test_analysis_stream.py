@@ -37,6 +37,15 @@ def fig10_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return bag
 
 
+@pytest.fixture(scope="module")
+def recording_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """What bringup's recorder writes (bag_samples.recording, seed 1: 3000 periods,
+    joint_states missing 10 of them)."""
+    bag = tmp_path_factory.mktemp("recording") / "run"
+    write_messages(bag, recording(seed=1))
+    return bag
+
+
 def _metrics(bag: Path, tmp: Path, **options: Any) -> tuple[dict[str, Any], bytes]:
     csv = tmp / "aligned.csv"
     analysis = analyse_bag(bag, None, MODEL, csv=csv, **options)
@@ -100,11 +109,10 @@ def test_late_messages_are_aligned_and_reported(
     assert m["topics"]["load_cell"]["messages"] == 6000
 
 
-def test_losses_and_rates_of_a_recording(tmp_path: Path) -> None:
+def test_losses_and_rates_of_a_recording(recording_bag: Path, tmp_path: Path) -> None:
     """joint_states misses 10 periods of 3000 (by its stamps); the rates of a run whose
     layouts change on the way have no gap and run forwards (each batch in log order)."""
-    write_messages(tmp_path / "run", recording(seed=1))
-    m, _ = _metrics(tmp_path / "run", tmp_path)
+    m, _ = _metrics(recording_bag, tmp_path)
     js = m["losses"]["joint_states"]
     assert (js["received"], js["missing"], js["expected"], js["gaps"]) == (2990, 10, 3000, 1)
     assert js["nominal_period"] == pytest.approx(1e-3)
@@ -117,9 +125,8 @@ def test_losses_and_rates_of_a_recording(tmp_path: Path) -> None:
         assert (rates["gaps"], losses["missing"], losses["out_of_order"]) == (0, 0, 0), name
 
 
-def test_table_shows_losses(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    write_messages(tmp_path / "run", recording(seed=1))
-    assert analyze.main([str(tmp_path / "run")]) == 0
+def test_table_shows_losses(recording_bag: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert analyze.main([str(recording_bag)]) == 0
     line = capsys.readouterr().out.splitlines()[1]
     assert line.startswith("LOSSES (missing by stamp gaps):")
     assert "joint_states 10 of 3000 (0.3 %)" in line and "plant_state 0 of 3000" in line

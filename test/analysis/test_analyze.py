@@ -286,9 +286,10 @@ def _slow_decode(path: Path) -> dict[str, list[tuple[float, ...]]]:
     return rows
 
 
-def test_vectorised_decoding_equals_deserialising(tmp_path: Path, fig8: Run) -> None:
+def test_vectorised_decoding_equals_deserialising(tmp_path: Path, sim_bag: Path) -> None:
     """Blocks decoded with numpy equal messages deserialised one by one, also for messages
-    whose layout differs (frame ids, name order, missing or extra entries, no points)."""
+    whose layout differs (frame ids, name order, missing or extra entries, no points); and
+    for a sim bag (3 s of fig8: every topic, 4 MB in 1 MiB chunks, one batch of them)."""
     messages = []
     for k in range(300):
         t = 0.001 * k
@@ -314,7 +315,7 @@ def test_vectorised_decoding_equals_deserialising(tmp_path: Path, fig8: Run) -> 
              c.float_array(KIT, [50.0, 10.0][: k % 3])),
         ]  # fmt: skip
     _write(tmp_path / "mixed", messages)
-    for path in (tmp_path / "mixed", fig8.bag):
+    for path in (tmp_path / "mixed", sim_bag):
         fast = reader.read_topics(path)
         for topic, rows in _slow_decode(path).items():
             table = np.array(rows)

@@ -3,6 +3,7 @@ plant's ground truth of the same run; the divergence rule on known cases."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,7 @@ from deva_ros.analysis import metrics as am
 from deva_ros.analysis.report import analyse_bag
 from deva_ros.scenarios import ClosedLoopScenario, load_scenario
 from deva_ros.sim.batch import BatchResult
-from deva_ros.sim.closed_loop import ideal_response, run_closed_loop
+from deva_ros.sim.closed_loop import ClosedLoopResult, ideal_response, run_closed_loop
 from deva_ros.sim.output import write_bag
 from deva_ros.sweep.metrics import member_metrics
 
@@ -38,11 +39,29 @@ def _run(name: str, overrides: dict[str, Any] | None = None) -> tuple[Any, Any]:
     return sc, run_closed_loop(sc).columns
 
 
+@pytest.fixture(scope="module")
+def shipped() -> Callable[[str], tuple[ClosedLoopScenario, ClosedLoopResult]]:
+    """The run of a shipped scenario as it is, simulated once per module (read only)."""
+    runs: dict[str, tuple[ClosedLoopScenario, ClosedLoopResult]] = {}
+
+    def run(name: str) -> tuple[ClosedLoopScenario, ClosedLoopResult]:
+        if name not in runs:
+            sc = load_scenario(name, {})
+            assert isinstance(sc, ClosedLoopScenario)
+            runs[name] = sc, run_closed_loop(sc)
+            for column in runs[name][1].columns.values():
+                column.flags.writeable = False  # (shared: a test changing it fails)
+        return runs[name]
+
+    return run
+
+
 @pytest.mark.parametrize("name", ["fig8", "fig10"])
-def test_metrics_equal_analyze_on_every_sample(name: str, tmp_path: Path) -> None:
+def test_metrics_equal_analyze_on_every_sample(
+    name: str, tmp_path: Path, shipped: Callable[[str], tuple[Any, Any]]
+) -> None:
     """record_every = 1: the same samples analyze reads (the run's bag), the same figures."""
-    sc = load_scenario(name, {})
-    result = run_closed_loop(sc)
+    sc, result = shipped(name)
     cols = result.columns
     m = {k: v[0] for k, v in member_metrics([sc], _as_batch(sc, cols, 1)).items()}
     write_bag(result, tmp_path / "bag")
@@ -78,9 +97,10 @@ def test_metrics_equal_analyze_on_every_sample(name: str, tmp_path: Path) -> Non
     assert m["bT_over_m"] == pytest.approx(10.0 * 1e-3 / 0.1)
 
 
-def test_decimated_metrics_stay_close() -> None:
+def test_decimated_metrics_stay_close(shipped: Callable[[str], tuple[Any, Any]]) -> None:
     """record_every = 10 (the default): the figures move by little."""
-    sc, cols = _run("fig10")
+    sc, result = shipped("fig10")
+    cols = result.columns
     full = member_metrics([sc], _as_batch(sc, cols, 1))
     every = member_metrics([sc], _as_batch(sc, cols, 10))
     for name, rel in (("rms_error", 1e-3), ("rms_dev_ideal", 0.2), ("raised_fraction", 1e-3),
