@@ -38,11 +38,17 @@ def fig10_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def recording_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def recorded() -> tuple[Any, ...]:
     """What bringup's recorder writes (bag_samples.recording, seed 1: 3000 periods,
-    joint_states missing 10 of them)."""
+    joint_states missing 10 of them), made once (~2 s): (topic, type, log ns, bytes)."""
+    return tuple(recording(seed=1))
+
+
+@pytest.fixture(scope="module")
+def recording_bag(recorded: tuple[Any, ...], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The bag of ``recorded``."""
     bag = tmp_path_factory.mktemp("recording") / "run"
-    write_messages(bag, recording(seed=1))
+    write_messages(bag, list(recorded))
     return bag
 
 
@@ -93,12 +99,13 @@ def test_retained_samples_thin_out_and_say_so(fig10_bag: Path, tmp_path: Path) -
 
 
 def test_late_messages_are_aligned_and_reported(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    recorded: tuple[Any, ...], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A load-cell message logged 3 s after its stamp (beyond the 1 s the aligner waits) is
-    still counted; the note says how many came late."""
+    """A load-cell message logged 3 s after its stamp (beyond the 1 s the aligner waits; rows
+    up to ~1 s were released when it is read, in the last of the 4 chunks) is still counted;
+    the note says how many came late."""
     monkeypatch.setattr(reader, "CHUNKS_PER_BATCH", 1)  # (a batch per 1 MiB chunk)
-    messages = recording(seed=3, n=6000)
+    messages = list(recorded)
     late = next(i for i, m in enumerate(messages) if m[0] == "/deva/load_cell")
     topic, msgtype, log_ns, raw = messages.pop(late)
     messages.append((topic, msgtype, log_ns + 3_000_000_000, raw))
@@ -106,7 +113,7 @@ def test_late_messages_are_aligned_and_reported(
     write_messages(tmp_path / "late", messages)
     m, _ = _metrics(tmp_path / "late", tmp_path, window=100)
     assert any(note.startswith("load_cell: 1 messages stamped") for note in m["notes"])
-    assert m["topics"]["load_cell"]["messages"] == 6000
+    assert m["topics"]["load_cell"]["messages"] == 3000
 
 
 def test_losses_and_rates_of_a_recording(recording_bag: Path, tmp_path: Path) -> None:
