@@ -67,15 +67,19 @@ SHORT = {"duration": 2.5, "external_force.step_times": [0.4, 0.9, 1.4, 45.0],
 
 @pytest.fixture(scope="module", params=["fig8", "fig10"])
 def moving_bag(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple:
-    """A bag of fig8 (or fig10: model mismatch, DOB on) with its steps in 2.5 s, and its
-    scenario's name."""
+    """A bag of fig8 (or fig10: model mismatch, DOB on) with its steps in 2.5 s: its
+    scenario's name and the topics rerun reads from it (read once; read-only arrays)."""
     from deva_ros.scenarios import load_scenario
     from deva_ros.sim.closed_loop import run_closed_loop
     from deva_ros.sim.output import write_bag
 
     bag = tmp_path_factory.mktemp(request.param) / "bag"
     write_bag(run_closed_loop(load_scenario(request.param, SHORT)), bag)  # type: ignore[arg-type]
-    return bag, request.param
+    topics = read_topics(bag, topics=NEEDED)
+    for series in topics.values():
+        for values in series.values():
+            values.flags.writeable = False  # (shared: a test changing them fails)
+    return request.param, topics
 
 
 def _both_ways(topics: dict, params: Any, monkeypatch: pytest.MonkeyPatch) -> tuple:
@@ -97,9 +101,8 @@ def test_compiled_periods_equal_the_controller(
     moving_bag: tuple, changes: dict, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The kernel's commands and reports equal Controller.step's, bit for bit."""
-    bag, scenario = moving_bag
+    scenario, topics = moving_bag
     params = with_overrides(base_params(scenario, None), changes)
-    topics = read_topics(bag, topics=NEEDED)
     fast, slow = _both_ways(topics, params, monkeypatch)
     assert fast.compiled and not slow.compiled
     np.testing.assert_array_equal(fast.rerun, slow.rerun)
@@ -113,8 +116,7 @@ def test_irregular_intervals_and_gaps_run_compiled(
     """Measurements 0.4 to 3.6 periods apart (a lossy real-time run: 2 of every 5 lost, the
     rest jittered) and a gap of 10 periods (the estimates restart) run compiled and equal
     Controller's."""
-    bag, scenario = moving_bag
-    topics = read_topics(bag, topics=NEEDED)
+    scenario, topics = moving_bag
     rng = np.random.default_rng(4)
     periods = np.arange(len(topics["joint_states"]["t"]))
     keep = np.flatnonzero((periods % 5 != 1) & (periods % 5 != 2) | (periods < 3))
