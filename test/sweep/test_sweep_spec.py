@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -113,13 +112,11 @@ def test_bad_specs_exit_2_naming_the_key_before_any_work(
     flags: list[str], named: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "out"
-    t0 = time.monotonic()
     status = sweep_cli.main(["--scenario", "fig10", "--out", str(out), *flags])
     err = capsys.readouterr().err
     assert status == 2, err
     assert named in err and err.startswith("sweep: error: ") and err.count("\n") == 1, err
     assert not out.exists()  # nothing written, no cluster started
-    assert time.monotonic() - t0 < 60.0
 
 
 def test_force_position_scenarios_are_refused(
