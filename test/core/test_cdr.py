@@ -7,7 +7,7 @@ from __future__ import annotations
 import contextlib
 import math
 import struct
-import time
+import tracemalloc
 
 import pytest
 from hypothesis import given, settings
@@ -118,10 +118,15 @@ def test_a_claimed_huge_sequence_is_refused_before_anything_is_read() -> None:
     data = bytearray(serialize_message(c.joint_states(KIT, 1.0, 0.0)))
     names_at = 4 + 8 + 4 + 4  # header: stamp (8), frame_id "" (length 1 + NUL, aligned 4)
     struct.pack_into("<I", data, names_at, 2**31 - 1)
-    t0 = time.perf_counter()
-    with pytest.raises(cdr.ShapeError, match="2147483647 entries"):
-        cdr.joint_states(bytes(data))
-    assert time.perf_counter() - t0 < 1.0  # (a generous bound: it is a few microseconds)
+    message = bytes(data)
+    tracemalloc.start()
+    try:
+        with pytest.raises(cdr.ShapeError, match="2147483647 entries"):
+            cdr.joint_states(message)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 100_000, f"{peak} bytes allocated to refuse it"  # (2^31 names: > 60 GB)
 
 
 def _samples() -> list[bytes]:

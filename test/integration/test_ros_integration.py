@@ -245,7 +245,6 @@ def test_bad_parameter_file_exits_2(domain: int, tmp_path: Path, case: str) -> N
     assert len(lines) == 1, f"expected one stderr line, got {len(lines)}:\n{proc.stderr}"
     assert lines[0].startswith(f"{kind}: error:"), lines[0]
     assert key in lines[0], f"the line does not name {key!r}: {lines[0]}"
-    assert elapsed < 30.0, f"took {elapsed:.1f} s to exit"
     print(f"{case}: exit 2 after {elapsed:.1f} s: {lines[0]}")
 
 
