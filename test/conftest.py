@@ -3,8 +3,6 @@ imported only by the tests that ask for these fixtures, so the pure tests need n
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -64,11 +62,12 @@ def ros(domain: int, tmp_path: Path) -> Iterable[Any]:
 
 @pytest.fixture(scope="session")
 def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The bag of a 3 s fig8 run of ``sim`` (every contract topic at 1 kHz), made once."""
+    """The bag of a 3 s fig8 run of ``sim`` (every contract topic at 1 kHz), made once per
+    session (and xdist worker) by sim's main() in this process, without its figures; tests
+    read it, never change it (copy first)."""
+    from deva_ros.cli import sim
+
     out = tmp_path_factory.mktemp("sim_fig8") / "out"
-    subprocess.run(
-        [sys.executable, "-m", "deva_ros.cli.sim", "--scenario", "fig8", "--out", str(out),
-         "--set", "duration=3.0"],
-        cwd=Path(__file__).resolve().parent.parent, check=True, capture_output=True, timeout=120,
-    )  # fmt: skip
+    argv = ["--scenario", "fig8", "--out", str(out), "--set", "duration=3.0", "--no-plots"]
+    assert sim.main(argv) == 0
     return out / "fig8_bag"
