@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from deva_ros.cli import frame
+from deva_ros.errors import ConfigError
 
 if TYPE_CHECKING:
     from deva_ros.analysis.metrics import Model
@@ -91,6 +92,8 @@ class Args:
     def __post_init__(self) -> None:
         if self.csv_every < 1:
             raise frame.UsageError("--csv-every: must be >= 1")
+        if not self.bag.exists():  # before the analysis is imported (seconds): as the reader says
+            raise ConfigError(f"{self.bag}: no such file or directory")
 
     @property
     def name(self) -> str:
