@@ -5,7 +5,9 @@ plant.yaml reproducing the bag through ``sim``; bags of closed-loop runs; usage 
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -20,9 +22,10 @@ from deva_ros.config_files import load_params, load_plant_params
 from deva_ros.control.params import ControllerParams
 from deva_ros.identify.fit import identify
 from deva_ros.identify.model import DEFAULT_NAMES, PARAMETERS, value_of
-from deva_ros.identify.recording import read_recording
+from deva_ros.identify.recording import Recording, read_recording
 from deva_ros.identify.result import IdentifyResult
-from deva_ros.physics.params import PlantParams
+from deva_ros.physics.params import PlantParams, SensorParams
+from deva_ros.physics.sensors import Sensors
 from deva_ros.scenarios import ClosedLoopScenario, ImposedMotionScenario, load_scenario
 from deva_ros.sim import imposed_motion
 from deva_ros.sim.closed_loop import run_closed_loop
@@ -46,11 +49,74 @@ def perturbed(seed: int, names: tuple[str, ...] = DEFAULT_NAMES) -> dict[str, fl
 
 def excitation_bag(folder: Path, overrides: dict[str, Any]) -> tuple[Path, PlantParams]:
     """The bag of identify_excitation with overrides, and the plant that made it."""
-    scenario = load_scenario("identify_excitation", overrides)
-    assert isinstance(scenario, ImposedMotionScenario)
+    scenario = excitation(overrides)
     bag = folder / "excitation_bag"
     imposed_motion.write_bag(imposed_motion.run_imposed_motion(scenario), bag)
     return bag, scenario.plant
+
+
+def excitation(overrides: dict[str, Any]) -> ImposedMotionScenario:
+    scenario = load_scenario("identify_excitation", overrides)
+    assert isinstance(scenario, ImposedMotionScenario)
+    return scenario
+
+
+Run = imposed_motion.ImposedMotionResult
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Recording]:
+    """identify_excitation as shipped, and the recording read back from its bag."""
+    run = imposed_motion.run_imposed_motion(excitation({}))
+    bag = tmp_path_factory.mktemp("excitation") / "excitation_bag"
+    imposed_motion.write_bag(run, bag)
+    return run, read_recording(bag)
+
+
+def measured(run: Run, grid: Recording, sensors: SensorParams) -> Recording:
+    """The recording of ``run``'s bag had its sensors been ``sensors``: ``grid`` (read from
+    a bag of identify_excitation: the grid, commands and counts every variant shares) with
+    the position and force ``sensors`` measure from the run's true ones, as the run itself
+    measures them (test_a_recording_is_its_bags_and_a_seed_only_redraws_the_sensors)."""
+    c = run.columns
+    delta, force = Sensors(sensors).measure_series(c["plant_delta"], c["plant_F_int"])
+    return dataclasses.replace(grid, delta=delta, force=force)
+
+
+@pytest.fixture(scope="module")
+def perturbed_run() -> Callable[[int, tuple[str, ...]], Run]:
+    """The run of the plant ``perturbed(seed, names)`` (each simulated once, shared by the
+    noise-free and the noisy case: only the sensors differ)."""
+    runs: dict[tuple[int, tuple[str, ...]], Run] = {}
+
+    def get(seed: int, names: tuple[str, ...] = DEFAULT_NAMES) -> Run:
+        if (seed, names) not in runs:
+            scenario = excitation(perturbed(seed, names))
+            runs[seed, names] = imposed_motion.run_imposed_motion(scenario)
+        return runs[seed, names]
+
+    return get
+
+
+def test_a_recording_is_its_bags_and_a_seed_only_redraws_the_sensors(
+    default_run: tuple[Run, Recording],
+) -> None:
+    """What ``measured`` relies on: the recording of a bag of identify_excitation holds the
+    run's measured columns bit for bit, one command per sample, nothing missing; and a run
+    with another sensor seed differs from it only in what the sensors draw."""
+    run, rec = default_run
+    c = run.columns
+    assert np.array_equal(rec.delta, c["delta_measured"])
+    assert np.array_equal(rec.force, c["force_measured"])
+    assert np.array_equal(rec.commands, np.column_stack([c["V1_command"], c["V2_command"]]))
+    assert not rec.missing.any() and rec.command_timing == "log time"
+    assert np.array_equal(measured(run, rec, run.scenario.plant.sensors).force, rec.force)
+    other = excitation({"plant.sensors.seed": 7})
+    reseeded = imposed_motion.run_imposed_motion(other).columns
+    redrawn = measured(run, rec, other.plant.sensors)
+    assert np.array_equal(redrawn.delta, reseeded["delta_measured"])
+    assert np.array_equal(redrawn.force, reseeded["force_measured"])
+    assert not np.array_equal(redrawn.force, rec.force)
 
 
 def _errors(result: IdentifyResult, truth: PlantParams) -> dict[str, tuple[float, float]]:
@@ -64,10 +130,12 @@ def _errors(result: IdentifyResult, truth: PlantParams) -> dict[str, tuple[float
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_perturbed_plants_are_identified_to_1_percent_noise_free(
-    tmp_path: Path, seed: int
+    default_run: tuple[Run, Recording], perturbed_run: Callable[..., Run], seed: int
 ) -> None:
-    bag, truth = excitation_bag(tmp_path, perturbed(seed) | NOISE_FREE)
-    result = identify(read_recording(bag), PlantParams(), DEFAULT_NAMES)
+    scenario = excitation(perturbed(seed) | NOISE_FREE)
+    truth = scenario.plant
+    recording = measured(perturbed_run(seed), default_run[1], scenario.plant.sensors)
+    result = identify(recording, PlantParams(), DEFAULT_NAMES)
     errors = _errors(result, truth)
     assert all(abs(rel) < 0.01 for rel, _ in errors.values()), errors
     assert (
@@ -79,12 +147,14 @@ def test_perturbed_plants_are_identified_to_1_percent_noise_free(
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_perturbed_plants_are_identified_within_3_standard_errors_with_sensor_noise(
-    tmp_path: Path, seed: int
+    default_run: tuple[Run, Recording], perturbed_run: Callable[..., Run], seed: int
 ) -> None:
     """With the excitation's 1 um encoder and 2 mN load cell (noise seeded per case), every
     default parameter lands within 3 standard errors and none is reported unidentifiable."""
-    bag, truth = excitation_bag(tmp_path, perturbed(seed) | {"plant.sensors.seed": seed})
-    result = identify(read_recording(bag), PlantParams(), DEFAULT_NAMES)
+    scenario = excitation(perturbed(seed) | {"plant.sensors.seed": seed})
+    truth = scenario.plant
+    recording = measured(perturbed_run(seed), default_run[1], scenario.plant.sensors)
+    result = identify(recording, PlantParams(), DEFAULT_NAMES)
     errors = _errors(result, truth)
     assert all(abs(z) < 3.0 for _, z in errors.values()), errors
     assert result.not_identifiable == ()
@@ -93,11 +163,13 @@ def test_perturbed_plants_are_identified_within_3_standard_errors_with_sensor_no
 
 
 def test_all_nine_parameters_fit_but_the_yeoh_terms_are_reported_correlated(
-    tmp_path: Path,
+    default_run: tuple[Run, Recording], perturbed_run: Callable[..., Run]
 ) -> None:
     names = tuple(PARAMETERS)
-    bag, truth = excitation_bag(tmp_path, perturbed(4, names) | {"plant.sensors.seed": 4})
-    result = identify(read_recording(bag), PlantParams(), names)
+    scenario = excitation(perturbed(4, names) | {"plant.sensors.seed": 4})
+    truth = scenario.plant
+    recording = measured(perturbed_run(4, names), default_run[1], scenario.plant.sensors)
+    result = identify(recording, PlantParams(), names)
     errors = _errors(result, truth)
     assert all(abs(z) < 3.0 for _, z in errors.values()), errors
     reported = {f.parameters for f in result.not_identifiable}
@@ -125,9 +197,9 @@ def test_a_fig5_1_mhz_run_cannot_tell_v1_and_v2(tmp_path: Path) -> None:
     assert any("relaxation" in f.suggestion for f in result.not_identifiable)
 
 
-def test_the_excitation_tells_v1_and_v2(tmp_path: Path) -> None:
-    bag, plant = excitation_bag(tmp_path, {})
-    result = identify(read_recording(bag), plant, ("v1", "v2"))
+def test_the_excitation_tells_v1_and_v2(default_run: tuple[Run, Recording]) -> None:
+    run, recording = default_run
+    result = identify(recording, run.scenario.plant, ("v1", "v2"))
     assert result.not_identifiable == ()
     assert result.estimate("v2").relative_error < 1e-3
 
@@ -225,13 +297,15 @@ def test_usage_errors_exit_2(
     assert "no such file or directory" in capsys.readouterr().err
 
 
-def test_standard_errors_are_honest_over_noise_seeds(tmp_path: Path) -> None:
+def test_standard_errors_are_honest_over_noise_seeds(default_run: tuple[Run, Recording]) -> None:
     """Over 12 noise seeds of one plant, the errors divided by their standard errors have a
     spread near 1 (0.6-1.5): the standard errors neither flatter nor hide."""
+    run, grid = default_run
+    truth = run.scenario.plant
     z = []
     for seed in range(12):
-        bag, truth = excitation_bag(tmp_path / str(seed), {"plant.sensors.seed": 100 + seed})
-        result = identify(read_recording(bag), PlantParams(), DEFAULT_NAMES)
+        sensors = dataclasses.replace(truth.sensors, seed=100 + seed)
+        result = identify(measured(run, grid, sensors), PlantParams(), DEFAULT_NAMES)
         z.append([zi for _, zi in _errors(result, truth).values()])
     spread = np.sqrt(np.mean(np.square(z), axis=0))
     assert np.all((spread > 0.6) & (spread < 1.5)), dict(zip(DEFAULT_NAMES, spread, strict=True))
