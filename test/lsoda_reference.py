@@ -5,11 +5,12 @@ test_dob_continuous.py)."""
 from __future__ import annotations
 
 import itertools
+import math
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.integrate import solve_ivp
+from scipy.integrate import odeint
 
 from deva_ros.scenarios import ClosedLoopScenario
 
@@ -23,20 +24,24 @@ def segments(keys: Arr) -> list[tuple[int, int]]:
     return list(itertools.pairwise([0, *change.tolist(), len(keys)]))
 
 
-def piecewise(rhs: Any, y0: list[float], t: Arr, keys: Arr) -> Arr:
-    """Integrate y' = rhs(t, y, *keys[i]) with LSODA, the inputs held between their changes
-    (at samples of t); returns y at every t, shape (n, len(y0))."""
+def piecewise(rhs: Any, y0: list[float], t: Arr, keys: Arr, max_step: float | None = None) -> Arr:
+    """Integrate y' = rhs(t, y, *keys[i]) with LSODA (odeint: the stepping stays in Fortran),
+    the inputs held between their changes (at samples of t); returns y at every t, shape
+    (n, len(y0)). ``max_step`` [s]: the longest step LSODA may take, by default one period
+    of t (for a rhs that also varies with t inside a segment); ``math.inf`` leaves the step
+    to LSODA's error control, for a rhs of the state and the held inputs alone."""
     y, h = np.array(y0, dtype=float), float(t[1] - t[0])
+    h_max = h if max_step is None else max_step
     out = np.empty((len(t), len(y0)))
     for a, b in segments(keys):
         end = float(t[b]) if b < len(t) else float(t[-1]) + h
         grid = np.append(t[a:b], end)
         args = tuple(float(v) for v in keys[a])
-        sol = solve_ivp(rhs, (float(t[a]), end), y, method="LSODA", t_eval=grid, args=args,
-                        rtol=1e-9, atol=1e-12, max_step=h)  # fmt: skip
-        assert sol.success, sol.message
-        out[a:b] = sol.y[:, :-1].T
-        y = sol.y[:, -1]
+        sol, info = odeint(rhs, y, grid, args=args, rtol=1e-9, atol=1e-12, tfirst=True,
+                           hmax=0.0 if h_max == math.inf else h_max, full_output=True)  # fmt: skip
+        assert info["message"] == "Integration successful.", info["message"]
+        out[a:b] = sol[:-1]
+        y = sol[-1]
     return out
 
 
@@ -57,4 +62,5 @@ def eq28(
     keys = np.stack([columns[n] for n in INPUTS], axis=1)
     if reference is not None:  # (the segments are those of F_int, S_d and b)
         keys[:, 0] = 0.0
-    return piecewise(rhs, [delta0, velocity0], columns["t"], keys)[:, 0]
+    max_step = None if reference is not None else math.inf  # (linear in e: LSODA's steps)
+    return piecewise(rhs, [delta0, velocity0], columns["t"], keys, max_step)[:, 0]

@@ -102,7 +102,9 @@ def continuous_loop(columns: dict[str, Arr], plant: Films, model: Films, dob: bo
 
     keys = np.stack([columns[n] for n in ("delta_d", "plant_F_int", "S_d_command", "b_command")],
                     axis=1)  # fmt: skip
-    return piecewise(rhs, [0.0] * 9, columns["t"], keys)[:, 0]
+    # steps left to LSODA's error control (the inputs are held, the clamps are of the state):
+    # delta agrees with steps of at most one period to 3e-11 m (the RMS compared is 2e-5 m)
+    return piecewise(rhs, [0.0] * 9, columns["t"], keys, math.inf)[:, 0]
 
 
 def fig10(**extra: Any) -> dict[str, Arr]:
