@@ -168,28 +168,28 @@ def test_a_refused_force_raises_as_the_class_path() -> None:
 
 
 def test_parallel_kernel_is_cached_and_the_nodes_never_load_it() -> None:
-    """A second process loads the compiled parallel kernel from the cache (no compile) on a
-    threading layer of numba's; the ROS nodes' modules do not import the batch at all."""
+    """A fresh process loads the compiled parallel kernel from the cache (no compile) on a
+    threading layer of numba's; the ROS nodes' modules, imported first there, do not import
+    the batch at all. (This process runs the batch first: it compiles the kernel into the
+    cache or loads it from there.)"""
     pytest.importorskip("numba")
+    from deva_ros.sim import batch
+
+    batch.run_batch([load_scenario("fig8", {"duration": 0.002})] * 2)
     probe = (
         "import sys, numba\n"
+        "import deva_ros.nodes.controller_node, deva_ros.nodes.plant_node\n"
+        "import deva_ros.nodes.reference_node\n"
+        "nodes_loaded = 'deva_ros.sim.batch' in sys.modules\n"
         "from deva_ros.scenarios import load_scenario\n"
         "from deva_ros.sim import batch\n"
         "batch.run_batch([load_scenario('fig8', {'duration': 0.002})] * 2)\n"
         "s = batch.run_members.stats\n"
-        "print(sum(s.cache_hits.values()), sum(s.cache_misses.values()),"
+        "print(nodes_loaded, sum(s.cache_hits.values()), sum(s.cache_misses.values()),"
         " numba.threading_layer())\n"
     )
-    runs = [subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                           check=True, timeout=300).stdout.split() for _ in range(2)]  # fmt: skip
-    hits, misses, layer = runs[1]
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True, timeout=300).stdout.split()  # fmt: skip
+    loaded, hits, misses, layer = out
+    assert loaded == "False"
     assert (hits, misses) == ("1", "0") and layer in ("tbb", "omp", "workqueue")
-    nodes = (
-        "import sys\n"
-        "import deva_ros.nodes.controller_node, deva_ros.nodes.plant_node\n"
-        "import deva_ros.nodes.reference_node\n"
-        "print('deva_ros.sim.batch' in sys.modules)\n"
-    )
-    loaded = subprocess.run([sys.executable, "-c", nodes], capture_output=True, text=True,
-                            check=True, timeout=120).stdout  # fmt: skip
-    assert loaded.strip() == "False"
