@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
+from scipy.integrate import odeint
 
 from deva_ros.bag.reader import read_topics
 from deva_ros.cli import sim
@@ -61,7 +61,7 @@ def test_chirp_derivatives_match_finite_differences() -> None:
 
 
 def test_force_is_eq21_along_the_motion_against_an_ode_solution() -> None:
-    """F_int - F_em(measured V) - m delta'' equals F_ve from Eq 14-15 integrated by Radau
+    """F_int - F_em(measured V) - m delta'' equals F_ve from Eq 14-15 integrated by LSODA
     along the same delta(t), to 1e-6 N; F_em uses the supplies' outputs, which match
     HVSupply stepped sample by sample."""
     scenario = _short(**{"plant.sensors.position_noise": 0.0, "plant.sensors.force_noise": 0.0})
@@ -78,21 +78,24 @@ def test_force_is_eq21_along_the_motion_against_an_ode_solution() -> None:
                          zip(films.v_rates, films.B, gamma, strict=True)])  # fmt: skip
 
     gamma0 = films.relaxed_gamma(films.f_in(motion[0, 0]))
-    ode = solve_ivp(rhs, (0.0, t[-1]), gamma0, method="Radau", t_eval=t, rtol=1e-10,
-                    atol=1e-12, max_step=0.002)  # fmt: skip
-    f_ve = films.f_ve(ode.y[0], ode.y[1], films.f_in(motion[0]))
+    gamma, info = odeint(rhs, gamma0, t, rtol=1e-10, atol=1e-12, hmax=0.002, tfirst=True,
+                         full_output=True)  # fmt: skip
+    assert info["message"] == "Integration successful.", info["message"]
+    f_ve = films.f_ve(gamma[:, 0], gamma[:, 1], films.f_in(motion[0]))
     f_em = films.f_em(motion[0], c["plant_V1"] ** 2, c["plant_V2"] ** 2)
     expected = scenario.plant.mass * motion[2] + f_ve + f_em
     assert np.max(np.abs(c["force_measured"] - expected)) < 1e-6
     assert np.ptp(motion[2]) > 3.0  # the chirp really accelerates (m delta'' ~ 0.4 N)
     supplies = (HVSupply(scenario.plant.supply), HVSupply(scenario.plant.supply))
     period = 1.0 / scenario.sample_rate_hz
+    stepped = np.empty((len(t), 2))
     for k in range(len(t)):
         for i, supply in enumerate(supplies):
-            assert supply.voltage == pytest.approx(c[f"plant_V{i + 1}"][k], abs=1e-9)
+            stepped[k, i] = supply.voltage
             supply.command(c[f"V{i + 1}_command"][k], t[k])
             for j in range(5):  # the plant's 5 kHz sub-steps
                 supply.advance(period / 5, t[k] + (j + 1) * period / 5)
+    assert np.max(np.abs(stepped - np.column_stack([c["plant_V1"], c["plant_V2"]]))) <= 1e-9
 
 
 def test_supply_series_equals_the_class_with_gaps_and_refused_commands() -> None:
