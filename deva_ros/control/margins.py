@@ -29,6 +29,7 @@ while a period's voltage step stays below slew_rate / (2 pi f_s) (``Margin.slew_
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import OrderedDict
 from collections.abc import Callable
@@ -171,7 +172,8 @@ def closed_loop_matrix(
     supply_bandwidth_hz: float,
 ) -> NDArray[np.float64]:  # fmt: skip
     """The discrete closed-loop matrix (N x N) over one control period (module docstring);
-    ``gains``: the observer's, shape (GAIN_INTERVALS, 5) (``controller_kernel``)."""
+    ``gains``: the observer's, a row per measurement interval (``observer_gains``): the
+    first, one period's, is used."""
     from deva_ros.control.observer import linear_model
 
     films, m, T, S_c = FilmModel(p.films), p.mass, p.period, S_d
@@ -229,6 +231,15 @@ def radii(matrix: NDArray[np.float64]) -> tuple[float, float]:
     return float(np.max(size)), float(np.max(fast, initial=0.0))
 
 
+@functools.lru_cache(maxsize=64)
+def one_period_gain(p: ControllerParams) -> NDArray[np.float64]:
+    """The observer's gain for one period, shape (1, 5), per distinct parameter set: the loop
+    over one period needs no other interval's (each costs a Riccati solve)."""
+    from deva_ros.control.observer import observer_gains
+
+    return observer_gains(FilmModel(p.films), p, intervals=1)
+
+
 def check(
     p: ControllerParams, S_d: tuple[float, float], b: tuple[float, float],
     supply_bandwidth_hz: float, slew_rate: float = math.inf, points: int = RANGE_POINTS,
@@ -238,9 +249,7 @@ def check(
     ideal supply) and slew rate [V/s]; the worst point is that of the largest fast radius.
     With a finite slew rate the range is also checked with an ideal supply
     (``Margin.lag_held``)."""
-    from deva_ros.control.controller import controller_kernel
-
-    gains = controller_kernel(p)[1]
+    gains = one_period_gain(p)
     worst = (-1.0, -1.0, 0.0, 0.0)
     lag_held = False
     for s in np.unique(np.linspace(S_d[0], S_d[1], points)):

@@ -89,10 +89,12 @@ def placed_gain(a: np.ndarray, period: float, poles: np.ndarray) -> np.ndarray:
     return gain
 
 
-def observer_gains(films: FilmModel, params: ControllerParams) -> np.ndarray:
-    """Steady-state gains L for measurement intervals of 1 .. GAIN_INTERVALS periods (real-time
+def observer_gains(
+    films: FilmModel, params: ControllerParams, intervals: int = GAIN_INTERVALS
+) -> np.ndarray:
+    """Steady-state gains L for measurement intervals of 1 .. ``intervals`` periods (real-time
     measurements may arrive late or be lost; the nearest multiple's gain is used): shape
-    (GAIN_INTERVALS, 5), the columns in the order of z (``open_loop``: 0 for gamma)."""
+    (intervals, 5), the columns in the order of z (``open_loop``: 0 for gamma)."""
     mode = ObserverMode.of(params.observer)
     a, g = linear_model(films, params.mass, params.S_d)
     q = np.diag([params.force_noise, params.gamma_noise, params.gamma_noise,
@@ -101,8 +103,8 @@ def observer_gains(films: FilmModel, params: ControllerParams) -> np.ndarray:
         keep = [0, 1, 4]
         a, g, q = a[np.ix_(keep, keep)], g[np.ix_(keep, [0, 3])], q[np.ix_([0, 3], [0, 3])]
     poles = -params.observer_bandwidth * np.linspace(1.0, 2.0, a.shape[0])
-    gains = np.zeros((GAIN_INTERVALS, 5))
-    for n in range(1, GAIN_INTERVALS + 1):
+    gains = np.zeros((intervals, 5))
+    for n in range(1, intervals + 1):
         if mode == ObserverMode.LUENBERGER:
             gain = placed_gain(a, n * params.period, poles)
         else:
