@@ -443,14 +443,13 @@ def test_csv_values_read_back_bit_for_bit(tmp_path: Path) -> None:
     assert text[3].split(",")[0] == "-inf"
 
 
-def test_bag_only(tmp_path: Path) -> None:
-    """--no-csv --no-plots: the bag alone, the same bytes as with every output."""
-    argv = ["--scenario", "fig8", "--set", "duration=0.5"]
-    assert sim.main([*argv, "--out", str(tmp_path / "all")]) == 0
-    assert sim.main([*argv, "--out", str(tmp_path / "bag"), "--no-csv", "--no-plots"]) == 0
+def test_bag_only(tmp_path: Path, fig8_out: Output) -> None:
+    """--no-csv --no-plots: the bag alone, the same bytes as with every output (the run of
+    fig8_out)."""
+    argv = ["--scenario", "fig8", "--set", "duration=2", "--out", str(tmp_path / "bag")]
+    assert sim.main([*argv, "--no-csv", "--no-plots"]) == 0
     assert sorted(p.name for p in (tmp_path / "bag").iterdir()) == ["fig8_bag"]
-    assert sorted(p.name for p in (tmp_path / "all").iterdir()) == [
-        "fig8.csv", "fig8.png", "fig8_bag"]  # fmt: skip
+    assert sorted(p.name for p in fig8_out.out.iterdir()) == ["fig8.csv", "fig8.png", "fig8_bag"]
     for name in ("fig8_bag_0.mcap", "metadata.yaml"):
         only = (tmp_path / "bag" / "fig8_bag" / name).read_bytes()
-        assert only == (tmp_path / "all" / "fig8_bag" / name).read_bytes()
+        assert only == (fig8_out.out / "fig8_bag" / name).read_bytes()
