@@ -204,27 +204,28 @@ def test_the_excitation_tells_v1_and_v2(default_run: tuple[Run, Recording]) -> N
     assert result.estimate("v2").relative_error < 1e-3
 
 
-def test_plant_yaml_reproduces_the_bag_through_sim(tmp_path: Path) -> None:
+def test_plant_yaml_reproduces_the_bag_through_sim(
+    tmp_path: Path, default_run: tuple[Run, Recording]
+) -> None:
     """identify's plant.yaml, given to ``sim --set plant=...`` with the sensors' noise off,
     reproduces the recorded force to the load cell's noise (2 mN rms); the plant identify
-    started from does not. The file is also what the nodes and the controller's model read."""
+    started from (its force without noise: F_int of the default run) does not. The file is
+    also what the nodes and the controller's model read."""
     bag, truth = excitation_bag(tmp_path, perturbed(5))
     out = tmp_path / "id"
     assert identify_cli.main([str(bag), "--out", str(out)]) == 0
     assert {p.name for p in out.iterdir()} == {"plant.yaml", "identify.json", "identify.png"}
     recorded = read_topics(bag)["load_cell"]["force_measured"]
 
-    def rerun(name: str, *sets: str) -> float:
-        quiet = [f"--set=plant.sensors.{k}_noise=0" for k in ("position", "force")]
-        assert sim.main(["--scenario", "identify_excitation", "--out", str(tmp_path / name),
-                         *sets, *quiet, "--no-csv", "--no-plots"]) == 0  # fmt: skip
-        force = read_topics(tmp_path / name / "identify_excitation_bag")["load_cell"]
-        return float(np.sqrt(np.mean((force["force_measured"] - recorded) ** 2)))
-
-    assert rerun("twin", f"--set=plant={out / 'plant.yaml'}") == pytest.approx(
-        FORCE_NOISE, rel=0.03
-    )
-    assert rerun("nominal") > 50 * FORCE_NOISE  # the defaults are far off that plant
+    quiet = [f"--set=plant.sensors.{k}_noise=0" for k in ("position", "force")]
+    assert sim.main(["--scenario", "identify_excitation", "--out", str(tmp_path / "twin"),
+                     f"--set=plant={out / 'plant.yaml'}", *quiet, "--no-csv",
+                     "--no-plots"]) == 0  # fmt: skip
+    twin = read_topics(tmp_path / "twin" / "identify_excitation_bag")["load_cell"]
+    rms = float(np.sqrt(np.mean((twin["force_measured"] - recorded) ** 2)))
+    assert rms == pytest.approx(FORCE_NOISE, rel=0.03)
+    nominal = default_run[0].columns["plant_F_int"]
+    assert float(np.sqrt(np.mean((nominal - recorded) ** 2))) > 50 * FORCE_NOISE  # far off
     plant = load_plant_params(out / "plant.yaml")
     model = load_params(ControllerParams, out / "plant.yaml", "controller")
     assert (model.films, model.mass) == (plant.films, plant.mass)
