@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -107,9 +108,11 @@ def holding_inputs(films: FilmModel, delta: float, S_c: float = 50.0) -> tuple[f
     return (S_c * (films.d - delta) + fin) / k, (S_c * (films.d + delta) - fin) / k
 
 
+@functools.cache
 def run_held(observer: str, seconds: float = 1.0) -> tuple[np.ndarray, np.ndarray, float]:
     """Plant at rest at HOLD with fixed voltages; observer started WRONG after its first
-    correct(). Returns (gamma error at the end, true gamma, velocity error at the end)."""
+    correct(). Returns (gamma error at the end, true gamma, velocity error at the end): run
+    once per observer, shared by the tests that read it (read only)."""
     plant = Plant(from_mapping(PlantParams, {"initial_delta": HOLD, "supply": FAST_SUPPLY}))
     params = ControllerParams(observer=observer)
     obs = Observer(params)
@@ -127,7 +130,9 @@ def run_held(observer: str, seconds: float = 1.0) -> tuple[np.ndarray, np.ndarra
     s = plant.state
     assert abs(s.delta - HOLD) < 1e-5  # the output really was held
     gamma = np.array(s.gamma)
-    return np.array(z[2:4]) - gamma, gamma, z[1] - s.velocity
+    err = np.array(z[2:4]) - gamma
+    err.flags.writeable = gamma.flags.writeable = False  # (shared)
+    return err, gamma, z[1] - s.velocity
 
 
 def test_kalman_position_and_velocity_converge_from_a_wrong_start() -> None:
