@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.integrate import solve_ivp
+from scipy.integrate import odeint
 
 from deva_ros.control import kernels
 from deva_ros.control.kernels import LawOutput
@@ -20,7 +20,6 @@ from deva_ros.physics.params import FilmParams
 FILMS = FilmModel(FilmParams())
 ALPHA, D = FILMS.alpha, FILMS.d
 U_MIN, U_MAX = 1.0, 1.0e8  # (1 V)^2, (10 kV)^2
-METHOD = "Radau"
 FLOOR = 2.0 * ALPHA * D * U_MIN  # 2 alpha d u_min [N]
 
 
@@ -109,13 +108,13 @@ def test_control_in_plant_model_gives_eq28(
     delta0 = e0  # delta_d(0) = 0
     x0 = [delta0, amplitude * w + v0, *FILMS.relaxed_gamma(FILMS.f_in(delta0))]
     t_eval = np.linspace(0.0, 1.0, 501)
-    sol = solve_ivp(rhs, (0.0, 1.0), x0, method=METHOD, t_eval=t_eval, rtol=1e-10,
-                    atol=[1e-13, 1e-11, 1e-12, 1e-12])  # fmt: skip
-    assert sol.success
-    e = sol.y[0] - amplitude * np.sin(w * t_eval)
+    x, info = odeint(rhs, x0, t_eval, rtol=1e-10, atol=[1e-13, 1e-11, 1e-12, 1e-12],
+                     tfirst=True, full_output=True, mxstep=100_000)  # fmt: skip
+    assert info["message"] == "Integration successful.", info["message"]
+    e = x[:, 0] - amplitude * np.sin(w * t_eval)
     ref = closed_form_error(t_eval, m, b, S_d, f_int, e0, v0)
     assert np.max(np.abs(e - ref)) < 1e-4 * np.max(np.abs(ref))
-    outs = [control(t, x) for t, x in zip(t_eval, sol.y.T, strict=True)]
+    outs = [control(t, xk) for t, xk in zip(t_eval, x, strict=True)]
     assert not any(out.infeasible for out in outs)
     share = np.mean([out.S_c > S_d * (1.0 + 1e-9) for out in outs])
     if raised:
