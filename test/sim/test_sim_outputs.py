@@ -29,7 +29,7 @@ from deva_ros.sim.output import write_bag, write_columns_csv
 
 Columns = dict[str, NDArray[np.float64]]
 PERIOD_NS = 1_000_000  # 1 kHz control rate
-FIG8_PERIODS = 2000  # fig8 with duration = 2 s
+FIG8_PERIODS = 1000  # fig8 with duration = 1 s
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 # A scenario whose signals all move within a short run (so value checks are not 0 == 0).
@@ -79,10 +79,11 @@ def _scenario(source: str, overrides: dict[str, Any]) -> ClosedLoopScenario:
 
 @pytest.fixture(scope="module")
 def fig8_out(tmp_path_factory: pytest.TempPathFactory) -> Output:
-    """``sim --scenario fig8 --out DIR --set duration=2``."""
+    """``sim --scenario fig8 --out DIR --set duration=1`` (fig8's first event is at 5 s:
+    1 s holds the supplies' start-up, as 2 s did)."""
     out = tmp_path_factory.mktemp("fig8") / "out"
-    rc = sim.main(["--scenario", "fig8", "--out", str(out), "--set", "duration=2"])
-    return Output(rc, out, "fig8", _scenario("fig8", {"duration": 2.0}))
+    rc = sim.main(["--scenario", "fig8", "--out", str(out), "--set", "duration=1"])
+    return Output(rc, out, "fig8", _scenario("fig8", {"duration": 1.0}))
 
 
 @pytest.fixture(scope="module")
@@ -446,7 +447,7 @@ def test_csv_values_read_back_bit_for_bit(tmp_path: Path) -> None:
 def test_bag_only(tmp_path: Path, fig8_out: Output) -> None:
     """--no-csv --no-plots: the bag alone, the same bytes as with every output (the run of
     fig8_out)."""
-    argv = ["--scenario", "fig8", "--set", "duration=2", "--out", str(tmp_path / "bag")]
+    argv = ["--scenario", "fig8", "--set", "duration=1", "--out", str(tmp_path / "bag")]
     assert sim.main([*argv, "--no-csv", "--no-plots"]) == 0
     assert sorted(p.name for p in (tmp_path / "bag").iterdir()) == ["fig8_bag"]
     assert sorted(p.name for p in fig8_out.out.iterdir()) == ["fig8.csv", "fig8.png", "fig8_bag"]
