@@ -1,7 +1,15 @@
-"""Fixtures of the multi-process ROS 2 tests (the harness is test/ros_harness.py; it is
-imported only by the tests that ask for these fixtures, so the pure tests need no ROS)."""
+"""The suite's settings, its hang guard, and shared fixtures: the ROS 2 domain and harness of
+the multi-process tests (test/ros_harness.py, imported only by the tests that ask for them, so
+the pure tests need no ROS) and the sim bag."""
 
 from __future__ import annotations
+
+import os
+
+# One BLAS thread per test process (before numpy loads): the tests' matrices are small, and
+# OpenBLAS's threads on 2 busy cores (2 xdist workers) made an SVD 50-100x slower (helper 23:
+# test_margins 34 -> 3.8 s, test_identify 138 -> 45 s at load 5-8). Children inherit it.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from collections.abc import Iterable
 from pathlib import Path
