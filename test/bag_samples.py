@@ -25,15 +25,21 @@ def assert_readers_decode_every_message(path: Path) -> int:
         for conn, _, raw in bag.messages():
             bag.deserialize(raw, conn.msgtype)
             count += 1
+    assert mcap_decoded_count(path) == count
+    return count
+
+
+def mcap_decoded_count(path: Path) -> int:
+    """How many messages the mcap library (mcap-ros2-support, by the schemas in the files)
+    decodes from a bag's .mcap files (or one .mcap file), each to a message."""
     decoded = 0
     for file in sorted(path.glob("*.mcap")) if path.is_dir() else [path]:
         with file.open("rb") as stream:
-            for item in make_reader(stream, decoder_factories=[DecoderFactory()]) \
-                    .iter_decoded_messages():  # fmt: skip
+            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+            for item in reader.iter_decoded_messages(log_time_order=False):  # (a count)
                 assert item.decoded_message is not None
                 decoded += 1
-    assert decoded == count
-    return count
+    return decoded
 
 
 def wire_bytes(msg: Any, msgtype: str) -> bytes:
