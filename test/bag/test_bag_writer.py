@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import signal
-import subprocess
-import sys
-import textwrap
 import time
+from multiprocessing.connection import Connection
 from pathlib import Path
 
 import pytest
@@ -108,34 +107,32 @@ def test_refuses_to_overwrite(tmp_path: Path) -> None:
 
 
 # A writer process that writes one message per ms (log time = k ms), flushes every
-# FLUSH_PERIOD s and prints k every 20 ms: killed with SIGKILL mid-run.
+# FLUSH_PERIOD s and reports k every 20 ms: killed with SIGKILL once it reached KILL_AT. It
+# is forked from this process (the writer's modules already imported: no interpreter start).
 FLUSH_PERIOD = 0.25
-CHILD = textwrap.dedent(
-    """
-    import sys, time
-    from pathlib import Path
-    sys.path.insert(0, {test_dir!r})
-    from test_bag_writer import CMD, KIT, TYPESTORE, BagWriter, c, rosbags_qos
-    writer = BagWriter(Path(sys.argv[1]), storage=sys.argv[2], split_seconds=float(sys.argv[3]))
+KILL_AT = 1500  # messages (1.5 s): losing more than 1 s is possible (a broken flush loses all)
+
+
+def _write_until_killed(bag: Path, storage: str, split: float, progress: Connection) -> None:
+    """The forked writer process's body: never returns."""
+    writer = BagWriter(bag, storage=storage, split_seconds=split)
     writer.open()
     conn = writer.add_connection("/deva/voltage_command", CMD.msgtype, typestore=TYPESTORE,
-                                 offered_qos_profiles=[rosbags_qos(CMD.qos)])
-    t0 = last_flush = last_print = time.monotonic()
+                                 offered_qos_profiles=[rosbags_qos(CMD.qos)])  # fmt: skip
+    t0 = last_flush = last_report = time.monotonic()
     k = 0
     while True:
         data = TYPESTORE.serialize_cdr(c.voltage_command(KIT, float(k), 0.0), CMD.msgtype)
         writer.write(conn, k * 1_000_000, data)
         now = time.monotonic()
-        if now - last_flush >= {flush}:
+        if now - last_flush >= FLUSH_PERIOD:
             writer.flush()
             last_flush = now
-        if now - last_print >= 0.02:
-            print(k, flush=True)
-            last_print = now
+        if now - last_report >= 0.02:
+            progress.send(k)
+            last_report = now
         k += 1
         time.sleep(max(0.0, t0 + k * 0.001 - time.monotonic()))
-    """
-)
 
 
 @pytest.mark.parametrize(("storage", "split"), [("mcap", 0.0), ("mcap", 1.0), ("sqlite3", 0.0)])
@@ -143,23 +140,24 @@ def test_kill_9_loses_at_most_one_second_after_repair(
     tmp_path: Path, storage: str, split: float
 ) -> None:
     bag = tmp_path / "crashed"
-    code = CHILD.format(test_dir=str(Path(__file__).parent), flush=FLUSH_PERIOD)
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code, str(bag), storage, str(split)],
-        stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    progress, child_end = multiprocessing.get_context("fork").Pipe(duplex=False)
+    proc = multiprocessing.get_context("fork").Process(
+        target=_write_until_killed, args=(bag, storage, split, child_end), daemon=True
+    )
+    proc.start()
+    child_end.close()
     written = -1
     deadline = time.monotonic() + 60
     try:
-        while written < 2500 and time.monotonic() < deadline:
-            line = proc.stdout.readline() if proc.stdout else ""
-            if not line:
-                break
-            written = int(line)
+        while written < KILL_AT and progress.poll(max(0.0, deadline - time.monotonic())):
+            written = progress.recv()
+    except EOFError:  # the writer process died: written tells how far it came
+        pass
     finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-    assert written >= 2500, f"the writer process only reached message {written}"
+        proc.kill()  # SIGKILL
+        proc.join(timeout=10)
+    assert proc.exitcode == -signal.SIGKILL, proc.exitcode
+    assert written >= KILL_AT, f"the writer process only reached message {written}"
     if storage == "mcap":  # the last file has no summary: unreadable until repaired
         with pytest.raises(Exception, match="magic"):
             _read(bag)
