@@ -43,10 +43,12 @@ def _per_message(path: Path, t: NDArray[np.float64], columns: dict[str, NDArray[
                 bag.write(name, tk, c.message(KIT, name, tk, values))
 
 
-@pytest.mark.parametrize("n", [1, 5, 7000])
+@pytest.mark.parametrize("n", [1, 5, 3500])
 def test_write_periods_equals_writing_message_by_message(tmp_path: Path, n: int) -> None:
-    """A run's eight topics, one message per period (7000 periods: several 1 MiB chunks, the
-    last one left pending for close()): the .mcap and metadata.yaml are byte-identical."""
+    """A run's eight topics, one message per period (3500 periods: four 1 MiB chunks, one
+    closed every ~854 periods: the first block of 3000 closes three, the second starts inside
+    the fourth and closes it, the last one is left pending for close()): the .mcap and
+    metadata.yaml are byte-identical."""
     t = np.arange(n) * 1e-3 + 0.0005  # stamps on ns ties: rounded alike
     columns = _columns(n)
     _per_message(tmp_path / "slow" / "bag", t, columns, SIM_ORDER)
@@ -97,24 +99,28 @@ def test_write_rows_between_single_writes(tmp_path: Path, compression: str) -> N
 
 
 def test_bulk_bag_is_read_by_anyreader_and_mcap(tmp_path: Path) -> None:
-    """Every message of a bulk-written bag decodes with rosbags and with mcap-ros2-support
-    to the values and stamps written."""
-    n = 3000
+    """Every message of a bulk-written bag (1000 periods: a chunk closed by write_rows, the
+    pending one by close()) decodes with rosbags and with mcap-ros2-support to the values and
+    stamps written."""
+    n = 1000
     t = np.arange(n) * 1e-3
     columns = _columns(n, seed=3)
     with ContractBagWriter(tmp_path / "bag") as bag:
         bag.write_periods(t, columns, SIM_ORDER)
     seen: dict[str, list[tuple[float, ...]]] = {}
+    logs: dict[str, list[int]] = {}
+    stamps: dict[str, list[float]] = {}
     with AnyReader([tmp_path / "bag"], default_typestore=TYPESTORE) as reader:
         assert reader.message_count == 8 * n
         for conn, log_ns, raw in reader.messages():
             name = conn.topic.rsplit("/", 1)[1]
             msg = reader.deserialize(raw, conn.msgtype)
-            k = len(seen.setdefault(name, []))
-            assert log_ns == round(t[k] * 1e9)
-            assert c.message_time(msg, log_ns) == pytest.approx(t[k], abs=1e-12)
-            seen[name].append(c.message_values(name, msg))
-    for name, rows in seen.items():
+            logs.setdefault(name, []).append(log_ns)
+            stamps.setdefault(name, []).append(c.message_time(msg, log_ns))
+            seen.setdefault(name, []).append(c.message_values(name, msg))
+    for name, rows in seen.items():  # message k of each topic: period k
+        np.testing.assert_array_equal(logs[name], np.round(t * 1e9).astype(np.int64))
+        np.testing.assert_allclose(stamps[name], t, rtol=0.0, atol=1e-12, err_msg=name)
         expected = np.column_stack(c.columns_of(columns, name))
         np.testing.assert_array_equal(np.array(rows), expected, err_msg=name)
     (path,) = (tmp_path / "bag").glob("*.mcap")
