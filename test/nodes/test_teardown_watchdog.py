@@ -27,12 +27,12 @@ def test_a_step_stuck_in_python_ends_the_process_with_its_status_naming_the_step
         from deva_ros.nodes.teardown import Teardown
         teardown = Teardown("prog", status=3)
         teardown.step("quick step", lambda: print("quick step done"), 5.0)
-        teardown.step("stuck step", threading.Event().wait, 0.5)
+        teardown.step("stuck step", threading.Event().wait, 0.2)
         print("after the stuck step")
     """)
     assert done.returncode == 3, done.stderr
     assert done.stdout.splitlines() == ["quick step done"]
-    assert "prog: shutdown step 'stuck step' did not return within 0.5 s" in done.stderr
+    assert "prog: shutdown step 'stuck step' did not return within 0.2 s" in done.stderr
     assert "Timeout (" not in done.stderr  # the Python watchdog, not the backstop
 
 
@@ -44,12 +44,12 @@ def test_a_step_stuck_holding_the_gil_ends_by_the_backstop_with_the_stacks() -> 
         def hold_the_gil():  # exponential backtracking: the regex engine never lets go
             re.match(r"(a+)+$", "a" * 64 + "b")
 
-        Teardown("prog", status=0).step("stuck step", hold_the_gil, 0.5)
+        Teardown("prog", status=0).step("stuck step", hold_the_gil, 0.2)
         print("after the stuck step")
     """)
     assert done.returncode == 1, done.stderr  # faulthandler's exit
     assert done.stdout == ""
-    assert f"Timeout (0:00:0{0.5 + BACKSTOP:g}" in done.stderr, done.stderr
+    assert f"Timeout (0:00:0{0.2 + BACKSTOP:g}" in done.stderr, done.stderr
     assert "in hold_the_gil" in done.stderr and "in step" in done.stderr, done.stderr
     assert "did not return" not in done.stderr  # no Python thread could run meanwhile
 
@@ -65,7 +65,7 @@ def test_the_test_bound_of_the_hang_guard_holds_after_a_teardown_step(tmp_path: 
         from deva_ros.nodes.teardown import Teardown
         hang_guard.HANG_LOG = __import__("pathlib").Path({str(log)!r})
         hang_guard.install()
-        hang_guard.arm(2.0, "the test")
+        hang_guard.arm(1.0, "the test")
         Teardown("prog", status=0).step("quick step", lambda: None, 5.0)
         print("after the step", flush=True)
         re.match(r"(a+)+$", "a" * 64 + "b")  # holds the GIL for ever
@@ -74,5 +74,5 @@ def test_the_test_bound_of_the_hang_guard_holds_after_a_teardown_step(tmp_path: 
     assert done.returncode == 1, done.stderr  # faulthandler's exit, from the guard's bound
     assert done.stdout == "after the step\n"
     text = log.read_text()
-    assert text.startswith("hung: the test (no progress for 2 s)"), text
+    assert text.startswith("hung: the test (no progress for 1 s)"), text
     assert "most recent call first" in text, text
