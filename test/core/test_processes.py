@@ -81,10 +81,10 @@ def test_sigint_ignored_is_escalated_to_sigkill_after_the_grace(tmp_path: Path) 
     procs.start("stubborn", _child(IGNORES_SIGINT))
     assert _wait_line(tmp_path / "stubborn.log") == "ready"
     t0 = time.monotonic()
-    codes = procs.stop(grace=1.0, on_kill=killed.append)
+    codes = procs.stop(grace=0.3, on_kill=killed.append)
     took = time.monotonic() - t0
     assert codes == {"stubborn": -signal.SIGKILL} and killed == ["stubborn"]
-    assert 1.0 <= took < 20.0, f"stopped after {took:.2f} s (grace 1 s)"
+    assert 0.3 <= took < 20.0, f"stopped after {took:.2f} s (grace 0.3 s)"
 
 
 def test_groups_are_stopped_in_order(tmp_path: Path) -> None:
