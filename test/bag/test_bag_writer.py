@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import multiprocessing
+import shutil
 import signal
 import time
-from multiprocessing.connection import Connection
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 
 import pytest
@@ -135,28 +136,69 @@ def _write_until_killed(bag: Path, storage: str, split: float, progress: Connect
         time.sleep(max(0.0, t0 + k * 0.001 - time.monotonic()))
 
 
-@pytest.mark.parametrize(("storage", "split"), [("mcap", 0.0), ("mcap", 1.0), ("sqlite3", 0.0)])
-def test_kill_9_loses_at_most_one_second_after_repair(
-    tmp_path: Path, storage: str, split: float
-) -> None:
-    bag = tmp_path / "crashed"
-    progress, child_end = multiprocessing.get_context("fork").Pipe(duplex=False)
-    proc = multiprocessing.get_context("fork").Process(
-        target=_write_until_killed, args=(bag, storage, split, child_end), daemon=True
-    )
-    proc.start()
-    child_end.close()
-    written = -1
+def _last_report(progress: Connection, last: int) -> int:
+    """The last message a killed writer process reported (what was still in its pipe)."""
+    try:
+        while progress.poll(10.0):
+            last = progress.recv()
+    except EOFError:  # its end closed: it is gone
+        pass
+    return last
+
+
+CASES = [("mcap", 0.0), ("mcap", 1.0), ("sqlite3", 0.0)]  # (storage, split_seconds)
+
+
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, float], tuple[Path, int]]:
+    """The writer processes of CASES, run at the same time, each SIGKILLed once it reported
+    KILL_AT (checked: killed by the signal): per case its damaged bag (read only: copy it)
+    and the last message it reported. Bounded: 60 s."""
+    fork = multiprocessing.get_context("fork")
+    running = {}
+    for storage, split in CASES:
+        bag = tmp_path_factory.mktemp("crashed") / "crashed"
+        progress, child_end = fork.Pipe(duplex=False)
+        proc = fork.Process(target=_write_until_killed, args=(bag, storage, split, child_end),
+                            daemon=True)  # fmt: skip
+        proc.start()
+        child_end.close()
+        running[storage, split] = (bag, proc, progress)
+    written = dict.fromkeys(running, -1)
     deadline = time.monotonic() + 60
     try:
-        while written < KILL_AT and progress.poll(max(0.0, deadline - time.monotonic())):
-            written = progress.recv()
-    except EOFError:  # the writer process died: written tells how far it came
-        pass
+        waiting = dict(running)
+        while waiting and time.monotonic() < deadline:
+            pipes = [progress for _, _, progress in waiting.values()]
+            ready = wait(pipes, timeout=max(0.0, deadline - time.monotonic()))
+            for case, (_, proc, progress) in list(waiting.items()):
+                if progress not in ready:
+                    continue
+                try:
+                    written[case] = progress.recv()
+                except EOFError:  # the writer process died: written tells how far it came
+                    del waiting[case]
+                    continue
+                if written[case] >= KILL_AT:
+                    proc.kill()  # SIGKILL
+                    written[case] = _last_report(progress, written[case])
+                    del waiting[case]
     finally:
-        proc.kill()  # SIGKILL
-        proc.join(timeout=10)
-    assert proc.exitcode == -signal.SIGKILL, proc.exitcode
+        for _, proc, _ in running.values():
+            proc.kill()
+            proc.join(timeout=10)
+    for case, (_, proc, _) in running.items():
+        assert proc.exitcode == -signal.SIGKILL, (case, proc.exitcode)
+    return {case: (bag, written[case]) for case, (bag, _, _) in running.items()}
+
+
+@pytest.mark.parametrize(("storage", "split"), CASES)
+def test_kill_9_loses_at_most_one_second_after_repair(
+    tmp_path: Path, storage: str, split: float, killed: dict[tuple[str, float], tuple[Path, int]]
+) -> None:
+    crashed, written = killed[storage, split]
+    bag = tmp_path / "crashed"
+    shutil.copytree(crashed, bag)
     assert written >= KILL_AT, f"the writer process only reached message {written}"
     if storage == "mcap":  # the last file has no summary: unreadable until repaired
         with pytest.raises(Exception, match="magic"):
