@@ -1,8 +1,8 @@
 """The in-process node tier's harness: PlantNode / ControllerNode built in the pytest process
 (rclpy ``parameter_overrides``), spun on ONE executor (rclpy's EventsExecutor, as the nodes
 run in production: ``executor: events``) together with a test node, in a ROS context of the
-test's own, in a domain of its module's own (:func:`module_domain`: localhost-only
-discovery). No processes: every wait is
+test's own, in a domain of the tier's own (:func:`claimed_domain`, localhost-only
+discovery: :func:`module_domain`). No processes: every wait is
 a bounded number of executor wake-ups, every teardown step bounded (hang_guard)."""
 
 from __future__ import annotations
@@ -147,22 +147,29 @@ def _values(s: Any) -> dict[str, str]:
             **{kv.key: kv.value for kv in s.values}}  # fmt: skip
 
 
-def module_domain() -> Iterator[int]:
-    """A ROS domain of one test module alone, as test/conftest.py's ``domain`` claims one for
-    a test (ros_harness.claim_domain: a lock file, and no node found in it), with
-    localhost-only discovery: the body of the ``module_domain`` fixture (conftest.py here).
-    Per module, not per test: the claim's probe listens 0.6 s, more than most tests of this
-    tier take; each test still gets a context and nodes of its own."""
+def claimed_domain() -> Iterator[int]:
+    """A ROS domain of the in-process tier alone, claimed as test/conftest.py's ``domain``
+    claims one for a test (ros_harness.claim_domain: a lock file, and no node found in it),
+    released at the end: the body of the ``tier_domain`` fixture (conftest.py here). Once per
+    session (an xdist worker its own), not per test or module: the claim's probe listens
+    0.6 s, more than most tests of this tier take. Its modules run one after another in a
+    session, and each test gets a context and nodes of its own, all destroyed at its end."""
     from ros_harness import claim_domain
 
     number, lock = claim_domain()
     try:
-        with pytest.MonkeyPatch.context() as env:
-            env.setenv("ROS_DOMAIN_ID", str(number))
-            env.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-            yield number
+        yield number
     finally:
         lock.close()
+
+
+def module_domain(number: int) -> Iterator[int]:
+    """The tier's domain ``number`` with localhost-only discovery, set in the environment for
+    one test module (before its contexts are made): the body of ``module_domain``."""
+    with pytest.MonkeyPatch.context() as env:
+        env.setenv("ROS_DOMAIN_ID", str(number))
+        env.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        yield number
 
 
 def open_tier(domain: int) -> Iterator[Tier]:

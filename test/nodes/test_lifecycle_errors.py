@@ -27,8 +27,8 @@ from deva_ros.nodes.plant_node import PlantNode  # noqa: E402
 
 @pytest.fixture
 def context(module_domain: int) -> Iterator[Any]:
-    """An rclpy context of this test's own, in the module's ROS domain (module_domain,
-    conftest.py: no node of another module or run in it); the stop request reset afterwards."""
+    """An rclpy context of this test's own, in the tier's ROS domain (module_domain,
+    conftest.py: no node of another run in it); the stop request reset afterwards."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=module_domain)
     try:
