@@ -31,15 +31,32 @@ def assert_readers_decode_every_message(path: Path) -> int:
 
 def mcap_decoded_count(path: Path) -> int:
     """How many messages the mcap library (mcap-ros2-support, by the schemas in the files)
-    decodes from a bag's .mcap files (or one .mcap file), each to a message."""
+    decodes from a bag's .mcap files (or one .mcap file), each to a message.
+
+    The library reads every message record and its schema from each file; decoding is a pure
+    function of (schema, encoding, bytes), so a triple already decoded in this process (the
+    same recording in another storage) is not decoded again: the count is the same."""
     decoded = 0
     for file in sorted(path.glob("*.mcap")) if path.is_dir() else [path]:
         with file.open("rb") as stream:
-            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-            for item in reader.iter_decoded_messages(log_time_order=False):  # (a count)
-                assert item.decoded_message is not None
+            reader = make_reader(stream)
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                assert schema is not None
+                key = (schema.name, schema.encoding, schema.data, channel.message_encoding)
+                if (key, message.data) not in _MCAP_DECODED:
+                    decoder = _MCAP_DECODERS.get(key)
+                    if decoder is None:
+                        decoder = DecoderFactory().decoder_for(channel.message_encoding, schema)
+                        assert decoder is not None, f"{file}: no decoder for {schema.name}"
+                        _MCAP_DECODERS[key] = decoder
+                    assert decoder(message.data) is not None
+                    _MCAP_DECODED.add((key, message.data))
                 decoded += 1
     return decoded
+
+
+_MCAP_DECODERS: dict[tuple[str, str, bytes, str], Any] = {}  # mcap-ros2's, per schema
+_MCAP_DECODED: set[tuple[tuple[str, str, bytes, str], bytes]] = set()  # (schema, bytes) decoded
 
 
 def wire_bytes(msg: Any, msgtype: str) -> bytes:

@@ -135,13 +135,15 @@ def _unzeroed_padding(msg: Any, msgtype: str) -> bytes:
 
 
 @pytest.fixture(scope="module")
-def bringup(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Any], Stored, Reference]:
-    """A bringup-like recording (seed 1), what AnyReader reads of it written as a plain MCAP
-    bag, and that bag's reference decoding of /deva and /deva2: made once, read only."""
+def bringup(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[list[Any], Path, Stored, Reference]:
+    """A bringup-like recording (seed 1) written as a plain MCAP bag, what AnyReader reads of
+    it, and that bag's reference decoding of /deva and /deva2: made once, read only."""
     messages = recording(seed=1)
     bag = tmp_path_factory.mktemp("bringup") / "run_bag"
     write_messages(bag, messages)
-    return messages, stored(bag), reference_read(bag, ("/deva", "/deva2"))
+    return messages, bag, stored(bag), reference_read(bag, ("/deva", "/deva2"))
 
 
 @pytest.mark.parametrize(
@@ -150,18 +152,20 @@ def bringup(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Any], Stored
     ids=["mcap", "zstd_chunks", "split_files", "sqlite3"],
 )
 def test_bringup_like_recording(
-    tmp_path: Path, options: dict[str, Any], bringup: tuple[list[Any], Stored, Reference]
+    tmp_path: Path, options: dict[str, Any], bringup: tuple[list[Any], Path, Stored, Reference]
 ) -> None:
     """Log times after the stamps, another namespace, a foreign topic, lost messages; MCAP
     (plain, zstd, several files: the bulk path) and sqlite3 (AnyReader). Every storage holds
     the same messages (the same definitions, log times and bytes, read by AnyReader), so the
-    reference decoding (every message deserialised by rosbags) is the plain bag's."""
-    messages, plain, ref = bringup
-    bag = tmp_path / "run_bag"
-    write_messages(bag, messages, **options)
+    reference decoding (every message deserialised by rosbags) is the plain bag's (the
+    fixture's bag: the "mcap" case reads it)."""
+    messages, bag, plain, ref = bringup
+    if options:
+        bag = tmp_path / "run_bag"
+        write_messages(bag, messages, **options)
+        assert stored(bag) == plain
     if "split_bytes" in options:
         assert len(list(bag.glob("*.mcap"))) > 2
-    assert stored(bag) == plain
     data = assert_same_as_reference(bag, ref)
     assert len(data.topics["joint_states"]["t"]) == 2990
     assert data.other_topics == {"/deva2/joint_states": 3000, "/chatter": 30}
