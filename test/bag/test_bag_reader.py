@@ -134,13 +134,17 @@ def _unzeroed_padding(msg: Any, msgtype: str) -> bytes:
     return serialize_message(as_rclpy)[: len(clean)]
 
 
+PERIODS = 1500  # bringup-like: 2 chunks per MCAP file, 6 files split at 300 kB, 2 watchdogs
+
+
 @pytest.fixture(scope="module")
 def bringup(
     tmp_path_factory: pytest.TempPathFactory,
 ) -> tuple[list[Any], Path, Stored, Reference]:
-    """A bringup-like recording (seed 1) written as a plain MCAP bag, what AnyReader reads of
-    it, and that bag's reference decoding of /deva and /deva2: made once, read only."""
-    messages = recording(seed=1)
+    """A bringup-like recording (seed 1, ``PERIODS``) written as a plain MCAP bag, what
+    AnyReader reads of it, and that bag's reference decoding of /deva and /deva2: made once,
+    read only."""
+    messages = recording(seed=1, n=PERIODS)
     bag = tmp_path_factory.mktemp("bringup") / "run_bag"
     write_messages(bag, messages)
     return messages, bag, stored(bag), reference_read(bag, ("/deva", "/deva2"))
@@ -167,9 +171,10 @@ def test_bringup_like_recording(
     if "split_bytes" in options:
         assert len(list(bag.glob("*.mcap"))) > 2
     data = assert_same_as_reference(bag, ref)
-    assert len(data.topics["joint_states"]["t"]) == 2990
-    assert data.other_topics == {"/deva2/joint_states": 3000, "/chatter": 30}
-    assert [r.message for r in data.diagnostics] == [f"watchdog {k}" for k in (0, 1000, 2000)]
+    assert len(data.topics["joint_states"]["t"]) == PERIODS - 10  # 10 periods lost
+    assert data.other_topics == {"/deva2/joint_states": PERIODS, "/chatter": PERIODS // 100}
+    watchdogs = [f"watchdog {k}" for k in range(0, PERIODS, 1000)]
+    assert [r.message for r in data.diagnostics] == watchdogs
     assert_same_as_reference(bag, ref, "/deva2")
     if options.get("storage") != "sqlite3":  # rosbags and mcap decode every message
         assert mcap_decoded_count(bag) == ref.count == len(messages)
