@@ -141,29 +141,31 @@ def write_messages(
             writer.write(conns[topic], log_ns, raw)
 
 
-def changed_layouts() -> list[tuple[str, str, int, bytes]]:
-    """A recording whose messages change shape on the way: frame ids, another name order,
-    missing and extra entries, a second reference point, a longer impedance; and a contract
-    topic recorded with another type."""
+def changed_layouts(n: int = 4000) -> list[tuple[str, str, int, bytes]]:
+    """A recording of ``n`` periods whose messages change shape on the way (at eighths of
+    it: 1000, 1500, ... of 4000): frame ids, another name order, missing and extra entries,
+    a second reference point, a longer impedance; and a contract topic recorded with
+    another type."""
     out = []
     serialize = TYPESTORE.serialize_cdr
-    for k in range(4000):
+    q = n // 8  # the changes' unit [periods]
+    for k in range(n):
         t = 0.001 * k
         ns = round(t * 1e9)
         js = c.joint_states(KIT, t, 1e-5 * k)
-        if k >= 1500:
+        if k >= 3 * q:
             js.header.frame_id = "encoder"
-        if 2500 <= k < 2600:
+        if 5 * q <= k < 5 * q + q // 5:
             js.name, js.position = ["other", c.JOINT_NAME], np.array([7.0, 2e-5 * k])
         names, values = list(c.PLANT_STATE_NAMES), [float(k + i) for i in range(12)]
-        if k >= 2000:
+        if k >= 4 * q:
             names, values = names[::-1], values[::-1]
-        if 3000 <= k < 3050:
+        if 6 * q <= k < 6 * q + q // 10:
             names, values = names[:-2], values[:-2]
         ref = c.reference(KIT, t, 1e-3, 0.0, 0.0)
-        if k >= 3500:
+        if k >= 7 * q:
             ref.points = [*ref.points, *ref.points]
-        imp = c.float_array(KIT, [50.0, 10.0, 1.0] if k >= 1000 else [50.0, 10.0])
+        imp = c.float_array(KIT, [50.0, 10.0, 1.0] if k >= 2 * q else [50.0, 10.0])
         wrong = c.float_array(KIT, [float(k)])
         for topic, msgtype, msg in (
             ("/deva/joint_states", "sensor_msgs/msg/JointState", js),

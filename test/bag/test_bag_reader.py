@@ -190,8 +190,12 @@ def test_padding_not_zeroed_is_decoded_one_by_one(tmp_path: Path) -> None:
 
 
 def test_changed_layouts_and_a_contract_name_of_another_type(tmp_path: Path) -> None:
+    """2000 periods (the changes at eighths of it, q = 250: two chunks, changes inside and
+    across them); every column against the reference decoding."""
+    n = 2000
+    q = n // 8
     bag = tmp_path / "changing"
-    write_messages(bag, changed_layouts())
+    write_messages(bag, changed_layouts(n))
     ref = reference_read(bag)
     data = assert_same_as_reference(bag, ref)
     assert "load_cell" not in data.topics
@@ -199,8 +203,10 @@ def test_changed_layouts_and_a_contract_name_of_another_type(tmp_path: Path) -> 
         "/deva/load_cell: type std_msgs/msg/Float64MultiArray skipped (not the contract's)"
     ]
     plant = data.topics["plant_state"]
-    assert plant["plant_delta"][2100] == 2100.0 and plant["plant_fault"][3010] == 3021.0
-    assert np.isnan(plant["plant_delta"][3010])  # the names it lacked
+    reversed_k, lacking_k = 4 * q + 100, 6 * q + 10  # 2100, 3010 of 4000 periods
+    assert plant["plant_delta"][reversed_k] == reversed_k  # plant_delta: k + 0
+    assert plant["plant_fault"][lacking_k] == lacking_k + 11.0  # plant_fault: k + 11
+    assert np.isnan(plant["plant_delta"][lacking_k])  # the names it lacked
     assert mcap_decoded_count(bag) == ref.count  # rosbags and mcap decode every message
 
 
