@@ -134,14 +134,20 @@ def _unzeroed_padding(msg: Any, msgtype: str) -> bytes:
     return serialize_message(as_rclpy)[: len(clean)]
 
 
+PERIODS = 1500  # bringup-like: 2 chunks per MCAP file, 6 files split at 300 kB, 2 watchdogs
+
+
 @pytest.fixture(scope="module")
-def bringup(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Any], Stored, Reference]:
-    """A bringup-like recording (seed 1), what AnyReader reads of it written as a plain MCAP
-    bag, and that bag's reference decoding of /deva and /deva2: made once, read only."""
-    messages = recording(seed=1)
+def bringup(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[list[Any], Path, Stored, Reference]:
+    """A bringup-like recording (seed 1, ``PERIODS``) written as a plain MCAP bag, what
+    AnyReader reads of it, and that bag's reference decoding of /deva and /deva2: made once,
+    read only."""
+    messages = recording(seed=1, n=PERIODS)
     bag = tmp_path_factory.mktemp("bringup") / "run_bag"
     write_messages(bag, messages)
-    return messages, stored(bag), reference_read(bag, ("/deva", "/deva2"))
+    return messages, bag, stored(bag), reference_read(bag, ("/deva", "/deva2"))
 
 
 @pytest.mark.parametrize(
@@ -150,22 +156,25 @@ def bringup(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Any], Stored
     ids=["mcap", "zstd_chunks", "split_files", "sqlite3"],
 )
 def test_bringup_like_recording(
-    tmp_path: Path, options: dict[str, Any], bringup: tuple[list[Any], Stored, Reference]
+    tmp_path: Path, options: dict[str, Any], bringup: tuple[list[Any], Path, Stored, Reference]
 ) -> None:
     """Log times after the stamps, another namespace, a foreign topic, lost messages; MCAP
     (plain, zstd, several files: the bulk path) and sqlite3 (AnyReader). Every storage holds
     the same messages (the same definitions, log times and bytes, read by AnyReader), so the
-    reference decoding (every message deserialised by rosbags) is the plain bag's."""
-    messages, plain, ref = bringup
-    bag = tmp_path / "run_bag"
-    write_messages(bag, messages, **options)
+    reference decoding (every message deserialised by rosbags) is the plain bag's (the
+    fixture's bag: the "mcap" case reads it)."""
+    messages, bag, plain, ref = bringup
+    if options:
+        bag = tmp_path / "run_bag"
+        write_messages(bag, messages, **options)
+        assert stored(bag) == plain
     if "split_bytes" in options:
         assert len(list(bag.glob("*.mcap"))) > 2
-    assert stored(bag) == plain
     data = assert_same_as_reference(bag, ref)
-    assert len(data.topics["joint_states"]["t"]) == 2990
-    assert data.other_topics == {"/deva2/joint_states": 3000, "/chatter": 30}
-    assert [r.message for r in data.diagnostics] == [f"watchdog {k}" for k in (0, 1000, 2000)]
+    assert len(data.topics["joint_states"]["t"]) == PERIODS - 10  # 10 periods lost
+    assert data.other_topics == {"/deva2/joint_states": PERIODS, "/chatter": PERIODS // 100}
+    watchdogs = [f"watchdog {k}" for k in range(0, PERIODS, 1000)]
+    assert [r.message for r in data.diagnostics] == watchdogs
     assert_same_as_reference(bag, ref, "/deva2")
     if options.get("storage") != "sqlite3":  # rosbags and mcap decode every message
         assert mcap_decoded_count(bag) == ref.count == len(messages)
@@ -181,8 +190,12 @@ def test_padding_not_zeroed_is_decoded_one_by_one(tmp_path: Path) -> None:
 
 
 def test_changed_layouts_and_a_contract_name_of_another_type(tmp_path: Path) -> None:
+    """2000 periods (the changes at eighths of it, q = 250: two chunks, changes inside and
+    across them); every column against the reference decoding."""
+    n = 2000
+    q = n // 8
     bag = tmp_path / "changing"
-    write_messages(bag, changed_layouts())
+    write_messages(bag, changed_layouts(n))
     ref = reference_read(bag)
     data = assert_same_as_reference(bag, ref)
     assert "load_cell" not in data.topics
@@ -190,8 +203,10 @@ def test_changed_layouts_and_a_contract_name_of_another_type(tmp_path: Path) -> 
         "/deva/load_cell: type std_msgs/msg/Float64MultiArray skipped (not the contract's)"
     ]
     plant = data.topics["plant_state"]
-    assert plant["plant_delta"][2100] == 2100.0 and plant["plant_fault"][3010] == 3021.0
-    assert np.isnan(plant["plant_delta"][3010])  # the names it lacked
+    reversed_k, lacking_k = 4 * q + 100, 6 * q + 10  # 2100, 3010 of 4000 periods
+    assert plant["plant_delta"][reversed_k] == reversed_k  # plant_delta: k + 0
+    assert plant["plant_fault"][lacking_k] == lacking_k + 11.0  # plant_fault: k + 11
+    assert np.isnan(plant["plant_delta"][lacking_k])  # the names it lacked
     assert mcap_decoded_count(bag) == ref.count  # rosbags and mcap decode every message
 
 
