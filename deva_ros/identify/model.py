@@ -16,7 +16,8 @@ and from missing samples.
 
 The parameters enter cheaply: Eq 6 is linear in C1, C2, C3 (the smoothed Fin of each is
 computed once), F_em is proportional to chi, the inertial force to m; only the relaxation
-(c1, c2, v1, v2, Eq 4 and 14) is filtered again per evaluation.
+(c1, c2, v1, v2, Eq 4 and 14) is filtered again per evaluation, and only where its rate, gain
+or Fin changed (a finite-difference Jacobian column moves one parameter).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from deva_ros.physics.supply import output_series
 SMOOTHING = 10.0  # samples: standard deviation of the Gaussian applied to both sides
 RESIDUAL_STRIDE = 40  # samples between the residuals fitted (4 standard deviations)
 REACH = 40  # samples: the Gaussian's half width (4 standard deviations)
+GAMMA_CACHE = 64  # relaxations kept at the residual samples (~0.8 MB; see ForceModel._gamma)
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,8 @@ class ForceModel:
         self.measured_full = smooth(rec.force)
         self.at = residual_samples(rec.missing)
         self.measured = self.measured_full[self.at]
+        self.fin_basis_at = {name: b[self.at] for name, b in self.fin_basis.items()}
+        self._gammas: dict[tuple[float, ...], NDArray[np.float64]] = {}
 
     def force_full(
         self, values: Mapping[str, float], at: NDArray[np.int64] | slice = slice(None)
@@ -165,15 +169,47 @@ class ForceModel:
         relaxation runs over all of them, the sums only there); ``values`` holds every name
         of PARAMETERS (see :meth:`values`)."""
         v = values
-        fin = (v["C1"] * self.fin_basis["C1"] + v["C2"] * self.fin_basis["C2"]
-               + v["C3"] * self.fin_basis["C3"])  # fmt: skip
+        c = (v["C1"], v["C2"], v["C3"])
         c0 = 1.0 - v["c1"] - v["c2"]
         rates = (v["v1"], v["v2"])
         gains = (-v["v1"] * v["c1"] / c0, -v["v2"] * v["c2"] / c0)  # B (Eq 14-19)
-        f_ve = (1.0 + (v["c1"] + v["c2"]) / c0) * fin[at]  # D Fin (Eq 15)
-        for gamma in relaxation_states(fin, self.recording.period, rates, gains):
-            f_ve = f_ve + gamma[at]
+        if at is self.at:  # the fit's evaluations: Fin there, its relaxations remembered
+            fin_at = self._fin(c, self.fin_basis_at)
+            gammas = self._gammas_at(c, rates, gains)
+        else:
+            fin = self._fin(c, self.fin_basis)
+            fin_at = fin[at]
+            gammas = [g[at] for g in relaxation_states(fin, self.recording.period, rates, gains)]
+        f_ve = (1.0 + (v["c1"] + v["c2"]) / c0) * fin_at  # D Fin (Eq 15)
+        for gamma in gammas:
+            f_ve = f_ve + gamma
         return f_ve + v["chi"] * self.f_em_per_chi[at] + v["m"] * self.acceleration[at]
+
+    @staticmethod
+    def _fin(
+        c: tuple[float, float, float], basis: Mapping[str, NDArray[np.float64]]
+    ) -> NDArray[np.float64]:
+        """Smoothed Fin [N] of (C1, C2, C3) ``c`` from the smoothed basis (Eq 6)."""
+        return c[0] * basis["C1"] + c[1] * basis["C2"] + c[2] * basis["C3"]
+
+    def _gammas_at(
+        self, c: tuple[float, float, float], rates: tuple[float, ...], gains: tuple[float, ...]
+    ) -> list[NDArray[np.float64]]:
+        """gamma_k [N] (Eq 14) at the residual samples for the rates v_k, gains B_k and the
+        Fin of (C1, C2, C3) ``c``, remembered for the last GAMMA_CACHE (v_k, B_k, c): a
+        finite-difference Jacobian moves one parameter at a time, and most of its columns
+        leave one relaxation (chi, m: both) as it was. The same numbers, bit for bit."""
+        missing = [(r, b) for r, b in zip(rates, gains, strict=True)
+                   if (r, b, *c) not in self._gammas]  # fmt: skip
+        if missing:
+            if len(self._gammas) + len(missing) > GAMMA_CACHE:
+                self._gammas.clear()
+                missing = list(zip(rates, gains, strict=True))
+            fin = self._fin(c, self.fin_basis)
+            new = relaxation_states(fin, self.recording.period, *zip(*missing, strict=True))
+            for (r, b), gamma in zip(missing, new, strict=True):
+                self._gammas[r, b, *c] = gamma[self.at]
+        return [self._gammas[r, b, *c] for r, b in zip(rates, gains, strict=True)]
 
     def force(self, values: Mapping[str, float]) -> NDArray[np.float64]:
         """The smoothed model force [N] at the residual samples."""
