@@ -139,9 +139,11 @@ def run(args: Args) -> int:
 
 
 def _errors() -> frame.Errors:
-    from deva_ros.bag.reader import BagDamagedError
-
-    return ((BagDamagedError, frame.Exit.FAILED), *frame.USAGE_ERRORS)
+    """A damaged bag (1) and the usage errors (2). The reader is not imported for this (a
+    second): if it was never imported, its BagDamagedError cannot have been raised."""
+    reader = sys.modules.get("deva_ros.bag.reader")
+    damaged = ((reader.BagDamagedError, frame.Exit.FAILED),) if reader is not None else ()
+    return (*damaged, *frame.USAGE_ERRORS)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
