@@ -33,6 +33,14 @@ _COLCON_TIMEOUT_S = 240.0
 _EXE_TIMEOUT_S = 60.0
 
 
+def _run(
+    args: list[str], cwd: Path, env: dict[str, str], timeout: float = _EXE_TIMEOUT_S
+) -> subprocess.CompletedProcess[str]:
+    """``args`` in a fresh process (no stdin), its output captured as text; not checked."""
+    return subprocess.run(args, cwd=cwd, env=env, stdin=subprocess.DEVNULL, capture_output=True,
+                          text=True, timeout=timeout, check=False)  # fmt: skip
+
+
 def _source_files(root: Path) -> list[Path]:
     """Files of the source tree relative to ``root``: git-tracked plus untracked, not ignored."""
     try:
@@ -70,7 +78,7 @@ def test_colcon_build(tmp_path: Path) -> None:
         "-c",
         "import sys; from colcon_core.command import main; sys.exit(main())",
     ]
-    proc = subprocess.run(
+    proc = _run(
         [
             *colcon,
             "--log-base",
@@ -83,13 +91,9 @@ def test_colcon_build(tmp_path: Path) -> None:
             "--install-base",
             str(install_base),
         ],
-        cwd=tmp_path,
-        env=env,
-        stdin=subprocess.DEVNULL,
-        capture_output=True,
-        text=True,
+        tmp_path,
+        env,
         timeout=_COLCON_TIMEOUT_S,
-        check=False,
     )
     assert proc.returncode == 0, f"colcon build failed:\n{proc.stdout}\n{proc.stderr}"
 
@@ -99,32 +103,24 @@ def test_colcon_build(tmp_path: Path) -> None:
     run_env = {**env, "AMENT_PREFIX_PATH": str(prefix), "PYTHONPATH": str(site_packages[0])}
 
     # The ament index resolves the package to the install prefix.
-    found = subprocess.run(
+    found = _run(
         [
             sys.executable,
             "-c",
             "from ament_index_python.packages import get_package_prefix;"
             f"print(get_package_prefix({PACKAGE!r}))",
         ],
-        cwd=tmp_path,
-        env=run_env,
-        capture_output=True,
-        text=True,
-        timeout=_EXE_TIMEOUT_S,
-        check=False,
+        tmp_path,
+        run_env,
     )
     assert found.returncode == 0, found.stderr
     assert Path(found.stdout.strip()) == prefix
 
     # The installed copy of the code is the one imported, not the source tree.
-    imported = subprocess.run(
+    imported = _run(
         [sys.executable, "-c", "import deva_ros.cli.repair as m; print(m.__file__)"],
-        cwd=tmp_path,
-        env=run_env,
-        capture_output=True,
-        text=True,
-        timeout=_EXE_TIMEOUT_S,
-        check=False,
+        tmp_path,
+        run_env,
     )
     assert imported.returncode == 0, imported.stderr
     assert Path(imported.stdout.strip()).is_relative_to(site_packages[0])
@@ -155,29 +151,12 @@ def test_colcon_build(tmp_path: Path) -> None:
         path = prefix / "lib" / PACKAGE / exe
         assert path.is_file(), f"{path} missing"
         assert os.access(path, os.X_OK), f"{path} not executable"
-        ran = subprocess.run(
-            [str(path), "--help"],
-            cwd=tmp_path,
-            env=run_env,
-            stdin=subprocess.DEVNULL,
-            capture_output=True,
-            text=True,
-            timeout=_EXE_TIMEOUT_S,
-            check=False,
-        )
+        ran = _run([str(path), "--help"], tmp_path, run_env)
         assert ran.returncode == 0, f"{exe} --help: {ran.returncode}\n{ran.stdout}{ran.stderr}"
         assert "usage" in ran.stdout.lower(), f"{exe} --help printed:\n{ran.stdout}"
 
     # The installed package finds its scenarios through the ament index (share/deva_ros).
-    located = subprocess.run(
-        [sys.executable, "-c", "from deva_ros.scenarios import scenario_path;"
-         "print(scenario_path('fig8'))"],
-        cwd=tmp_path,
-        env=run_env,
-        capture_output=True,
-        text=True,
-        timeout=_EXE_TIMEOUT_S,
-        check=False,
-    )  # fmt: skip
+    located = _run([sys.executable, "-c", "from deva_ros.scenarios import scenario_path;"
+                    "print(scenario_path('fig8'))"], tmp_path, run_env)  # fmt: skip
     assert located.returncode == 0, located.stderr
     assert Path(located.stdout.strip()) == share / "config" / "scenarios" / "fig8.yaml"
