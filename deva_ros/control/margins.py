@@ -234,10 +234,13 @@ def radii(matrix: NDArray[np.float64]) -> tuple[float, float]:
 @functools.lru_cache(maxsize=64)
 def one_period_gain(p: ControllerParams) -> NDArray[np.float64]:
     """The observer's gain for one period, shape (1, 5), per distinct parameter set: the loop
-    over one period needs no other interval's (each costs a Riccati solve)."""
+    over one period needs no other interval's (each costs a Riccati solve). Read-only: it is
+    shared by every caller of the cache."""
     from deva_ros.control.observer import observer_gains
 
-    return observer_gains(FilmModel(p.films), p, intervals=1)
+    gain = observer_gains(FilmModel(p.films), p, intervals=1)
+    gain.setflags(write=False)
+    return gain
 
 
 def check(

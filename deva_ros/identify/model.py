@@ -39,7 +39,7 @@ from deva_ros.physics.supply import output_series
 SMOOTHING = 10.0  # samples: standard deviation of the Gaussian applied to both sides
 RESIDUAL_STRIDE = 40  # samples between the residuals fitted (4 standard deviations)
 REACH = 40  # samples: the Gaussian's half width (4 standard deviations)
-GAMMA_CACHE = 64  # relaxations kept at the residual samples (~0.8 MB; see ForceModel._gamma)
+GAMMA_CACHE = 64  # relaxations kept at the residual samples (~0.8 MB; see ForceModel._gammas_at)
 
 
 @dataclass(frozen=True)
