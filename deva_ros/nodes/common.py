@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import gc
 import math
 import os
 import signal
@@ -351,6 +352,7 @@ class ManagedNode(LifecycleNode):
         self.transitions.append(f"{self._state_seen} -> {state}")
         self.get_logger().info(f"lifecycle: {self._state_seen} -> {state}")
         self._state_seen = state
+        freeze_heap()  # (what configure made: the model, its gains and kernels)
         self._publish_diagnostics()
 
     # --- transitions -----------------------------------------------------------------------
@@ -593,6 +595,7 @@ def spin(spinner: Executor, node: Node) -> None:
     (the grid restarts from a new one)."""
     current: tuple[float, Callable[[], None]] | None = None
     due = 0.0
+    freeze_heap()
     while running():
         paced = getattr(node, "paced", None)
         if paced is None:
@@ -610,6 +613,18 @@ def spin(spinner: Executor, node: Node) -> None:
         behind = time.monotonic() - due
         if behind >= 0.0:  # late by a period or more: resume the grid at the next deadline
             due += (math.floor(behind / period) + 1) * period
+
+
+def freeze_heap() -> None:
+    """Collect the garbage, then take every object left (modules, the node, its model and
+    compiled kernels) out of the cyclic collector's generations (gc.freeze), so that a full
+    collection during the loop traverses only what the loop made. Without it each full
+    collection paused a node's thread for 40-120 ms (measured in plant, controller, reference
+    and recorder under a fig8 bringup, 0.1-0.3 ms with it): tens of periods without a fresh
+    command at 1 kHz. Called where the loop is set up (spin, lifecycle transitions), never in
+    it; reference counting still frees frozen objects, only their cycles stay."""
+    gc.collect()
+    gc.freeze()
 
 
 def spin_once(spinner: Executor, timeout: float) -> None:

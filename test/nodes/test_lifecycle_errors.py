@@ -5,7 +5,9 @@ transitions as events."""
 
 from __future__ import annotations
 
+import gc
 import time
+import weakref
 from collections.abc import Iterator
 from typing import Any
 
@@ -140,3 +142,34 @@ def test_unconfigured_controller_refuses_a_divergent_impedance_parameter(context
     assert node.get_parameter("b").value == b and node.unstable_refused == 1
     assert node.change("configure") and node.controller.params.b == b
     node.destroy_node()
+
+
+def tracked(obj: object) -> bool:
+    """Whether the cyclic collector's generations hold ``obj`` (frozen objects are not)."""
+    return any(o is obj for o in gc.get_objects())
+
+
+def test_a_transition_collects_then_freezes_the_heap(context: Any) -> None:
+    """A full collection during the loop must not traverse the set-up's objects (40-120 ms
+    pauses of a 1 kHz loop): each transition collects what is garbage, then freezes the rest."""
+
+    class Cyclic:
+        me: object = None
+
+    garbage = Cyclic()
+    garbage.me = garbage  # (a cycle: only the collector frees it)
+    gone = weakref.ref(garbage)
+    del garbage
+    gc.unfreeze()
+    gc.disable()  # (only the transition's own collection may free the cycle)
+    node = PlantNode(context=context, parameter_overrides=[Parameter("autostart", value=False)])
+    try:
+        assert tracked(node)
+        assert node.change("configure")
+        assert gone() is None, "the transition froze garbage instead of collecting it"
+        assert not tracked(node) and not tracked(node.plant), "the set-up is still collected"
+        assert gc.get_freeze_count() > 0
+    finally:
+        node.destroy_node()
+        gc.unfreeze()
+        gc.enable()
