@@ -52,7 +52,8 @@ SENSOR_QOS = QosSpec(
 )  # rclpy's sensor data
 # Depths are the publishers' history (what they keep for a lagging reliable reader, e.g. a
 # recorder starved by the loop: 1 s of commands, 5 s of state at 1 kHz); readers choose their
-# own (the plant keeps 10 commands, the controller acts on the newest measurement)
+# own (the plant keeps 50 commands and acts on the newest, the controller keeps 50
+# measurements and steps on each)
 COMMAND_QOS = QosSpec("command", reliable=True, transient_local=False, depth=1000)
 STATE_QOS = QosSpec("state", reliable=True, transient_local=False, depth=5000)
 SETPOINT_QOS = QosSpec(

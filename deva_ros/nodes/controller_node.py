@@ -79,6 +79,11 @@ KIT = c.RclpyKit()
 RUNTIME = ("S_d", "b", "dob_gain", "admissibility", "u_min", "dob_enabled", "enabled")
 INPUTS = ("joint_states", "load_cell", "reference", "impedance")
 SETPOINTS = ("reference", "impedance")
+# the measurement readers' queue: 50 ms at 1 kHz. With the contract's 5, a flood of 2.4 MB
+# messages on joint_states (their fragments share the reader's history) overwrote 99-166 of the
+# plant's measurements in 3 s, a period lost each (the controller at 96-97 % of its periods);
+# with 50, none (100 %)
+MEASUREMENT_DEPTH = 50
 
 
 class ControllerNode(ManagedNode):
@@ -223,10 +228,11 @@ class ControllerNode(ManagedNode):
         self._measuring = False
 
     def _subscribe_measurements(self) -> None:
-        # real time: the contract's depth (5): measurements that arrive bunched (the plant
-        # catching up after a stall, or this process held off a core) are each a period, in
-        # order (the observer sees every sample), and the last command, from the newest, holds
-        sensor = to_qos(c.SENSOR_QOS, reliable=True if self.lockstep else None)
+        # measurements that arrive bunched (the plant catching up after a stall, this process
+        # held off a core) are each a period, in order (the observer sees every sample), and
+        # the last command, from the newest, holds; MEASUREMENT_DEPTH keeps them
+        sensor = to_qos(c.SENSOR_QOS, reliable=True if self.lockstep else None,
+                        depth=MEASUREMENT_DEPTH)  # fmt: skip
         for topic, msg_type, on_bytes in (
             ("joint_states", JointState, self._on_joint),
             ("load_cell", WrenchStamped, self._on_load),

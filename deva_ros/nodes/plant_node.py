@@ -66,7 +66,10 @@ from deva_ros.physics.plant import FORCE_LIMIT, Plant
 
 KIT = c.RclpyKit()
 MAX_CATCH_UP = 0.05  # s of physics one real-time tick may integrate; beyond it time is dropped
-COMMAND_DEPTH = 10  # the plant acts on the newest command; older ones overwritten are counted
+# the input readers' queue. The plant acts on the newest command; older ones overwritten are
+# counted as lost. With 10, a flood of 8 MB messages on voltage_command (their fragments share
+# the reader's history) overwrote 12-102 of the controller's commands in 3 s; with 50, 0-8
+COMMAND_DEPTH = 50
 INPUTS = ("voltage_command", "external_force")
 OUTPUTS = ("joint_states", "load_cell", "plant_state")  # one message each per period
 

@@ -13,6 +13,7 @@ import json
 import math
 import signal
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -118,6 +119,12 @@ def traffic_stamp(diags: list[Any], node: str) -> float:
     return found[-1][0] if found else -math.inf
 
 
+def accounted(diags: list[Any], node: str, topic: str) -> np.ndarray:
+    """(refused, lost, late) of ``topic`` in ``node``'s latest traffic report."""
+    now = traffic(diags, node)
+    return np.array([int(now.get(f"{topic} {key}", 0)) for key in ("refused", "lost", "late")])
+
+
 PERIOD_KEYS = {"plant": "periods_published", "controller": "periods"}  # traffic counters
 
 
@@ -141,6 +148,10 @@ def periods_reported(diags: list[Any], node: str, window: tuple[float, float]) -
 def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node: str) -> None:
     ps, cs, diags = loop(ros)
     before = log_size(ros, node)
+    settled_at = time.time()  # (ROS time: the nodes' stamps in real time)
+    ros.spin_until(lambda: traffic_stamp(diags, node) > settled_at, 10.0,
+                   f"{node}'s report after the loop settled")  # fmt: skip
+    counted = accounted(diags, node, topic)  # (before the flood: the plant's own late start)
     sent = flood(ros, "flood", topic, "huge")
     window = sent["window"]
     for who in PERIOD_KEYS:
@@ -158,16 +169,16 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
                 f"{who}: {share} of the periods during the flood < {least}", stacklevel=1
             )
 
-    def accounted() -> tuple[int, int]:  # (refused, lost) in the node's latest report
-        now = traffic(diags, node)
-        return int(now.get(f"{topic} refused", 0)), int(now.get(f"{topic} lost", 0))
+    def since() -> np.ndarray:  # (refused, lost, late) counted since the flood began
+        return accounted(diags, node, topic) - counted
 
     # the node may still be reading the flood's last messages when the flood ends: its 1 Hz
-    # reports must account for every message sent within a few of them
-    ros.spin_until(lambda: sum(accounted()) >= sent["sent"], 10.0,
+    # reports must account for every message sent (refused, lost in transit or published
+    # before the node matched the flood's publisher) within a few of them
+    ros.spin_until(lambda: since().sum() >= sent["sent"], 10.0,
                    f"{node} to count each of the {sent['sent']} flood messages",
                    lambda: f"{sent}, {traffic(diags, node)}")  # fmt: skip
-    refused, lost = accounted()
+    refused, lost, late = since()
     assert refused >= 1, (sent, counts)
     grown = log_size(ros, node) - before
     assert grown < LOG_LIMIT, f"{node}'s log grew by {grown} bytes over the flood"
@@ -176,7 +187,8 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
     print(f"{topic} flood of {sent['sent']} x {sent['bytes']} B: plant "
           f"{100 * (shares['plant'] or 0):.1f} %, controller "
           f"{100 * (shares['controller'] or 0):.1f} "
-          f"% of the periods; {refused} refused, {lost} lost; log +{grown} B")  # fmt: skip
+          f"% of the periods; {refused} refused, {lost} lost, {late} late; "
+          f"log +{grown} B")  # fmt: skip
 
 
 def test_wrong_setpoint_floods_leave_the_last_valid_setpoint(ros: Ros) -> None:
