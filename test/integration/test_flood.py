@@ -243,8 +243,9 @@ def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_pa
     # (the 10 MB messages are refused: not in the bag); the flood holds the recorder up for
     # more than a millisecond at times, so the latched topics' 1 kHz writers (depth 1) may
     # overwrite a message before it reads it: counted, as for best effort. Under the flood a
-    # deep reliable topic lost 7-18 messages in 3 of about 12 runs (ci33, ci34), each counted
-    # by the recorder: asserted counted, a warning (RELIABILITY.md, "Found, not fixed")
+    # deep reliable topic lost 7-18 messages in 3 of 7 runs after other tests (ci33, ci34),
+    # each counted by the recorder: asserted counted, a warning (RELIABILITY.md, "Found, not
+    # fixed")
     assert_recorded(bag, published, latched_whole=False, deep_whole=False)
     missed = {t: (v["lost"], v["late"]) for t, v in recorder_report(bag).items() if v["lost"]}
     print(f"recorder: lost (counted) {missed}")
