@@ -127,9 +127,8 @@ class PlantNode(ManagedNode):
         and timers; time does not run yet."""
         p: PlantNodeParams = self.cfg.current
         self.plant = Plant(p)
-        # load the compiled kernels now, not in period 0 (~0.2 s: that period would be missed)
-        self.plant.step(1.0 / p.sensor_rate_hz)
-        self.plant.reset()
+        # the compiled kernels loaded now, not in the first periods (each load a stall)
+        self.plant.load_kernels(1.0 / p.sensor_rate_hz)
         self.lockstep = p.time_mode == "lockstep"
         self.period = 1.0 / p.sensor_rate_hz
         self._reset_counts()

@@ -51,6 +51,7 @@ class ReferenceNode(Node):
         if not isinstance(scenario, ClosedLoopScenario):
             raise ConfigError(f"scenario {p.scenario!r}: not a closed-loop scenario")
         self.scenario = scenario
+        scenario_inputs(scenario, 0.0)  # its compiled kernels loaded now, not at the first tick
         self.params = p
         self.lockstep = p.time_mode == "lockstep"
         self.published = 0  # samples of the scenario (one message on each topic)

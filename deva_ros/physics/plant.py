@@ -130,6 +130,16 @@ class Plant:
         for supply in self.supplies:
             supply.clear_fault()
 
+    def load_kernels(self, dt: float) -> None:
+        """Run every compiled kernel a period uses once (a command, a step of dt [s], the
+        state), then reset: a real-time loop calls it before its first period, since loading
+        a kernel from numba's cache takes milliseconds and compiling one far more (the first
+        command alone: about 4 ms and 140 ms)."""
+        self.command(0.0, 0.0)
+        self.step(dt, external_force=0.0)
+        _ = self.state
+        self.reset()
+
     # --- time ------------------------------------------------------------------------------
 
     def step(
