@@ -6,7 +6,8 @@ waits until every topic has ``--subscribers`` subscriptions, then publishes mess
 topic at t0 + k / rate (absolute deadlines), each carrying k (in its first value) so a reader
 can check completeness and order, and prints one JSON line: {"published": {topic: count},
 "seconds": s} (with ``--progress`` also {"k": k} every 0.1 s). The messages are built once
-and refilled, so one process offers well over 10 000 msg/s (bench/bench_recorder.py).
+and refilled, so one process offers well over 10 000 msg/s (bench/bench_recorder.py). It
+stands for deva_ros's own publishers, so it uses their Fast DDS profile (config/fastdds.xml).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from deva_ros import contract as c
 from deva_ros.contract import message_class, set_stamp
 from deva_ros.nodes.common import to_qos
+from deva_ros.nodes.middleware import use_fastdds_profile
 
 KIT = c.RclpyKit()
 MAKERS: dict[str, Callable[[float, float], Any]] = {
@@ -79,6 +81,7 @@ def main() -> int:
     parser.add_argument("--subscribers", type=int, default=1)
     parser.add_argument("--progress", action="store_true", help="print k every 0.1 s")
     args = parser.parse_args()
+    use_fastdds_profile()
     rclpy.init()
     node = Node("flood", namespace=args.namespace)
     executor = EventsExecutor()

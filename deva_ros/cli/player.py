@@ -21,6 +21,7 @@ from deva_ros.bag.reader import READ_ERRORS, check_bag_path
 from deva_ros.bag.writer import TYPESTORE
 from deva_ros.contract import message_class
 from deva_ros.errors import BagError
+from deva_ros.nodes.middleware import use_fastdds_profile
 
 if TYPE_CHECKING:
     from deva_ros.cli.replay import Args
@@ -116,6 +117,7 @@ def _clock(ns: int) -> Clock:
 
 def replay(args: Args) -> int:
     check_bag_path(args.bag)
+    use_fastdds_profile()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node("replay")
     try:

@@ -53,6 +53,7 @@ from deva_ros import contract as c
 from deva_ros.config_files import with_overrides
 from deva_ros.contract import QosSpec
 from deva_ros.errors import ConfigError
+from deva_ros.nodes.middleware import use_fastdds_profile
 from deva_ros.nodes.teardown import Teardown
 from deva_ros.params import Spec, iter_specs
 
@@ -691,6 +692,7 @@ def run_node(
     if "-h" in argv[1:] or "--help" in argv[1:]:
         print(f"usage: {prog} [--ros-args ...]\n\n{make_node.__doc__ or ''}".rstrip())
         return 0
+    profile = use_fastdds_profile()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _request_stop)
@@ -699,6 +701,8 @@ def run_node(
     status = 1  # an unexpected exception propagates; its teardown still ends
     try:
         node = make_node()
+        if profile:
+            node.get_logger().info(profile)
         spinner = _executor_of(node, executor)
         spinner.add_node(node)
         if isinstance(node, ManagedNode):

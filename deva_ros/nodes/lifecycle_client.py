@@ -18,6 +18,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from deva_ros.errors import ProcessError
 from deva_ros.nodes.common import shutdown
+from deva_ros.nodes.middleware import use_fastdds_profile
 
 TRANSITIONS = {  # label -> lifecycle_msgs/Transition id (shutdown: from its state)
     "configure": Transition.TRANSITION_CONFIGURE,
@@ -36,6 +37,7 @@ class LifecycleClient:
     def __init__(self, prog: str, namespace: str, names: Sequence[str]) -> None:
         self.prog = prog
         self.context = rclpy.Context()
+        use_fastdds_profile()
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node(f"{prog}_lifecycle", namespace=namespace, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)

@@ -1,7 +1,6 @@
 """Oversized and flooding messages (a hostile node on the domain) are refused on their bytes,
 counted and logged in O(1) lines per second; supplies stay within their limits, the last valid
-setpoint stays in force and the recorder keeps the contract topics in order, every loss counted
-(a deep reliable one's gap is a warning: RELIABILITY.md, "Found, not fixed"). The loop's share
+setpoint stays in force and the recorder keeps every contract topic whole. The loop's share
 of periods and its steady state during a flood are reported (a pytest warning below 95 %, in
 the suite's warnings summary), not asserted: in fresh-clone suite runs an 8 MB flood at random
 starved the controller's measurements (stale > 50 ms) through the shared DDS transport
@@ -240,15 +239,13 @@ def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_pa
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=60) == 0, ros.log_tail("recorder")
     summary = (ros.logs / "recorder.err").read_text()
-    # (the 10 MB messages are refused: not in the bag); the flood holds the recorder up for
-    # more than a millisecond at times, so the latched topics' 1 kHz writers (depth 1) may
-    # overwrite a message before it reads it: counted, as for best effort. Under the flood a
-    # deep reliable topic lost 7-18 messages in 3 of 7 runs after other tests (ci33, ci34),
-    # each counted by the recorder: asserted counted, a warning (RELIABILITY.md, "Found, not
-    # fixed")
-    assert_recorded(bag, published, latched_whole=False, deep_whole=False)
-    missed = {t: (v["lost"], v["late"]) for t, v in recorder_report(bag).items() if v["lost"]}
-    print(f"recorder: lost (counted) {missed}")
+    # (the 10 MB messages are refused: not in the bag); every contract topic whole. Before the
+    # package's Fast DDS profile (deeper shared-memory queues, RELIABILITY.md entry 27), a
+    # burst of the contract writers overflowed the transport under the flood and the latched
+    # and best-effort topics lost 3-205 messages in most runs beside two CPU hogs
+    assert_recorded(bag, published)
+    missed = {t: v for t, v in recorder_report(bag).items() if v["lost"] or v["late"]}
+    assert not missed, f"the recorder missed (counted) {missed}"
     assert "refused (over max_message_bytes)" in summary and " 0 dropped" in summary, summary
     assert big["bytes"] > 10_000_000 and last["acked"], last
     print(f"recorder under {big['sent']} x {big['bytes']} B: {summary.strip().splitlines()[-1]}")

@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -58,29 +57,18 @@ def run_flood(ros: Ros, rate: float, duration: float) -> dict[str, int]:
     return result["published"]
 
 
-def assert_recorded(
-    bag: Path, published: dict[str, int], *, latched_whole: bool = True, deep_whole: bool = True
-) -> None:
+def assert_recorded(bag: Path, published: dict[str, int]) -> None:
     """Every reliable topic complete and in order; a best-effort one (sensor data) in order,
-    and what is missing is what the recorder counted as lost or late (metadata custom_data).
-    ``latched_whole=False``: a latched topic (reliable, but its writer keeps only the newest,
-    depth 1) is held to the best-effort rule: a reader held up longer than one message
-    period misses the ones its writer overwrote, as DDS allows. ``deep_whole=False``: so is
-    a deep reliable topic, and a gap in it is a warning (RELIABILITY.md, "Found, not fixed")."""
+    and what is missing is what the recorder counted as lost or late (metadata custom_data)."""
     seqs, report = sequences(bag), recorder_report(bag)
     for topic, n in published.items():
         got = seqs.get(topic, [])
-        qos = c.TOPICS[topic].qos
-        whole = latched_whole if qos.depth == 1 else deep_whole
-        if qos.reliable and whole:
+        if c.TOPICS[topic].qos.reliable:
             assert got == [float(k) for k in range(n)], f"{topic}: {len(got)} of {n} recorded"
             continue
         assert got == sorted(set(got)), f"{topic}: out of order or repeated"
         counted = report[c.full_name(topic)]
         assert len(got) + counted["lost"] + counted["late"] == n, (topic, len(got), counted)
-        if qos.reliable and qos.depth > 1 and len(got) < n:
-            warnings.warn(f"{topic} (reliable, depth {qos.depth}): {len(got)} of {n} "
-                          f"recorded, the rest counted lost", stacklevel=2)  # fmt: skip
 
 
 def recorder_report(bag: Path) -> dict[str, dict[str, int]]:
