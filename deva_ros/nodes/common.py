@@ -701,8 +701,6 @@ def run_node(
     status = 1  # an unexpected exception propagates; its teardown still ends
     try:
         node = make_node()
-        if profile:
-            node.get_logger().info(profile)
         spinner = _executor_of(node, executor)
         spinner.add_node(node)
         if isinstance(node, ManagedNode):
@@ -712,6 +710,8 @@ def run_node(
             if done:
                 log = node.get_logger()
                 (log.warning if "not granted" in done else log.info)(done)
+        if profile:  # (once started: a refusal to start stays one line)
+            node.get_logger().info(profile)
         spin(spinner, node)
         status = getattr(node, "exit_status", 0)
     except ConfigError as err:  # (refused to start: no summary, nothing was run)
