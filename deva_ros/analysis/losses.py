@@ -3,10 +3,12 @@
 messages in the bag, and the recorder's own counts (stored in the bag's metadata: lost before
 its callback by publication sequence gaps, dropped by its full queue, refused as too large,
 published before it matched). Also the plant's periods: published, missed (a stall beyond
-its catch-up) and without a fresh command.
+its catch-up) and without a fresh command; and the reference node's samples: its timer's
+periods in real time (due) and those it missed (rclpy skips a late timer's periods).
 
 ``findings`` are the lines a user must see (bringup and analyze print them): any message lost
-and why (overload, late start), and more than 1 % of the periods missed.
+and why (overload, late start), and more than 1 % of the plant's periods or of the reference's
+samples missed.
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ class LossReport:
     known: bool = True  # the bag holds the nodes' or the recorder's counts (not a sim bag)
     not_final: list[str] = field(default_factory=list)  # nodes whose exit report is missing
     inputs_lost: dict[str, dict[str, int]] = field(default_factory=dict)  # node -> topic -> n
+    samples: dict[str, int] = field(default_factory=dict)  # the reference's: due, missed
 
     @property
     def findings(self) -> list[str]:
@@ -83,6 +86,11 @@ class LossReport:
         if published and missed > MISSED_LIMIT * (published + missed):
             out.append(f"overload: the plant missed {missed} of {published + missed} periods "
                        f"({100 * missed / (published + missed):.1f} %)")  # fmt: skip
+        due, missed = self.samples.get("due", 0), self.samples.get("missed", 0)
+        if due and missed > MISSED_LIMIT * due:
+            out.append(f"overload: the reference missed {missed} of its {due} samples "
+                       f"({100 * missed / due:.1f} %: its timer was held off a core; the "
+                       "controller kept the newest setpoint)")  # fmt: skip
         for node, lost in self.inputs_lost.items():
             for topic, n in lost.items():
                 out.append(f"the {node} did not receive {n} {topic} messages (lost on the way "
@@ -104,8 +112,8 @@ class LossReport:
         topics = {x.topic: {**asdict(x), "missing": x.missing} for x in self.topics}
         for entry in topics.values():
             del entry["topic"]
-        return {"topics": topics, "periods": self.periods, "inputs_lost": self.inputs_lost,
-                "findings": self.findings}  # fmt: skip
+        return {"topics": topics, "periods": self.periods, "samples": self.samples,
+                "inputs_lost": self.inputs_lost, "findings": self.findings}  # fmt: skip
 
     def table(self) -> str:
         """Per topic: published, recorded, missing, and the recorder's figures."""
@@ -122,6 +130,9 @@ class LossReport:
             rows.append(f"plant periods: {p.get('published', 0)} published, "
                         f"{p.get('missed', 0)} missed, {p.get('without_command', 0)} without "
                         "a fresh command")  # fmt: skip
+        if self.samples:
+            rows.append(f"reference samples: {self.samples.get('due', 0)} due, "
+                        f"{self.samples.get('missed', 0)} missed")  # fmt: skip
         return "\n".join(rows)
 
 
@@ -170,6 +181,9 @@ def build_report(
     plant = traffic.get("plant", {})
     periods = {k: int(plant[f"periods_{k}"]) for k in ("published", "missed", "without_command")
                if f"periods_{k}" in plant}  # fmt: skip
+    reference = traffic.get("reference", {})
+    samples = {k: int(reference[f"samples_{k}"]) for k in ("due", "missed")
+               if f"samples_{k}" in reference}  # fmt: skip
     silent = sorted({PUBLISHER[x.topic] for x in topics if x.published is None})
     known = bool(traffic) or bool(recorder)
     not_final = sorted(node for node, values in traffic.items() if values.get("final") != "true")
@@ -184,6 +198,7 @@ def build_report(
         known,
         not_final,
         inputs_lost,
+        samples,
     )
 
 

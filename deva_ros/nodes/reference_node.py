@@ -12,6 +12,7 @@ scenario's time starts then; lockstep: the plant resends its /clock tick until t
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -55,6 +56,7 @@ class ReferenceNode(Node):
         self.params = p
         self.lockstep = p.time_mode == "lockstep"
         self.published = 0  # samples of the scenario (one message on each topic)
+        self.due = 0  # real time: the timer's periods since the start (a sample each)
         setpoint = to_qos(c.SETPOINT_QOS, reliable=True if self.lockstep else None)
         self.pub_ref = self.create_publisher(JointTrajectory, "reference", setpoint)
         self.pub_imp = self.create_publisher(Float64MultiArray, "impedance", setpoint)
@@ -104,7 +106,15 @@ class ReferenceNode(Node):
                 return
             self._start = time.monotonic()
         now = self.get_clock().now().nanoseconds * 1e-9  # stamps in ROS time, as the plant's
-        self._publish(time.monotonic() - self._start, now)
+        elapsed = time.monotonic() - self._start
+        # rclpy skips the periods a late timer missed: each is a sample not sent
+        self.due = max(self.due, math.floor(elapsed * self.params.rate_hz) + 1)
+        self._publish(elapsed, now)
+
+    @property
+    def missed(self) -> int:
+        """Real time: the timer's periods without a sample (the node held off a core)."""
+        return max(self.due - self.published, 0)
 
     def _publish(self, t: float, stamp: float | None = None) -> None:
         """The scenario's inputs of scenario time t [s] (held at their last values after the
@@ -122,11 +132,19 @@ class ReferenceNode(Node):
     def finish(self) -> str:
         """At exit: a /diagnostics with the counts (for recorders and bringup); the summary."""
         topics = ["reference", "impedance"] + ["external_force"] * self.params.play_external_force
-        status = traffic_status(self, dict.fromkeys(topics, self.published), {}, final=True)
+        missed = self.missed
+        status = traffic_status(
+            self, dict.fromkeys(topics, self.published), {}, final=True,
+            extra={"samples_due": self.due, "samples_missed": missed},
+            problems=[f"{missed} of {self.due} samples missed"] if missed else [],
+        )  # fmt: skip
         array = diagnostic_array(self, [status])
         report_at_exit([self.pub_ref, self.pub_imp, self.pub_force], self.pub_diag,
                        lambda: self.pub_diag.publish(array))  # fmt: skip
-        return f"published {self.published} samples on {', '.join(topics)}"
+        text = f"published {self.published} samples on {', '.join(topics)}"
+        if missed:
+            text += f"; WARNING: {missed} of its {self.due} timer periods missed (held off a core)"
+        return text
 
 
 def main(args: Sequence[str] | None = None) -> int:

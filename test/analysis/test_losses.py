@@ -12,7 +12,7 @@ from analysis_helpers import Completed, call
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 from deva_ros import contract as c
-from deva_ros.analysis.losses import RECORDER_REPORT, loss_report
+from deva_ros.analysis.losses import RECORDER_REPORT, build_report, loss_report
 from deva_ros.bag.writer import TYPESTORE, rosbags_qos
 from deva_ros.cli import analyze, sim
 
@@ -162,3 +162,21 @@ def test_events_are_classified_by_their_kind_key_before_their_text() -> None:
     ]
     events = diagnostic_events(rows, 0.0)
     assert [e.kind for e in events.listed] == ["recorder", "watchdog", "supply", "reject"]
+
+
+def test_the_reference_nodes_missed_samples_are_a_finding_beyond_one_percent() -> None:
+    def report(due: int, missed: int) -> Any:
+        topics = ("reference", "impedance", "external_force")
+        reference = {f"published {t}": due - missed for t in topics}
+        reference |= {"samples_due": due, "samples_missed": missed, "final": "true"}
+        recorded = dict.fromkeys(topics, due - missed)
+        return build_report(c.NAMESPACE, recorded, {"reference": reference}, {})
+
+    starved = report(60_000, 43_481)  # (make run beside two CPU hogs, 2026-12-18)
+    assert starved.samples == {"due": 60_000, "missed": 43_481}
+    assert starved.findings == ["overload: the reference missed 43481 of its 60000 samples "
+                                "(72.5 %: its timer was held off a core; the controller kept "
+                                "the newest setpoint)"]  # fmt: skip
+    assert "reference samples: 60000 due, 43481 missed" in starved.table()
+    assert starved.to_json()["samples"] == {"due": 60_000, "missed": 43_481}
+    assert report(60_000, 600).findings == []  # 1 %: not called out

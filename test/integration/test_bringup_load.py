@@ -129,6 +129,7 @@ def test_realtime_under_load_without_priority_counts_what_is_missing(
     )
     overload = report.periods["missed"] > 0.01 * (report.periods["published"] +
                                                   report.periods["missed"])  # fmt: skip
+    overload |= report.samples["missed"] > 0.01 * report.samples["due"]  # the reference's
     assert ("WARNING" in ran.stderr) == (lost_any or overload), ran.stderr  # said, if any
     print(f"no priority under load:\n{text}")
 
