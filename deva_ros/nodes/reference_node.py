@@ -108,7 +108,7 @@ class ReferenceNode(Node):
         now = self.get_clock().now().nanoseconds * 1e-9  # stamps in ROS time, as the plant's
         elapsed = time.monotonic() - self._start
         # rclpy skips the periods a late timer missed: each is a sample not sent
-        self.due = max(self.due, math.floor(elapsed * self.params.rate_hz) + 1)
+        self.due = math.floor(elapsed * self.params.rate_hz) + 1  # (monotonic: never less)
         self._publish(elapsed, now)
 
     @property

@@ -4,6 +4,7 @@ really loaded by Fast DDS (its shared-memory segment and ports have the profile'
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -22,7 +23,7 @@ USER_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 """
 # a process's mapped Fast DDS files (segments and ports) and their sizes, after rclpy.init
 MAPPED = """
-import json, os, sys
+import json, os
 from pathlib import Path
 from deva_ros.nodes.middleware import use_fastdds_profile
 done = use_fastdds_profile()
@@ -62,8 +63,6 @@ def mapped(env: dict[str, str]) -> tuple[dict, str]:
 
 @pytest.mark.usefixtures("domain")
 def test_fast_dds_loads_the_profiles_queues(tmp_path: Path) -> None:
-    import os
-
     base = {k: v for k, v in os.environ.items() if k != PROFILE_VARIABLE}
     ours, err = mapped(base)
     assert ours["done"] and "XMLPARSER" not in err, err  # a profile Fast DDS cannot parse logs
