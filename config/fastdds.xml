@@ -14,9 +14,10 @@
   and a reliable one only repairs within its writer's history.
     segment_size        4 MiB: about 10 000 of the contract's messages in flight
     port_queue_capacity 16 384 descriptors: 2 s of every contract topic at 1 kHz
-  Both take shared memory (/dev/shm) only as it is used. With
+  Both take shared memory (/dev/shm) only as it is used. A port that already exists in
+  /dev/shm (left by an earlier process) keeps the size it was created with. With
   ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST the ROS middleware adds its own default transports
-  after these; the ports are opened with the first one's (this) capacity.
+  after these; a port is created with the first one's (this) capacity.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>

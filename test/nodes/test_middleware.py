@@ -1,5 +1,6 @@
 """The package's Fast DDS profile (config/fastdds.xml): used unless the user chose one, and
-really loaded by Fast DDS (its shared-memory segment and ports have the profile's sizes)."""
+really loaded by Fast DDS (its shared-memory segment, and a port it creates, have the profile's
+sizes)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from deva_ros.nodes.middleware import LOCAL_PROFILE, PROFILE_VARIABLE, use_fastd
 pytestmark = pytest.mark.timeout(120)
 SEGMENT = 4 * 2**20  # B: the profile's segment_size
 DEFAULT_PORT = 52_400  # B: a port file of Fast DDS's 512 descriptors (measured here)
+SHM = Path("/dev/shm")
 USER_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="mine" is_default_profile="true"><rtps/></participant>
@@ -61,15 +63,40 @@ def mapped(env: dict[str, str]) -> tuple[dict, str]:
     return json.loads(run.stdout.strip().splitlines()[-1]), run.stderr
 
 
-@pytest.mark.usefixtures("domain")
-def test_fast_dds_loads_the_profiles_queues(tmp_path: Path) -> None:
+def user_port(domain: int) -> str:
+    """The shared-memory port of ``domain``'s first participant's user traffic (its unicast
+    port, RTPS 9.6.1.1: 7400 + 250 domain + 11)."""
+    return f"fastrtps_port{7400 + 250 * domain + 11}"
+
+
+def remove_stale_port(port: str) -> None:
+    """Remove what an earlier process left of ``port`` in /dev/shm: Fast DDS reuses a port file
+    that outlived its reader, with its creator's capacity (config/fastdds.xml). No process may
+    map it, since its domain is this test's."""
+    maps = (m / "maps" for m in Path("/proc").iterdir() if m.name.isdigit())
+    users = [m.parent.name for m in maps if port in _read(m)]
+    assert not users, f"processes {users} map {port} of this test's domain"
+    for name in (port, f"{port}_el", f"{port}_sl", f"sem.{port}_mutex"):
+        (SHM / name).unlink(missing_ok=True)
+
+
+def _read(path: Path) -> str:
+    """A file's text, or "" if its process has gone or hides it."""
+    try:
+        return path.read_text()
+    except OSError:
+        return ""
+
+
+def test_fast_dds_loads_the_profiles_queues(tmp_path: Path, domain: int) -> None:
     base = {k: v for k, v in os.environ.items() if k != PROFILE_VARIABLE}
+    port = str(SHM / user_port(domain))
+    remove_stale_port(user_port(domain))
     ours, err = mapped(base)
     assert ours["done"] and "XMLPARSER" not in err, err  # a profile Fast DDS cannot parse logs
     segments = [s for n, s in ours["files"].items() if "_port" not in n]
-    ports = [s for n, s in ours["files"].items() if "_port" in n]
     assert max(segments) >= SEGMENT, ours
-    assert max(ports) >= 4 * DEFAULT_PORT, ours  # port_queue_capacity 16 384 (512 by default)
+    assert ours["files"][port] >= 4 * DEFAULT_PORT, ours  # port_queue_capacity 16 384 (512)
     (tmp_path / "mine.xml").write_text(USER_PROFILE)
     theirs, err = mapped({**base, PROFILE_VARIABLE: str(tmp_path / "mine.xml")})
     assert not theirs["done"] and "XMLPARSER" not in err, err
