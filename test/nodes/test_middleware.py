@@ -90,13 +90,13 @@ def _read(path: Path) -> str:
 
 def test_fast_dds_loads_the_profiles_queues(tmp_path: Path, domain: int) -> None:
     base = {k: v for k, v in os.environ.items() if k != PROFILE_VARIABLE}
-    port = str(SHM / user_port(domain))
-    remove_stale_port(user_port(domain))
+    port = user_port(domain)
+    remove_stale_port(port)
     ours, err = mapped(base)
     assert ours["done"] and "XMLPARSER" not in err, err  # a profile Fast DDS cannot parse logs
     segments = [s for n, s in ours["files"].items() if "_port" not in n]
     assert max(segments) >= SEGMENT, ours
-    assert ours["files"][port] >= 4 * DEFAULT_PORT, ours  # port_queue_capacity 16 384 (512)
+    assert ours["files"][str(SHM / port)] >= 4 * DEFAULT_PORT, ours  # capacity 16 384 (512)
     (tmp_path / "mine.xml").write_text(USER_PROFILE)
     theirs, err = mapped({**base, PROFILE_VARIABLE: str(tmp_path / "mine.xml")})
     assert not theirs["done"] and "XMLPARSER" not in err, err
