@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from deva_ros.analysis.results import DiagnosticEvent, DiagnosticsResult
-from deva_ros.bag.reader import DiagnosticRow
+from deva_ros.bag.rows import DiagnosticRow
 
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 MAX_LISTED = 20  # events listed in full (all are counted)

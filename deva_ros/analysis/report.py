@@ -38,7 +38,8 @@ from deva_ros.analysis.results import (
     VoltagesResult,
 )
 from deva_ros.analysis.stream import WINDOW, Aligner, Window
-from deva_ros.bag.reader import BagContentError, DiagnosticRow, open_bag
+from deva_ros.bag.reader import BagContentError, open_bag
+from deva_ros.bag.rows import DiagnosticRow
 from deva_ros.sim.force_position import FPCurve
 
 Array = NDArray[np.float64]

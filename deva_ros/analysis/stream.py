@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros import contract as c
-from deva_ros.bag.reader import Batch, Rows
+from deva_ros.bag.rows import Batch, Rows
 
 Array = NDArray[np.float64]
 LAG = 1.0  # s a message may be logged after its stamp and still be aligned in its place

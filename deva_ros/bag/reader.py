@@ -23,20 +23,19 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import yaml
 from numpy.typing import NDArray
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.rosbag1 import ReaderError as Rosbag1ReaderError
 from rosbags.rosbag2.errors import ReaderError as Rosbag2ReaderError
 from rosbags.serde import SerdeError
 
 from deva_ros import contract as c
 from deva_ros.bag import records
 from deva_ros.bag.repair import MAGIC as MCAP_MAGIC
-from deva_ros.bag.writer import EXTENSIONS, TYPESTORE
+from deva_ros.bag.rows import Batch, DiagnosticRow, Rows
+from deva_ros.bag.writer import EXTENSIONS, TYPESTORE, load_yaml
 from deva_ros.contract import (
     DIAGNOSTICS_TOPIC,
     DIAGNOSTICS_TYPE,
@@ -48,6 +47,9 @@ from deva_ros.contract import (
 )
 from deva_ros.errors import BagError
 
+if TYPE_CHECKING:  # (rosbags.highlevel, ~0.07 s to import, only for bags that are not MCAP)
+    from rosbags.highlevel import AnyReader
+
 Series = dict[str, NDArray[np.float64]]
 
 BLOCK = 32768  # messages per batch when reading through AnyReader
@@ -55,10 +57,19 @@ MAX_LAYOUTS = 4  # layouts learnt per message length (beyond: one by one)
 MAX_PROBES = 16  # attempts to learn a layout per message length (then: one by one)
 
 # What rosbags raises on a damaged file (beyond its own error classes).
-READ_ERRORS = (
-    AnyReaderError, Rosbag1ReaderError, Rosbag2ReaderError, SerdeError, OSError, ValueError,
-    AssertionError, struct.error, EOFError, LookupError, ArithmeticError, MemoryError,
+_DAMAGE = (
+    Rosbag2ReaderError, SerdeError, OSError, ValueError, AssertionError, struct.error,
+    EOFError, LookupError, ArithmeticError, MemoryError,
 )  # fmt: skip
+
+
+def read_errors() -> tuple[type[BaseException], ...]:
+    """What reading a damaged bag can raise, AnyReader's errors among them (imported here:
+    an ``except read_errors()`` clause is evaluated only when something was raised)."""
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Rosbag1ReaderError
+
+    return (AnyReaderError, Rosbag1ReaderError, *_DAMAGE)
 
 
 class BagDamagedError(BagError):
@@ -73,34 +84,6 @@ NAMES = c.COLUMNS  # contract topic -> its value columns
 
 
 # --- decoding one topic's payloads ----------------------------------------------------------
-
-
-@dataclass
-class Rows:
-    """Decoded messages of one topic: stamps t [s] (header stamp, else log time), log times
-    [ns] and the topic's columns, values shape (n, columns)."""
-
-    t: NDArray[np.float64]
-    log_ns: NDArray[np.int64]
-    values: NDArray[np.float64]
-
-    @classmethod
-    def join(cls, parts: Sequence[Rows]) -> Rows:
-        """The rows of ``parts`` one after the other."""
-        if len(parts) == 1:
-            return parts[0]
-        return cls(
-            np.concatenate([p.t for p in parts]),
-            np.concatenate([p.log_ns for p in parts]),
-            np.concatenate([p.values for p in parts]),
-        )
-
-    def take(self, order: NDArray[np.int64]) -> Rows:
-        """The rows in ``order``."""
-        return Rows(self.t[order], self.log_ns[order], self.values[order])
-
-    def __len__(self) -> int:
-        return len(self.t)
 
 
 @dataclass(frozen=True)
@@ -122,7 +105,7 @@ def deserialize(codec: Codec, raw: bytes, msgtype: str, topic: str) -> Any:
     """One message of ``topic``; a message rosbags cannot decode is a damaged bag."""
     try:
         return codec.deserialize(raw, msgtype)
-    except READ_ERRORS as err:
+    except read_errors() as err:
         raise BagDamagedError(f"a {topic} message cannot be decoded ({err})") from err
 
 
@@ -200,21 +183,6 @@ def in_order(parts: Sequence[Rows], where: Sequence[NDArray[np.int64]]) -> Rows:
     return rows.take(np.argsort(np.concatenate(where), kind="stable"))
 
 
-@dataclass(frozen=True)
-class DiagnosticRow:
-    """One DiagnosticStatus of a /diagnostics message."""
-
-    t: float  # s, the array's stamp
-    level: int  # 0 OK, 1 WARN, 2 ERROR, 3 STALE
-    name: str
-    message: str
-    hardware_id: str
-    values: tuple[tuple[str, str], ...] = ()  # its key-value pairs (e.g. kind, counts)
-
-    def value(self, key: str, default: str = "") -> str:
-        return next((v for k, v in self.values if k == key), default)
-
-
 def diagnostic_rows(codec: Codec, raws: Iterable[bytes], log_ns: Iterable[int]) -> list[
     DiagnosticRow
 ]:  # fmt: skip
@@ -258,7 +226,7 @@ def _check_mcap(file: Path, bag: Path) -> None:
 def _listed_files(path: Path) -> list[Path] | None:
     """The storage files metadata.yaml lists (None if it cannot say: AnyReader will)."""
     try:
-        meta = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
+        meta = load_yaml((path / "metadata.yaml").read_text(encoding="utf-8"))
         names = meta["rosbag2_bagfile_information"]["relative_file_paths"]
         return [path / str(name) for name in names]
     except (OSError, UnicodeError, yaml.YAMLError, KeyError, TypeError):
@@ -315,18 +283,6 @@ def choose_namespace(found: Sequence[str], wanted: str | None, path: Path) -> st
 
 
 # --- reading, batch by batch ----------------------------------------------------------------
-
-
-@dataclass
-class Batch:
-    """The messages read together (a chunk, or a block of AnyReader's stream): per contract
-    topic its rows, the /diagnostics statuses, and the watermark: every message logged before
-    it [ns] has been read (the stream is complete up to there)."""
-
-    rows: dict[str, Rows]
-    diagnostics: list[DiagnosticRow]
-    watermark: int
-    file: int = 0  # index of the bag file the messages come from
 
 
 def _mine(row: DiagnosticRow, namespace: str) -> bool:
@@ -401,7 +357,7 @@ class BagStream:
                     batch = next(source, None)
                 except BagError as err:
                     raise type(err)(f"{self.path}: {err}") from err
-                except READ_ERRORS as err:
+                except read_errors() as err:
                     raise BagDamagedError(
                         f"{self.path}: cannot read the bag ({_first_line(err)})"
                     ) from err
@@ -529,7 +485,7 @@ def _mcap_files(path: Path) -> list[Path] | None:
     if path.is_file():
         return [path] if path.suffix == ".mcap" else None
     try:
-        meta = yaml.safe_load((path / "metadata.yaml").read_text(encoding="utf-8"))
+        meta = load_yaml((path / "metadata.yaml").read_text(encoding="utf-8"))
         info = meta["rosbag2_bagfile_information"]
         files = [path / str(name) for name in info["relative_file_paths"]]
         per_message = info.get("compression_mode") == "message"
@@ -552,6 +508,8 @@ def open_bag(
     with _opening(path):
         files = _mcap_files(path)
         if files is None:
+            from rosbags.highlevel import AnyReader
+
             reader = AnyReader([path], default_typestore=TYPESTORE)
             reader.open()
             connections = [
@@ -582,7 +540,7 @@ def _opening(path: Path) -> Iterator[None]:
         if str(err).startswith(str(path)):
             raise
         raise type(err)(f"{path}: {err}") from err
-    except READ_ERRORS as err:
+    except read_errors() as err:
         raise BagDamagedError(f"{path}: cannot read the bag ({_first_line(err)})") from err
 
 

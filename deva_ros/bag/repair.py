@@ -32,7 +32,7 @@ from rosbags.interfaces import (
 from rosbags.rosbag2.enums import CompressionMode
 from rosbags.rosbag2.storage_mcap import McapWriter
 
-from deva_ros.bag.writer import TYPESTORE, _FileSlot, dump_yaml, write_atomic
+from deva_ros.bag.writer import TYPESTORE, _FileSlot, dump_yaml, load_yaml, write_atomic
 from deva_ros.errors import BagError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -323,7 +323,7 @@ def _kept_from(old: Path) -> dict[str, Any]:
     """What a stale metadata.yaml (the recorder writes one at start and at each split) knows
     that the files do not say: the message compression of sqlite3 bags, custom data."""
     try:
-        info = yaml.safe_load(old.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        info = load_yaml(old.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
     except (OSError, yaml.YAMLError, TypeError, KeyError):
         return {}
     kept = {k: info[k] for k in ("compression_format", "compression_mode") if info.get(k)}
@@ -357,7 +357,7 @@ def metadata(reports: list[FileReport], storage: str) -> dict[str, Any]:
                     "name": t.name,
                     "type": t.msgtype,
                     "serialization_format": t.encoding or "cdr",
-                    "offered_qos_profiles": yaml.safe_load(t.qos_text) or [],
+                    "offered_qos_profiles": load_yaml(t.qos_text) or [],
                     "type_description_hash": _type_hash(t.msgtype),
                 },
                 "message_count": t.count,

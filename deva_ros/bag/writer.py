@@ -320,10 +320,20 @@ def _qos_text(conn: Connection) -> str:
     return dump_yaml(dump_qos_v9(conn.ext.offered_qos_profiles)).strip()  # type: ignore[union-attr]  # rosbag2 connection
 
 
+# libyaml's parser and emitter where PyYAML has them (same YAML, ~5x faster than Python's)
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
 def dump_yaml(data: Any) -> str:
     """YAML as rosbag2's metadata is written (block style)."""
-    text: str = yaml.safe_dump(data, default_flow_style=False, sort_keys=False)  # (untyped)
+    text: str = yaml.dump(data, Dumper=_DUMPER, default_flow_style=False, sort_keys=False)
     return text
+
+
+def load_yaml(text: str) -> Any:
+    """A metadata.yaml's content (safe: plain data only)."""
+    return yaml.load(text, Loader=_LOADER)
 
 
 def write_atomic(path: Path, text: str) -> None:

@@ -17,7 +17,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Connection, QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock
 
-from deva_ros.bag.reader import READ_ERRORS, check_bag_path
+from deva_ros.bag.reader import check_bag_path, read_errors
 from deva_ros.bag.writer import TYPESTORE
 from deva_ros.contract import message_class
 from deva_ros.errors import BagError
@@ -132,7 +132,7 @@ def replay(args: Args) -> int:
             n = player.play(reader.messages(connections=conns))
         unacknowledged = player.wait_acknowledged()
         time.sleep(LINGER)
-    except READ_ERRORS as err:  # a bag rosbags cannot read: one line, no traceback
+    except read_errors() as err:  # a bag rosbags cannot read: one line, no traceback
         raise BagError(f"{args.bag}: cannot read the bag ({err})") from err
     finally:
         node.destroy_node()

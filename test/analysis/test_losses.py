@@ -136,7 +136,7 @@ def test_a_bag_without_counts_has_no_recording_section(tmp_path: Path) -> None:
 
 def test_events_are_classified_by_their_kind_key_before_their_text() -> None:
     from deva_ros.analysis.events import diagnostic_events
-    from deva_ros.bag.reader import DiagnosticRow
+    from deva_ros.bag.rows import DiagnosticRow
 
     rows = [
         DiagnosticRow(

@@ -20,7 +20,7 @@ from rclpy.serialization import serialize_message  # noqa: E402
 
 from deva_ros import contract as c  # noqa: E402
 from deva_ros.analysis.events import diagnostic_events  # noqa: E402
-from deva_ros.bag.reader import DiagnosticRow  # noqa: E402
+from deva_ros.bag.rows import DiagnosticRow  # noqa: E402
 from deva_ros.errors import SimulationError  # noqa: E402
 from deva_ros.nodes import common  # noqa: E402
 from deva_ros.nodes.controller_node import ControllerNode  # noqa: E402
