@@ -17,13 +17,16 @@ import math
 import struct
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Any, Protocol, cast
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
-from deva_ros.control.controller import STATE_FIELDS, ControllerState
-from deva_ros.physics.plant import PlantState
+from deva_ros.control.state import STATE_FIELDS
+
+if TYPE_CHECKING:
+    from deva_ros.control.state import ControllerState
+    from deva_ros.physics.plant import PlantState
 
 NAMESPACE = "/deva"
 DIAGNOSTICS_TOPIC = "/diagnostics"  # global: every node's diagnostic_msgs/DiagnosticArray

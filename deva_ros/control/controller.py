@@ -15,9 +15,10 @@ import math
 from dataclasses import dataclass
 
 from deva_ros.control import kernels
-from deva_ros.control.kernels import MAX_GAP, STATE_FIELDS, ControllerState, Fault
+from deva_ros.control.kernels import MAX_GAP, Fault
 from deva_ros.control.observer import observer_gains
 from deva_ros.control.params import ControllerParams, ObserverMode
+from deva_ros.control.state import STATE_FIELDS, ControllerState
 from deva_ros.physics.films import FilmModel
 from deva_ros.physics.jit import direct
 from deva_ros.physics.kernels import PlantX

@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros.control.params import Admissibility, ControllerParams, DobVariant, ObserverMode
+from deva_ros.control.state import STATE_FIELDS
 from deva_ros.physics.jit import kernel
 from deva_ros.physics.kernels import (
     Film,
@@ -182,32 +182,6 @@ class LawOutput(NamedTuple):
     S_c: float  # N/m, alpha (u1 + u2) of the emitted inputs (the actuator stiffness)
     sigma: float  # V^2, max_i(u_min - u_i) of the unraised inputs (Eq 31)
     infeasible: bool  # no admissible input existed: saturated
-
-
-@dataclass(frozen=True)
-class ControllerState:
-    """What the controller reports each period (SI units; sigma in V^2)."""
-
-    t: float
-    delta_hat: float
-    delta_dot_hat: float
-    gamma1_hat: float
-    gamma2_hat: float
-    F_ve_hat: float
-    F_dist_hat: float
-    S_d: float
-    S: float  # stiffness used in the law (raised in 'stiffness' mode)
-    S_c: float  # alpha (u1 + u2): co-contraction, raised by admissibility
-    sigma: float
-    b: float
-    e: float
-    infeasible: bool
-    V1: float
-    V2: float
-    fault: str  # why the last input was refused ('' when all is well)
-
-
-STATE_FIELDS = tuple(f.name for f in fields(ControllerState) if f.name not in ("t", "fault"))
 
 
 class Report(NamedTuple):
