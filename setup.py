@@ -12,10 +12,10 @@ PACKAGE_NAME = "deva_ros"
 # The executables (``ros2 run deva_ros <name>``); tests read this list, keep it a plain literal.
 CONSOLE_SCRIPTS = [
     "sim = deva_ros.cli.sim:main",
-    "plant = deva_ros.nodes.plant_node:main",
-    "controller = deva_ros.nodes.controller_node:main",
-    "reference = deva_ros.nodes.reference_node:main",
-    "recorder = deva_ros.nodes.recorder_node:main",
+    "plant = deva_ros.nodes.entry_points:plant",
+    "controller = deva_ros.nodes.entry_points:controller",
+    "reference = deva_ros.nodes.entry_points:reference",
+    "recorder = deva_ros.nodes.entry_points:recorder",
     "bringup = deva_ros.cli.bringup:main",
     "analyze = deva_ros.cli.analyze:main",
     "replay = deva_ros.cli.replay:main",

@@ -28,16 +28,18 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from deva_ros.cli import frame
 from deva_ros.config_files import to_ros_yaml, to_yaml
 from deva_ros.contract import NAMESPACE
 from deva_ros.errors import BagError, DevaError, ProcessError
 from deva_ros.node_params import ControllerNodeParams, PlantNodeParams, RecorderNodeParams
-from deva_ros.nodes.lifecycle_client import LifecycleClient
 from deva_ros.processes import Processes, node_command, node_env
-from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
+
+if TYPE_CHECKING:  # (imported where used: rclpy and the kernels take ~1 s, not for --help)
+    from deva_ros.nodes.lifecycle_client import LifecycleClient
+    from deva_ros.scenarios import ClosedLoopScenario
 
 START_ORDER = ("recorder", "controller", "reference", "plant")  # the plant (the clock) last
 MANAGED = ("plant", "controller")  # lifecycle nodes: bringup configures and activates them
@@ -172,6 +174,9 @@ class Args:
 
 def run(args: Args) -> int:
     """Run the scenario, print the report; the exit status."""
+    from deva_ros.nodes.lifecycle_client import LifecycleClient
+    from deva_ros.scenarios import ClosedLoopScenario, load_scenario, scenario_path
+
     scenario = load_scenario(args.scenario, frame.overrides(args.overrides))
     if not isinstance(scenario, ClosedLoopScenario):
         raise DevaError(f"scenario {args.scenario!r}: bringup runs closed-loop scenarios only")

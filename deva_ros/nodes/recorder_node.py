@@ -546,12 +546,6 @@ def main(args: Sequence[str] | None = None) -> int:
     def make() -> RecorderNode:
         return RecorderNode(parameter_overrides=overrides)
 
-    make.__doc__ = (
-        "Record the actuator's topics into a rosbag2 bag.\n\n"
-        "  -o, --output BAG   bag folder to create (parameter 'output')\n"
-        "  --overwrite        replace an existing bag (parameter 'overwrite')\n"
-        "Parameters: config/recorder.yaml. Ctrl-C closes the bag."
-    )
     return run_node(make, "recorder", argv, executor=EventsExecutor)
 
 

@@ -65,7 +65,7 @@ def test_package_xml() -> None:
 def test_console_scripts_list() -> None:
     assert CONSOLE_SCRIPTS["sim"] == "deva_ros.cli.sim:main"
     for node in ("plant", "controller", "reference", "recorder"):
-        assert CONSOLE_SCRIPTS[node] == f"deva_ros.nodes.{node}_node:main"
+        assert CONSOLE_SCRIPTS[node] == f"deva_ros.nodes.entry_points:{node}"
     for tool in ("bringup", "analyze", "repair", "replay", "rerun", "sweep", "identify"):
         assert CONSOLE_SCRIPTS[tool] == f"deva_ros.cli.{tool}:main"
     assert len(CONSOLE_SCRIPTS) == 12, sorted(CONSOLE_SCRIPTS)
