@@ -25,6 +25,7 @@ from deva_ros.control.controller import (
     controller_state,
 )
 from deva_ros.control.kernels import Report, unexplained_force
+from deva_ros.physics.jit import kernel
 from deva_ros.physics.kernels import (
     SupplyState,
     Truth,
@@ -306,22 +307,33 @@ def ideal_response(
     S, b, f_int = columns["S_d_command"], columns["b_command"], columns["plant_F_int"]
     # one matrix exponential per distinct (S_d, b), all in one batched call
     keys, inverse = np.unique(np.stack([S, b], axis=1), axis=0, return_inverse=True)
-    index = inverse.ravel().tolist()
     a = np.zeros((len(keys), 3, 3))
     a[:, 0, 1] = 1.0
     a[:, 1, 0], a[:, 1, 1], a[:, 1, 2] = -keys[:, 0] / mass, -keys[:, 1] / mass, 1.0 / mass
-    phi = expm_stack(a * h)[:, :2, :].tolist()  # rows of (e, e', F_int) -> (e, e')
+    phi = np.ascontiguousarray(expm_stack(a * h)[:, :2, :])  # (e, e', F_int) -> (e, e')
+    inputs = np.ascontiguousarray(np.stack([*ref, f_int], axis=1), dtype=np.float64)
     out = np.empty_like(t)
-    pos, vel = float(delta0), float(velocity0)
-    for k, (d, v, acc, f) in enumerate(zip(*(x.tolist() for x in (*ref, f_int)), strict=True)):
+    _ideal_path(inputs, phi, inverse.ravel().astype(np.int64), h, float(delta0),
+                float(velocity0), out)  # fmt: skip
+    return out
+
+
+@kernel
+def _ideal_path(
+    inputs: NDArray[np.float64], phi: NDArray[np.float64], index: NDArray[np.int64], h: float,
+    pos: float, vel: float, out: NDArray[np.float64],
+) -> None:  # fmt: skip
+    """delta_ideal into ``out``: per period k, inputs[k] = (delta_d, delta_d', delta_d'', F_int)
+    and phi[index[k]] the error map of its (S_d, b) over one period h."""
+    for k in range(inputs.shape[0]):
         out[k] = pos
-        (p00, p01, p02), (p10, p11, p12) = phi[index[k]]
-        e = p00 * (pos - d) + p01 * (vel - v) + p02 * f
-        e_dot = p10 * (pos - d) + p11 * (vel - v) + p12 * f
+        d, v, acc, f = inputs[k, 0], inputs[k, 1], inputs[k, 2], inputs[k, 3]
+        p = phi[index[k]]
+        e = p[0, 0] * (pos - d) + p[0, 1] * (vel - v) + p[0, 2] * f
+        e_dot = p[1, 0] * (pos - d) + p[1, 1] * (vel - v) + p[1, 2] * f
         # the reference just before t_{k+1} (a step at t_{k+1} is not yet taken)
         pos = d + h * v + 0.5 * h * h * acc + e
         vel = v + h * acc + e_dot
-    return out
 
 
 def summary(result: ClosedLoopResult) -> str:
