@@ -93,6 +93,19 @@ def repeated(make: object, repeat: int = REPEAT) -> tuple[float, float]:
     return min(times), statistics.median(times)
 
 
+# what sim cannot do without, imported and nothing else: numpy, numba loading one cached kernel
+# (its first load initialises the compiler and imports scipy.linalg), rosbags' Jazzy types and
+# matplotlib's Agg figure
+FLOOR = """
+from deva_ros.physics.kernels import f_in_slope, film_constants
+from deva_ros.physics.params import FilmParams
+f_in_slope(0.0, film_constants(FilmParams()))
+from rosbags.typesys import Stores, get_typestore
+get_typestore(Stores.ROS2_JAZZY)
+import matplotlib.figure, matplotlib.backends.backend_agg
+"""
+
+
 def whole_commands() -> str:
     """The section on sim and rerun as the user runs them, and --help."""
     with tempfile.TemporaryDirectory(prefix="bench_offline_") as tmp:
@@ -122,10 +135,13 @@ def whole_commands() -> str:
                              capture_output=True, text=True)  # fmt: skip
         phases = json.loads(ran.stdout)
         start = repeated(lambda: command([sys.executable, "-c", "pass"]))
+        floor = repeated(lambda: command([sys.executable, "-c", FLOOR]))
         helps = [[name, *repeated(lambda name=name: command([exe(name), "--help"]))]
                  for name in EXECUTABLES]  # fmt: skip
     rows = [
         ["python -c pass (the floor)", *start, 60.0 / start[0], ""],
+        ["sim's imports alone (numpy, numba and a cached kernel, rosbags' types, matplotlib)",
+         *floor, 60.0 / floor[0], ""],
         ["sim --scenario fig8 --out DIR (bag, CSV, PNG), warm", *sim_warm,
          60.0 / sim_warm[0], ">= 30x"],
         ["sim ... --no-csv --no-plots (the bag alone), warm", *sim_bag, 60.0 / sim_bag[0], ""],
@@ -151,7 +167,10 @@ loading the compiled kernels):
 {table(["phase", "wall [s]", "/ loop"], phase_rows)}
 
 Target: the bag <= 5x the loop: **{"met" if phases["bag"] <= 5 * loop else "not met"}**
-({phases["bag"] / loop:.1f}x).
+({phases["bag"] / loop:.1f}x). Target: sim (bag, CSV, PNG) >= 30x real time, i.e. 2.0 s:
+**{"met" if sim_warm[0] <= 2.0 else "not met"}** ({60.0 / sim_warm[0]:.1f}x); the imports it
+needs take {floor[0]:.2f} s of those 2.0 s ({50.0 * floor[0]:.0f} %) before any work. rerun
+>= 30x: **{"met" if rerun_warm[0] <= 2.0 else "not met"}** ({60.0 / rerun_warm[0]:.1f}x).
 
 `--help` of every executable (fresh process; target < 0.5 s):
 
