@@ -24,7 +24,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from deva_ros import contract as c
-from deva_ros.analysis.metrics import error_stats
 from deva_ros.analysis.results import json_ready
 from deva_ros.bag.reader import Aligned, Series
 from deva_ros.config_files import load_params
@@ -78,6 +77,8 @@ class Rerun:
 
     def report(self, changes: Mapping[str, object], out: Path) -> RerunReport:
         """The differences, with the ``changes`` made and the ``out`` folder."""
+        from deva_ros.analysis.metrics import error_stats  # (the metrics: ~0.05 s to import)
+
         diff = self.rerun - self.recorded
         ok = np.isfinite(diff).all(axis=1)
         v1, v2 = (error_stats(diff[ok, i]) for i in (0, 1))

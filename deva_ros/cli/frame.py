@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import enum
+import gc
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
@@ -68,7 +69,21 @@ def main(
     An error matching ``errors()`` (called only then, so it may import lazily) is printed as
     ``prog: error: message`` on one line and returns its code; any other propagates. On
     Ctrl-C: with ``interrupted``, that line on stderr (none if empty) and Exit.INTERRUPTED;
-    without, KeyboardInterrupt propagates (Python's own report and status)."""
+    without, KeyboardInterrupt propagates (Python's own report and status). Called with
+    ``argv`` None (a console script: the process ends next), the objects left are frozen out
+    of the garbage collector, whose collections at exit would walk every object numba and
+    matplotlib made: 0.3-0.4 s of a 2 s ``rerun`` (files are closed before, by ``run``)."""
+    try:
+        return _main(parser, arguments, run, argv, errors, interrupted)
+    finally:
+        if argv is None:
+            gc.freeze()
+
+
+def _main(
+    parser: argparse.ArgumentParser, arguments: Callable[..., A], run: Callable[[A], int],
+    argv: Sequence[str] | None, errors: Callable[[], Errors], interrupted: str | None,
+) -> int:  # fmt: skip
     options = vars(parser.parse_args(argv))
     try:
         return run(arguments(**options))
