@@ -135,3 +135,17 @@ def test_repair_reports_each_file_and_a_bad_path_in_one_line(
     )
     assert repair.main([str(tmp_path / "none")]) == frame.Exit.USAGE
     assert capsys.readouterr().err == f"repair: error: {tmp_path / 'none'}: no such bag folder\n"
+
+
+def test_a_console_script_freezes_what_is_left_for_its_exit_a_call_does_not() -> None:
+    """frame.main with argv None (the console script: the process ends next) moves the live
+    objects out of the garbage collector's reach; called with arguments (a test, a caller in
+    its own process) it leaves the collector alone."""
+    code = ("import gc, sys\nfrom deva_ros.cli import sim\n"
+            "before = gc.get_freeze_count()\nsim.main(['--list'])\n"
+            "called = gc.get_freeze_count()\n"
+            "sys.argv = ['sim', '--list']\nsim.main()\n"
+            "print(before, called, gc.get_freeze_count() > 1000)")  # fmt: skip
+    ran = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, cwd=Path(__file__).parents[2], check=True)  # fmt: skip
+    assert ran.stdout.splitlines()[-1] == "0 0 True"
