@@ -95,7 +95,7 @@ def repeated(make: object, repeat: int = REPEAT) -> tuple[float, float]:
 
 # what sim cannot do without, imported and nothing else: numpy, numba loading one cached kernel
 # (its first load initialises the compiler and imports scipy.linalg), rosbags' Jazzy types and
-# matplotlib's Agg figure
+# matplotlib's Agg figure; the process ends as sim's does (frame.main: gc.freeze)
 FLOOR = """
 from deva_ros.physics.kernels import f_in_slope, film_constants
 from deva_ros.physics.params import FilmParams
@@ -103,6 +103,8 @@ f_in_slope(0.0, film_constants(FilmParams()))
 from rosbags.typesys import Stores, get_typestore
 get_typestore(Stores.ROS2_JAZZY)
 import matplotlib.figure, matplotlib.backends.backend_agg
+import gc
+gc.freeze()
 """
 
 
