@@ -53,7 +53,7 @@ from deva_ros import contract as c
 from deva_ros.config_files import with_overrides
 from deva_ros.contract import QosSpec
 from deva_ros.errors import ConfigError
-from deva_ros.nodes.entry_points import help_text, wants_help
+from deva_ros.nodes.entry_points import NODES, help_text, wants_help
 from deva_ros.nodes.middleware import use_fastdds_profile
 from deva_ros.nodes.teardown import Teardown
 from deva_ros.params import Spec, iter_specs
@@ -690,8 +690,10 @@ def run_node(
     that deadlocks ends the process instead of hanging it. A managed node (ManagedNode) is
     started as its ``autostart`` parameter says; its ``exit_status`` is the process's."""
     argv = list(sys.argv if args is None else args)
-    if wants_help(argv):
-        print(help_text(prog))
+    if wants_help(argv):  # (the console scripts answer it before importing this module)
+        known = prog in NODES
+        print(help_text(prog) if known else f"usage: {prog} [--ros-args ...]\n\n"
+              f"{make_node.__doc__ or ''}".rstrip())  # fmt: skip
         return 0
     profile = use_fastdds_profile()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)

@@ -60,3 +60,19 @@ def test_help_in_a_fresh_process_imports_neither_rclpy_nor_numba(name: str) -> N
 def test_each_entry_runs_its_node_modules_main(name: str) -> None:
     module = importlib.import_module(f"deva_ros.nodes.{NODES[name].module}")
     assert callable(module.main) and module.__name__.endswith(f"{name}_node")
+
+
+def test_run_node_answers_help_itself_for_its_own_nodes_and_others(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``python -m deva_ros.nodes.plant_node --help`` (run_node) says what the console script
+    says; a node the entry points do not know (bench/dds_probe.py) gets its class's text."""
+    from deva_ros.nodes.common import run_node
+
+    class Probe:
+        """A probe node."""
+
+    assert run_node(Probe, "plant", ["plant", "--help"]) == 0  # type: ignore[arg-type]
+    assert capsys.readouterr().out.strip() == help_text("plant")
+    assert run_node(Probe, "probe", ["probe", "-h"]) == 0  # type: ignore[arg-type]
+    assert capsys.readouterr().out == "usage: probe [--ros-args ...]\n\nA probe node.\n"
