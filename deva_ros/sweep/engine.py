@@ -16,6 +16,8 @@ import contextlib
 import logging
 import os
 import re
+import signal
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -116,6 +118,29 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Cluster]:
                     cluster.close(timeout=CLOSE_TIMEOUT)
 
 
+@contextlib.contextmanager
+def interrupts_between_waits() -> Iterator[threading.Event]:
+    """In the main thread, Ctrl-C and SIGTERM only set the event while the chunks run; the
+    loop raises KeyboardInterrupt between two waits. A KeyboardInterrupt raised inside
+    distributed's ``sync`` before its coroutine has started makes the loop thread log a
+    NameError traceback (distributed 2026.8 ``utils.sync``: ``cancel`` reads ``future``
+    before it is assigned; ci53). Elsewhere (not the main thread) nothing changes."""
+    event = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield event
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        event.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield event
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
 def run_chunks(
     cluster: Cluster,
     jobs: Mapping[int, Sequence[ClosedLoopScenario]],
@@ -137,25 +162,30 @@ def run_chunks(
     pending = set(futures)
     last_worker = time.monotonic()
     try:
-        while pending:
-            try:
-                done, pending = wait(pending, timeout=POLL, return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                if client.nthreads():
-                    last_worker = time.monotonic()
-                elif time.monotonic() - last_worker > WORKER_TIMEOUT:
-                    msg = f"{cluster.description}: no worker for {WORKER_TIMEOUT:g} s"
-                    raise SweepError(msg) from None
-                continue
-            for future in done:
-                index = futures[future]
-                if future.status == "error":
-                    error = future.exception(timeout=CLOSE_TIMEOUT)
-                    raise SweepError(f"chunk {index}: {type(error).__name__}: {error}")
-                if future.status != "finished":
-                    raise SweepError(f"chunk {index}: {future.status} by the cluster")
-                on_result(index, future.result(timeout=CLOSE_TIMEOUT))
-                future.release()
+        with interrupts_between_waits() as interrupted:
+            while pending:
+                if interrupted.is_set():  # (Ctrl-C or SIGTERM: here, between waits)
+                    raise KeyboardInterrupt
+                try:
+                    done, pending = wait(pending, timeout=POLL, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    if client.nthreads():
+                        last_worker = time.monotonic()
+                    elif time.monotonic() - last_worker > WORKER_TIMEOUT:
+                        msg = f"{cluster.description}: no worker for {WORKER_TIMEOUT:g} s"
+                        raise SweepError(msg) from None
+                    continue
+                for future in done:
+                    index = futures[future]
+                    if future.status == "error":
+                        error = future.exception(timeout=CLOSE_TIMEOUT)
+                        raise SweepError(f"chunk {index}: {type(error).__name__}: {error}")
+                    if future.status != "finished":
+                        raise SweepError(f"chunk {index}: {future.status} by the cluster")
+                    on_result(index, future.result(timeout=CLOSE_TIMEOUT))
+                    future.release()
+            if interrupted.is_set():
+                raise KeyboardInterrupt
     except OSError as err:  # CommClosedError and friends: the scheduler went away
         raise SweepError(f"{cluster.description}: lost the scheduler ({err})") from err
     finally:
