@@ -118,12 +118,17 @@ def group_file(cls: type[Any], path: str | Path, node_name: str) -> dict[str, An
     return data
 
 
-def _range_text(spec: Spec) -> str:
+def unit_text(spec: Spec) -> str:
+    """`` [unit]`` after a value or description ('' for a dimensionless parameter)."""
+    return f" [{spec.unit}]" if spec.unit and spec.unit != "1" else ""
+
+
+def limits_text(spec: Spec) -> list[str]:
+    """The valid values as text: the choices, else each bound (``> 0``, ``<= 99``)."""
     if spec.choices:
-        return "one of " + ", ".join(spec.choices)
-    low = "" if spec.low is None else f"{'>' if spec.low_open else '>='} {spec.low:g}"
-    high = "" if spec.high is None else f"<= {spec.high:g}"
-    return ", ".join(part for part in (low, high) if part)
+        return ["one of " + ", ".join(spec.choices)]
+    low = [] if spec.low is None else [f"{'>' if spec.low_open else '>='} {spec.low:g}"]
+    return low + ([] if spec.high is None else [f"<= {spec.high:g}"])
 
 
 def _yaml_scalar(value: Any) -> str:
@@ -167,9 +172,8 @@ def to_ros_yaml(
         for depth in range(common, len(groups)):
             lines.append("    " + "  " * depth + f"{groups[depth]}:")
         last_groups = groups
-        unit = f" [{spec.unit}]" if spec.unit and spec.unit != "1" else ""
-        limits = _range_text(spec)
-        comment = f"{spec.description}{unit}" + (f"; {limits}" if limits else "")
+        limits = ", ".join(limits_text(spec))
+        comment = f"{spec.description}{unit_text(spec)}" + (f"; {limits}" if limits else "")
         lines.append("    " + "  " * len(groups) + f"{name}: {_yaml_scalar(value)}  # {comment}")
     return "\n".join(lines) + "\n"
 

@@ -50,7 +50,7 @@ from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
 from deva_ros import contract as c
-from deva_ros.config_files import with_overrides
+from deva_ros.config_files import unit_text, with_overrides
 from deva_ros.contract import QosSpec
 from deva_ros.errors import ConfigError
 from deva_ros.nodes.entry_points import NODES, help_text, wants_help
@@ -84,8 +84,8 @@ def to_qos(spec: QosSpec, *, reliable: bool | None = None, depth: int | None = N
 
 
 def _descriptor(key: str, spec: Spec, read_only: bool) -> ParameterDescriptor:
-    unit = f" [{spec.unit}]" if spec.unit and spec.unit != "1" else ""
-    desc = ParameterDescriptor(name=key, description=spec.description + unit, read_only=read_only)
+    desc = ParameterDescriptor(name=key, description=spec.description + unit_text(spec),
+                               read_only=read_only)  # fmt: skip
     if spec.choices:
         desc.additional_constraints = "one of: " + ", ".join(spec.choices)
     if spec.low is not None or spec.high is not None:

@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from deva_ros.config_files import limits_text, unit_text
 from deva_ros.params import Spec, iter_specs
 
 
@@ -49,16 +50,9 @@ def wants_help(argv: Sequence[str]) -> bool:
 
 
 def _spec_line(key: str, default: Any, spec: Spec) -> str:
-    unit = f" [{spec.unit}]" if spec.unit and spec.unit != "1" else ""
-    limits = []
-    if spec.choices:
-        limits.append("one of " + ", ".join(spec.choices))
-    if spec.low is not None:
-        limits.append(f"{'>' if spec.low_open else '>='} {spec.low:g}")
-    if spec.high is not None:
-        limits.append(f"<= {spec.high:g}")
+    limits = limits_text(spec)
     bounds = f" ({'; '.join(limits)})" if limits else ""
-    return f"  {key} = {default!r}{unit}{bounds}: {spec.description}"
+    return f"  {key} = {default!r}{unit_text(spec)}{bounds}: {spec.description}"
 
 
 def help_text(name: str) -> str:
