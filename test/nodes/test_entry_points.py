@@ -42,6 +42,7 @@ def test_help_is_asked_only_before_ros_args() -> None:
     assert wants_help(["plant", "--help"]) and wants_help(["recorder", "-o", "b", "-h"])
     assert not wants_help(["plant"])
     assert not wants_help(["plant", "--ros-args", "-p", "output:=-h"])
+    assert not wants_help(["plant", "--ros-args", "--help"])  # (rcl's, not the node's)
 
 
 @pytest.mark.parametrize("name", sorted(NODES))
