@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -169,6 +170,29 @@ def inject(ros: Ros, seconds: float, undo: Callable[[], None]) -> None:
     undo()
 
 
+def inject_fault(ros: Ros, feed: Feed, diags: list[Any], attr: str, bad: Any, fault: str,
+                 tries: int = 3) -> None:  # fmt: skip
+    """Feed ``bad`` as ``attr`` for 0.2 s; the controller must report ``fault``. A try in
+    which the controller went stale is repeated (warned): this process's feed, held off a
+    core for over stale_timeout, made it stale, and then a duplicated or earlier stamp is
+    refused as stale (counted, 0 V held) before the step that would find it not increasing
+    (ci55, beside two hogs). Any other miss fails at once."""
+    good = getattr(feed, attr)
+    for attempt in range(1, tries + 1):
+        n = len(statuses(diags, CONTROL))
+        setattr(feed, attr, bad)
+        inject(ros, 0.2, lambda: setattr(feed, attr, good))
+        try:
+            expect_fault(ros, diags, fault, n)
+            return
+        except pytest.fail.Exception:
+            stale = any("stale" in s.message for s in statuses(diags, CONTROL)[n:])
+            if not stale or attempt == tries:
+                raise
+            warnings.warn(f"{attr} = {bad!r}: the controller went stale first; again",
+                          stacklevel=1)  # fmt: skip
+
+
 # --- the controller: bad measurements, stamps, bursts, dropout -----------------------------
 
 
@@ -187,11 +211,7 @@ def test_controller_bad_measurements_stamps_and_dropout(ros: Ros) -> None:
         ("stamp", "measurement time not increasing", "earlier"),
     ]
     for attr, fault, bad in cases:
-        good = getattr(feed, attr)
-        n = len(statuses(diags, CONTROL))
-        setattr(feed, attr, bad)
-        inject(ros, 0.2, lambda a=attr, g=good: setattr(feed, a, g))
-        expect_fault(ros, diags, fault, n)
+        inject_fault(ros, feed, diags, attr, bad, fault)
     ros.spin_until(lambda: statuses(diags, CONTROL)[-1].message == "ok", 5.0,
                    "'ok' again after the bad measurements")  # fmt: skip
     burst = Feed(ros, rate=10.0 * RT_RATE_HZ)  # a second source at 10x the rate
