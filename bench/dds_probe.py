@@ -35,7 +35,7 @@ from std_msgs.msg import Float64MultiArray
 from deva_ros import cdr
 from deva_ros import contract as c
 from deva_ros.contract import message_class
-from deva_ros.nodes.common import EXECUTORS, run_node, set_realtime_priority, to_qos
+from deva_ros.nodes.common import EXECUTORS, Pacer, run_node, set_realtime_priority, to_qos
 from deva_ros.nodes.controller_node import ControllerNode
 from deva_ros.nodes.plant_node import PlantNode
 
@@ -108,7 +108,7 @@ class Ping(Node):
             Float64MultiArray, "voltage_command", self._on_reply, to_qos(c.COMMAND_QOS)
         )
         if schedule == "deadline":
-            self.paced = (self.period, self._tick)
+            self.paced = Pacer(self.period, self._tick)
         else:
             self.create_timer(self.period, self._tick)
 

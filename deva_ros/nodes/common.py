@@ -589,32 +589,53 @@ class ManagedNode(LifecycleNode):
         raise NotImplementedError
 
 
+class Pacer:
+    """``callback`` at absolute deadlines t0 + k period, t0 = its creation + one period: a
+    deadline missed is skipped, never bunched (the callback catches up on its own). Run from
+    the spin loop between the executor's events, and from the node's input callbacks
+    (:meth:`run_due`): rclpy's EventsExecutor takes every message of a burst in one event, so
+    a flood of large messages would otherwise hold the period back for the whole burst."""
+
+    def __init__(self, period: float, callback: Callable[[], None]) -> None:
+        self.period, self.callback = period, callback
+        self.due = time.monotonic() + period
+        self._busy = False
+
+    def wait(self) -> float:
+        """Seconds to the next deadline (<= 0: due)."""
+        return self.due - time.monotonic()
+
+    def run_due(self) -> None:
+        """The callback, if its deadline has passed (not re-entered from inside it)."""
+        if self._busy or time.monotonic() < self.due:
+            return
+        self._busy = True
+        try:
+            self.callback()
+        finally:
+            self._busy = False
+        self.due += self.period
+        behind = time.monotonic() - self.due
+        if behind >= 0.0:  # late by a period or more: resume the grid at the next deadline
+            self.due += (math.floor(behind / self.period) + 1) * self.period
+
+
 def spin(spinner: Executor, node: Node) -> None:
-    """Spin until shutdown. A node with ``paced = (period [s], callback)`` has ``callback`` run
-    at absolute deadlines t0 + k period (missed ones are skipped, never bunched), the executor
-    spun in between; not spin(): rclpy 7.1's EventsExecutor.spin() never runs timers. ``paced``
-    is read on every wake-up: a managed node sets it on configure and clears it on release
-    (the grid restarts from a new one)."""
-    current: tuple[float, Callable[[], None]] | None = None
-    due = 0.0
+    """Spin until shutdown. A node with a ``paced`` :class:`Pacer` has its callback run at
+    the pacer's deadlines, the executor spun in between; not spin(): rclpy 7.1's
+    EventsExecutor.spin() never runs timers. ``paced`` is read on every wake-up: a managed
+    node sets it on configure and clears it on release (the grid restarts with a new one)."""
     freeze_heap()
     while running():
-        paced = getattr(node, "paced", None)
-        if paced is None:
+        pacer: Pacer | None = getattr(node, "paced", None)
+        if pacer is None:
             spin_once(spinner, 0.1)
             continue
-        period, callback = paced
-        if paced is not current:
-            current, due = paced, time.monotonic() + period
-        wait = due - time.monotonic()
+        wait = pacer.wait()
         if wait > 0.0:
             spin_once(spinner, min(wait, 0.1))
-            continue
-        callback()
-        due += period
-        behind = time.monotonic() - due
-        if behind >= 0.0:  # late by a period or more: resume the grid at the next deadline
-            due += (math.floor(behind / period) + 1) * period
+        else:
+            pacer.run_due()
 
 
 def freeze_heap() -> None:

@@ -31,10 +31,11 @@ one state.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
@@ -51,6 +52,7 @@ from deva_ros.nodes.common import (
     OK,
     WARN,
     ManagedNode,
+    Pacer,
     Parameters,
     StartGate,
     diagnostic,
@@ -97,7 +99,7 @@ class PlantNode(ManagedNode):
         )
         self.plant: Plant | None = None  # built on configure
         self.gate: StartGate | None = None
-        self.paced: tuple[float, object] | None = None
+        self.paced: Pacer | None = None
         self.running = False  # the model's time goes on (from the first activate)
         self.accepting = False  # active: commands are applied
         self._reset_counts()
@@ -151,9 +153,8 @@ class PlantNode(ManagedNode):
             ("voltage_command", Float64MultiArray, self._on_command),
             ("external_force", WrenchStamped, self._on_force),
         ):
-            own(
-                subscribe_raw(self, msg_type, topic, inputs, guarded(on_bytes), self.intake[topic])
-            )
+            handler = guarded(self._period_first(on_bytes))
+            own(subscribe_raw(self, msg_type, topic, inputs, handler, self.intake[topic]))
         own(self.create_service(Trigger, "~/reset", guarded(self._on_reset)))
         own(self.create_service(Trigger, "~/clear_fault", guarded(self._on_clear_fault)))
         self._acked: dict[str, int] = {}  # acknowledging reader -> last period [ns]
@@ -177,7 +178,7 @@ class PlantNode(ManagedNode):
         else:
             self._restart_clock()
             if p.realtime_schedule == "deadline":  # run_node's spin calls it on time
-                self.paced = (self.period, guarded(self._tick))
+                self.paced = Pacer(self.period, guarded(self._tick))
             else:
                 own(self.create_timer(self.period, guarded(self._tick)))
         self.get_logger().info(
@@ -211,6 +212,19 @@ class PlantNode(ManagedNode):
         self.plant = None
 
     # --- inputs ----------------------------------------------------------------------------
+
+    def _period_first(self, on_bytes: Callable[[bytes], None]) -> Callable[[bytes], None]:
+        """``on_bytes`` after the period that is due, if any: the executor takes a burst of
+        messages (a flood's 8 MB ones, 5-20 ms each to take) in one event, and the period must
+        not wait for the whole burst (RELIABILITY.md)."""
+
+        @functools.wraps(on_bytes)
+        def call(data: bytes) -> None:
+            if self.paced is not None:
+                self.paced.run_due()
+            on_bytes(data)
+
+        return call
 
     def _on_command(self, data: bytes) -> None:
         intake = self.intake["voltage_command"]

@@ -62,7 +62,7 @@ def test_exception_in_the_plant_tick_ends_unconfigured_at_0_volts(
     assert min(s.voltage for s in plant.supplies) > 1000.0
     plant.step = _fails
     time.sleep(3 * node.period)  # periods due: the tick steps the model
-    _, tick = node.paced
+    tick = node.paced.callback
     tick()  # the guarded callback: the exception must not escape to the executor
     assert node.lifecycle_state == "unconfigured"
     assert [s.voltage for s in plant.supplies] == [0.0, 0.0]

@@ -3,6 +3,7 @@ priority choices (no DDS traffic, no timing)."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -18,7 +19,8 @@ from std_msgs.msg import Float64MultiArray
 from deva_ros import contract as c
 from deva_ros.contract import set_stamp
 from deva_ros.node_params import ControllerNodeParams, PlantNodeParams
-from deva_ros.nodes.common import EXECUTORS, set_realtime_priority
+from deva_ros.nodes import common
+from deva_ros.nodes.common import EXECUTORS, Pacer, set_realtime_priority
 
 KIT = c.RclpyKit()
 TIMES = [0.0, 1e-3, 0.123456789, 1.7e9 + 0.0004999, 12345.999999999]
@@ -63,3 +65,28 @@ def test_executor_and_priority_defaults() -> None:
         assert params.realtime_priority == 10
     assert PlantNodeParams().realtime_schedule == "deadline"
     assert set_realtime_priority(0) == ""
+
+
+def test_the_pacer_runs_at_its_deadlines_skips_missed_ones_and_is_not_reentered(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Deadlines t0 + k T (t0 = creation + T): none before the first; one call per deadline
+    reached; a stall of 3.5 T is one call, then the grid resumes at the next deadline (never
+    bunched); a run_due from inside the callback (an input message taken there) does nothing."""
+    now = [100.0]
+    monkeypatch.setattr(common, "time", SimpleNamespace(monotonic=lambda: now[0]))
+    calls: list[float] = []
+    pacer = Pacer(0.001, lambda: (calls.append(now[0]), pacer.run_due()))
+    pacer.run_due()
+    assert calls == [] and pacer.wait() == pytest.approx(0.001)
+    now[0] += 0.001
+    pacer.run_due()
+    pacer.run_due()
+    assert calls == [100.001]
+    now[0] += 0.0035  # 100.0045: the deadlines 100.002, .003 and .004 passed
+    pacer.run_due()
+    pacer.run_due()
+    assert len(calls) == 2 and pacer.due == pytest.approx(100.005)
+    now[0] = pacer.due
+    pacer.run_due()
+    assert len(calls) == 3 and pacer.wait() == pytest.approx(0.001)

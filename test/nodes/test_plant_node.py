@@ -28,7 +28,7 @@ from std_msgs.msg import Float64MultiArray, Header  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from deva_ros import contract as c  # noqa: E402
-from deva_ros.nodes import plant_node  # noqa: E402
+from deva_ros.nodes import common, plant_node  # noqa: E402
 from deva_ros.nodes.common import to_qos  # noqa: E402
 from deva_ros.nodes.plant_node import PlantNode  # noqa: E402
 from deva_ros.physics.params import SupplyParams  # noqa: E402
@@ -370,7 +370,7 @@ def test_realtime_publishes_every_due_period_and_drops_a_stall_beyond_50_ms(
     stamped epoch + k T); a 200 ms stall integrates 50 ms (MAX_CATCH_UP), drops 150 periods
     (counted missed, their stamps skipped) and the traffic status says so."""
     node, clock, states, _ = _realtime(tier, monkeypatch)
-    _, tick = node.paced
+    tick = node.paced.callback
     tick()
     clock.now += 0.010
     tick()
@@ -388,6 +388,30 @@ def test_realtime_publishes_every_due_period_and_drops_a_stall_beyond_50_ms(
     assert traffic["level"] == "1" and "150 periods missed" in traffic["message"], traffic
 
 
+def test_realtime_an_input_message_runs_the_due_periods_first(
+    tier: Tier, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The period does not wait for the executor's burst of input messages (an 8 MB flood's
+    are taken in one event, RELIABILITY.md): with 10 ms of periods due and the spin loop not
+    running, a voltage_command's callback publishes them first, then applies the command
+    (the periods before it counted without a fresh command)."""
+    node, clock, states, cmd = _realtime(tier, monkeypatch)
+    monkeypatch.setattr(common, "time", SimpleNamespace(monotonic=clock.monotonic))
+    node.paced = common.Pacer(T, node.paced.callback)  # (its deadlines on the test's clock)
+    node.paced.run_due()
+    clock.now += T
+    node.paced.run_due()  # periods 0 and 1 (the grid is set half a period back)
+    assert node.periods["published"] == 2
+    clock.now += 0.010
+    cmd.publish(c.voltage_command(KIT, 2000.0, 1500.0))
+    tier.spin_until(lambda: node.counts["commands"] == 1, "the command")
+    assert node.periods == {"published": 12, "missed": 0, "without_command": 0}
+    assert node.model.state.command == (2000.0, 1500.0)
+    tier.spin_until(lambda: len(states) == 12, "12 plant_state")
+    v1 = [c.vector_values(m, ["V1"])["V1"] for m in states]
+    assert v1 == [0.0] * 12  # (published before the command was applied)
+
+
 def test_realtime_watchdog_ramps_a_silent_command_stream_to_0_volts(
     tier: Tier, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -395,7 +419,7 @@ def test_realtime_watchdog_ramps_a_silent_command_stream_to_0_volts(
     response until watchdog_timeout, then the 5e4 V/s ramp to 0 V; each period after the
     first counted without a fresh command."""
     node, clock, states, cmd = _realtime(tier, monkeypatch)
-    _, tick = node.paced
+    tick = node.paced.callback
     tick()
     cmd.publish(c.voltage_command(KIT, 2000.0, 1500.0))
     tier.spin_until(lambda: node.counts["commands"] == 1, "the command")
@@ -428,7 +452,7 @@ def test_use_sim_time_stamps_the_periods_with_ros_time(
     tier.spin_until(lambda: node.get_clock().now().nanoseconds == 100 * 10**9, "sim time 100 s")
     res = tier.call(Trigger, f"{node.get_fully_qualified_name()}/reset", Trigger.Request())
     assert res.success
-    _, tick = node.paced
+    tick = node.paced.callback
     tick()
     clock.now += 0.003
     tick()
