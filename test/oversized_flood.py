@@ -2,10 +2,11 @@
 namespace, as fast as it can, for a while.
 
 ``python test/oversized_flood.py --topic voltage_command --kind huge --seconds 3``
-waits for a subscriber, publishes until the time is up (the message is built once: each
-publish still serialises it) and prints one JSON line {"sent": n, "seconds": s, "bytes": b,
-"start": t0, "end": t1, "acked": a} (the flood's span in ROS time: system time [s]; a: whether
-its readers acknowledged all of it within ``--wait-acked`` s, false without it).
+waits for a subscriber (and ``--settle`` s more), publishes until the time is up (the message
+is built once: each publish still serialises it) and prints one JSON line {"sent": n,
+"seconds": s, "bytes": b, "start": t0, "end": t1, "acked": a} (the flood's span in ROS time:
+system time [s]; a: whether its readers acknowledged all of it within ``--wait-acked`` s, false
+without it).
 Kinds: ``huge`` (voltage_command / impedance: 1 000 000 values, 8 MB; joint_states: 100 000
 names; reference: 100 000 joint names), ``wrong`` (contract-sized, wrong shape: 3 values, a
 trajectory without points), ``mega`` (10 MB: 1 310 720 values).
@@ -61,6 +62,14 @@ def main() -> int:
         help="after the flood, wait up to SECONDS for a reliable topic's "
         "readers to acknowledge it (else the writer goes with all it holds)",
     )
+    parser.add_argument(
+        "--settle",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="after a subscriber matched, wait SECONDS before the flood: the nodes' stall "
+        "when a process joins the domain (Fast DDS, RELIABILITY.md) ends before it",
+    )
     args = parser.parse_args()
     rclpy.init()
     node = Node("oversized_flood", namespace=args.namespace)
@@ -68,6 +77,9 @@ def main() -> int:
     pub = node.create_publisher(message_class(spec.msgtype), args.topic, to_qos(spec.qos))
     deadline = time.monotonic() + 60.0
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    settled = time.monotonic() + args.settle
+    while time.monotonic() < settled:
         rclpy.spin_once(node, timeout_sec=0.05)
     msg = message(args.topic, args.kind)
     size = len(serialize_message(msg))

@@ -1,10 +1,12 @@
 """Oversized and flooding messages (a hostile node on the domain) are refused on their bytes,
 counted and logged in O(1) lines per second; supplies stay within their limits, the last valid
-setpoint stays in force and the recorder keeps every contract topic whole. The loop's share
-of periods and its steady state during a flood are reported (a pytest warning below 95 %, in
-the suite's warnings summary), not asserted: in fresh-clone suite runs an 8 MB flood at random
-starved the controller's measurements (stale > 50 ms) through the shared DDS transport
-(RELIABILITY.md, "Found, not fixed")."""
+setpoint stays in force, the recorder keeps every contract topic whole, and the plant and the
+controller keep >= 95 % of their periods during a flood (their own counts). Each flood starts
+SETTLE s after its process matched: a process that joins the domain stalls the loop for about
+1/3 s by itself (Fast DDS, RELIABILITY.md "Found, not fixed"), flood or not. The loop's
+steady state during a flood is reported (a pytest warning, in the suite's warnings summary),
+not asserted: the valid commands queue behind the flood's messages in the plant's reader
+(RELIABILITY.md)."""
 
 from __future__ import annotations
 
@@ -49,6 +51,7 @@ FORCE, S_D = 0.05, 50.0  # N, N/m: a steady error of 1 mm shows the commands are
 ON_TIME = 0.95  # periods during the flood (the nodes' counts), at least; or, on a machine so
 COST = 0.05  # busy that the loop misses periods without a flood, its share over BASELINE s
 BASELINE = 2.0  # before the flood, less COST [s]
+SETTLE = 2.0  # s from a flood process's match to its flood: its joining's stall is over
 LOG_LIMIT = 100_000  # bytes a node's log may grow by over a flood
 FLOOD = [sys.executable, str(REPO / "test" / "oversized_flood.py")]
 
@@ -66,10 +69,10 @@ def loop(ros: Ros) -> tuple[Any, Any, list[Any]]:
 
 
 def flood(ros: Ros, name: str, topic: str, kind: str, seconds: float = 3.0,
-          wait_acked: float = 0.0) -> dict[str, Any]:  # fmt: skip
+          wait_acked: float = 0.0, settle: float = SETTLE) -> dict[str, Any]:  # fmt: skip
     """Run oversized_flood.py; its result, with the ROS-time window [s] it flooded in."""
     args = ["--topic", topic, "--kind", kind, "--seconds", str(seconds),
-            "--wait-acked", str(wait_acked)]  # fmt: skip
+            "--wait-acked", str(wait_acked), "--settle", str(settle)]  # fmt: skip
     proc = ros.start(name, [*FLOOD, *args], watch=False)
     ros.spin_until(lambda: proc.poll() is not None, seconds + wait_acked + 90.0,
                    f"{name} to finish", lambda: ros.log_tail(name))  # fmt: skip
@@ -155,18 +158,17 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
     window = sent["window"]
     for who in PERIOD_KEYS:
         caught_up(ros, diags, who, (ps, cs), window[1])
-    ok, text = steady_in(ps, window)  # timing: reported, not asserted (RELIABILITY.md)
+    ok, text = steady_in(ps, window)  # reported, not asserted (see the module's docstring)
     if not ok:
         warnings.warn(f"the loop left its steady state during the flood: {text}", stacklevel=1)
     counts = traffic(diags, node)
     shares = {who: periods_reported(diags, who, window) for who in PERIOD_KEYS}
-    for who, share in shares.items():  # timing: reported, not asserted (RELIABILITY.md)
+    for who, share in shares.items():
         quiet = periods_reported(diags, who, (window[0] - BASELINE, window[0]))
         least = ON_TIME if quiet is None else min(ON_TIME, quiet - COST)
-        if share is None or share < least:
-            warnings.warn(
-                f"{who}: {share} of the periods during the flood < {least}", stacklevel=1
-            )
+        assert share is not None and share >= least, (
+            f"{who}: {share} of the periods during the flood < {least}"
+        )
 
     def since() -> np.ndarray:  # (refused, lost, late) counted since the flood began
         return accounted(diags, node, topic) - counted
@@ -203,7 +205,8 @@ def test_wrong_setpoint_floods_leave_the_last_valid_setpoint(ros: Ros) -> None:
                    lambda: settled(ps, FORCE, 40.0, **new)[1])  # fmt: skip
     names = [f"flood_{t}_{k}" for t in ("impedance", "reference") for k in ("wrong", "huge")]
     floods = [ros.start(n, [*FLOOD, "--topic", n.split("_")[1], "--kind", n.split("_")[2],
-                            "--seconds", "2"], watch=False) for n in names]  # fmt: skip
+                            "--seconds", "2", "--settle", str(SETTLE)], watch=False)
+              for n in names]  # fmt: skip
     ros.spin_until(lambda: all(p.poll() is not None for p in floods), 90.0, "the floods")
     results = [json.loads((ros.logs / f"{n}.out").read_text().strip().splitlines()[-1])
                for n in names]  # fmt: skip
@@ -226,13 +229,14 @@ def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_pa
     bag = tmp_path / "flood_bag"
     start_recorder(ros, bag)
     contract = ros.start("contract", [*CONTRACT_FLOOD, "--rate", "1000", "--duration", "6"])
-    big = flood(ros, "big", "voltage_command", "mega", seconds=4.0)
+    big = flood(ros, "big", "voltage_command", "mega", seconds=4.0, settle=0.0)  # (in the other)
     ros.spin_until(lambda: contract.poll() is not None, 90.0, "the contract flood to finish")
     # one more 10 MB sample, acknowledged: the flood's writer may go before any of its samples
     # reached the recorder (ci22), and waiting for them all during the contract flood held the
     # recorder up until the contract writers overwrote what it had not taken (ci24)
     ros.watched.discard("contract")
-    last = flood(ros, "last", "voltage_command", "mega", seconds=0.001, wait_acked=60.0)
+    last = flood(ros, "last", "voltage_command", "mega", seconds=0.001, wait_acked=60.0,
+                 settle=0.0)  # fmt: skip
     published = json.loads((ros.logs / "contract.out").read_text().splitlines()[-1])["published"]
     proc = ros.procs["recorder"]
     ros.watched.discard("recorder")
