@@ -605,9 +605,10 @@ class Pacer:
         """Seconds to the next deadline (<= 0: due)."""
         return self.due - time.monotonic()
 
-    def run_due(self) -> None:
-        """The callback, if its deadline has passed (not re-entered from inside it)."""
-        if self._busy or time.monotonic() < self.due:
+    def run_due(self, grace: float = 0.0) -> None:
+        """The callback, if its deadline has passed by ``grace`` s or more (not re-entered
+        from inside it)."""
+        if self._busy or time.monotonic() < self.due + grace:
             return
         self._busy = True
         try:

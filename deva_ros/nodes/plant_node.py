@@ -214,14 +214,16 @@ class PlantNode(ManagedNode):
     # --- inputs ----------------------------------------------------------------------------
 
     def _period_first(self, on_bytes: Callable[[bytes], None]) -> Callable[[bytes], None]:
-        """``on_bytes`` after the period that is due, if any: the executor takes a burst of
-        messages (a flood's 8 MB ones, 5-20 ms each to take) in one event, and the period must
-        not wait for the whole burst (RELIABILITY.md)."""
+        """``on_bytes`` after the period, if that is overdue by half a period: the executor
+        takes a burst of messages (a flood's 8 MB ones, 5-25 ms each to take) in one event,
+        and the period must not wait for the whole burst (RELIABILITY.md, entry 30). A
+        command that comes just after the deadline, while the spin loop wakes up, is still
+        applied first, as it always was."""
 
         @functools.wraps(on_bytes)
         def call(data: bytes) -> None:
             if self.paced is not None:
-                self.paced.run_due()
+                self.paced.run_due(grace=0.5 * self.period)
             on_bytes(data)
 
         return call

@@ -70,20 +70,23 @@ def test_executor_and_priority_defaults() -> None:
 def test_the_pacer_runs_at_its_deadlines_skips_missed_ones_and_is_not_reentered(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """Deadlines t0 + k T (t0 = creation + T): none before the first; one call per deadline
-    reached; a stall of 3.5 T is one call, then the grid resumes at the next deadline (never
-    bunched); a run_due from inside the callback (an input message taken there) does nothing."""
+    """Deadlines t0 + k T (t0 = creation + T): none before the first, nor within a grace
+    after it; one call per deadline reached; a stall of 3.5 T is one call, then the grid
+    resumes at the next deadline (never bunched); a run_due from inside the callback (an
+    input message taken there) does nothing."""
     now = [100.0]
     monkeypatch.setattr(common, "time", SimpleNamespace(monotonic=lambda: now[0]))
     calls: list[float] = []
     pacer = Pacer(0.001, lambda: (calls.append(now[0]), pacer.run_due()))
     pacer.run_due()
     assert calls == [] and pacer.wait() == pytest.approx(0.001)
-    now[0] += 0.001
+    now[0] += 0.0014
+    pacer.run_due(grace=0.0005)  # 0.4 ms late: within the grace
+    assert calls == []
     pacer.run_due()
     pacer.run_due()
-    assert calls == [100.001]
-    now[0] += 0.0035  # 100.0045: the deadlines 100.002, .003 and .004 passed
+    assert calls == [100.0014]
+    now[0] += 0.0031  # 100.0045: the deadlines 100.002, .003 and .004 passed
     pacer.run_due()
     pacer.run_due()
     assert len(calls) == 2 and pacer.due == pytest.approx(100.005)
