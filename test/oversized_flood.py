@@ -3,10 +3,10 @@ namespace, as fast as it can, for a while.
 
 ``python test/oversized_flood.py --topic voltage_command --kind huge --seconds 3``
 waits for a subscriber (and ``--settle`` s more), publishes until the time is up (the message
-is built once: each publish still serialises it) and prints one JSON line {"sent": n,
-"seconds": s, "bytes": b, "start": t0, "end": t1, "acked": a} (the flood's span in ROS time:
-system time [s]; a: whether its readers acknowledged all of it within ``--wait-acked`` s, false
-without it).
+is built once: each publish still serialises it), then ``--tail`` more 50 ms apart, and
+prints one JSON line {"sent": n, "seconds": s, "bytes": b, "start": t0, "end": t1, "acked": a}
+(the flood's span in ROS time: system time [s]; a: whether its readers acknowledged all of it
+within ``--wait-acked`` s, false without it).
 Kinds: ``huge`` (voltage_command / impedance: 1 000 000 values, 8 MB; joint_states: 100 000
 names; reference: 100 000 joint names), ``wrong`` (contract-sized, wrong shape: 3 values, a
 trajectory without points), ``mega`` (10 MB: 1 310 720 values).
@@ -31,6 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from deva_ros import contract as c
 from deva_ros.contract import message_class
 from deva_ros.nodes.common import to_qos
+
+LINGER = 1.0  # s between the last publish and the node's end
 
 
 def message(topic: str, kind: str) -> Any:
@@ -63,6 +65,14 @@ def main() -> int:
         "readers to acknowledge it (else the writer goes with all it holds)",
     )
     parser.add_argument(
+        "--tail",
+        type=int,
+        default=0,
+        metavar="N",
+        help="after the flood, N more of its messages 50 ms apart (counted in sent): a loss "
+        "at the end of a stream shows only by a later number of the same stream",
+    )
+    parser.add_argument(
         "--settle",
         type=float,
         default=0.0,
@@ -89,9 +99,16 @@ def main() -> int:
         pub.publish(msg)
         sent += 1
     seconds, end = time.monotonic() - t0, time.time()
+    for _ in range(args.tail):
+        time.sleep(0.05)
+        pub.publish(msg)
+        sent += 1
     acked = args.wait_acked > 0 and pub.wait_for_all_acked(Duration(seconds=args.wait_acked))
     print(json.dumps({"sent": sent, "seconds": seconds, "bytes": size, "start": start,
                       "end": end, "acked": acked}), flush=True)  # fmt: skip
+    linger = time.monotonic() + LINGER  # (a writer's queue still sending goes with its node)
+    while time.monotonic() < linger:
+        rclpy.spin_once(node, timeout_sec=0.05)
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

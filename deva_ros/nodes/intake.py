@@ -10,7 +10,8 @@ messages were published before this subscriber matched (a late start), counted a
 total (lost + late) is exact for any interleaving of publishers that stay up; when several
 start at once, a message may be taken for another's, which can move counts between lost and
 late, and a restarted publisher whose numbers reach its old stream's can be taken for it
-(a loss or two may then go uncounted).
+(a loss or two may then go uncounted). A stream's last messages, lost with none of its own
+after them, show nowhere: only a later number of the same stream reveals a gap.
 """
 
 from __future__ import annotations

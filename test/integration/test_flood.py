@@ -69,10 +69,11 @@ def loop(ros: Ros) -> tuple[Any, Any, list[Any]]:
 
 
 def flood(ros: Ros, name: str, topic: str, kind: str, seconds: float = 3.0,
-          wait_acked: float = 0.0, settle: float = SETTLE) -> dict[str, Any]:  # fmt: skip
+          wait_acked: float = 0.0, settle: float = SETTLE,
+          tail: int = 0) -> dict[str, Any]:  # fmt: skip
     """Run oversized_flood.py; its result, with the ROS-time window [s] it flooded in."""
-    args = ["--topic", topic, "--kind", kind, "--seconds", str(seconds),
-            "--wait-acked", str(wait_acked), "--settle", str(settle)]  # fmt: skip
+    args = ["--topic", topic, "--kind", kind, "--seconds", str(seconds), "--wait-acked",
+            str(wait_acked), "--settle", str(settle), "--tail", str(tail)]  # fmt: skip
     proc = ros.start(name, [*FLOOD, *args], watch=False)
     ros.spin_until(lambda: proc.poll() is not None, seconds + wait_acked + 90.0,
                    f"{name} to finish", lambda: ros.log_tail(name))  # fmt: skip
@@ -154,7 +155,7 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
     ros.spin_until(lambda: traffic_stamp(diags, node) > settled_at, 10.0,
                    f"{node}'s report after the loop settled")  # fmt: skip
     counted = accounted(diags, node, topic)  # (before the flood: the plant's own late start)
-    sent = flood(ros, "flood", topic, "huge")
+    sent = flood(ros, "flood", topic, "huge", tail=3)  # (3 spaced out: a lost end shows)
     window = sent["window"]
     for who in PERIOD_KEYS:
         caught_up(ros, diags, who, (ps, cs), window[1])
@@ -175,7 +176,8 @@ def test_a_huge_message_flood_leaves_the_loop_on_time(ros: Ros, topic: str, node
 
     # the node may still be reading the flood's last messages when the flood ends: its 1 Hz
     # reports must account for every message sent (refused, lost in transit or published
-    # before the node matched the flood's publisher) within a few of them
+    # before the node matched the flood's publisher); the 3 sent 50 ms apart after it show
+    # the loss of its last ones (one was missing once, lost with none of its stream after it)
     ros.spin_until(lambda: since().sum() >= sent["sent"], 10.0,
                    f"{node} to count each of the {sent['sent']} flood messages",
                    lambda: f"{sent}, {traffic(diags, node)}")  # fmt: skip
