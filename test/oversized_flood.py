@@ -32,7 +32,7 @@ from deva_ros import contract as c
 from deva_ros.contract import message_class
 from deva_ros.nodes.common import to_qos
 
-LINGER = 1.0  # s between the last publish and the node's end
+LINGER = 1.0  # s between the last publish and the node's end, with --tail
 
 
 def message(topic: str, kind: str) -> Any:
@@ -69,8 +69,9 @@ def main() -> int:
         type=int,
         default=0,
         metavar="N",
-        help="after the flood, N more of its messages 50 ms apart (counted in sent): a loss "
-        "at the end of a stream shows only by a later number of the same stream",
+        help="after the flood, N more of its messages 50 ms apart (counted in sent), and 1 s "
+        "before the node goes: a loss at the end of a stream shows only by a later number of "
+        "the same stream",
     )
     parser.add_argument(
         "--settle",
@@ -106,8 +107,8 @@ def main() -> int:
     acked = args.wait_acked > 0 and pub.wait_for_all_acked(Duration(seconds=args.wait_acked))
     print(json.dumps({"sent": sent, "seconds": seconds, "bytes": size, "start": start,
                       "end": end, "acked": acked}), flush=True)  # fmt: skip
-    linger = time.monotonic() + LINGER  # (a writer's queue still sending goes with its node)
-    while time.monotonic() < linger:
+    linger = time.monotonic() + (LINGER if args.tail else 0.0)  # (a writer's queue still
+    while time.monotonic() < linger:  # sending goes with its node: the tail must get out)
         rclpy.spin_once(node, timeout_sec=0.05)
     node.destroy_node()
     rclpy.try_shutdown()

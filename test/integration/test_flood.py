@@ -230,13 +230,15 @@ def test_recorder_keeps_the_contract_topics_under_a_10_mb_flood(ros: Ros, tmp_pa
 
     bag = tmp_path / "flood_bag"
     start_recorder(ros, bag)
-    contract = ros.start("contract", [*CONTRACT_FLOOD, "--rate", "1000", "--duration", "6"])
+    contract = ros.start(
+        "contract", [*CONTRACT_FLOOD, "--rate", "1000", "--duration", "6"], watch=False
+    )  # (it may end before the big flood's process)
     big = flood(ros, "big", "voltage_command", "mega", seconds=4.0, settle=0.0)  # (in the other)
     ros.spin_until(lambda: contract.poll() is not None, 90.0, "the contract flood to finish")
+    assert contract.returncode == 0, ros.log_tail("contract")
     # one more 10 MB sample, acknowledged: the flood's writer may go before any of its samples
     # reached the recorder (ci22), and waiting for them all during the contract flood held the
     # recorder up until the contract writers overwrote what it had not taken (ci24)
-    ros.watched.discard("contract")
     last = flood(ros, "last", "voltage_command", "mega", seconds=0.001, wait_acked=60.0,
                  settle=0.0)  # fmt: skip
     published = json.loads((ros.logs / "contract.out").read_text().splitlines()[-1])["published"]
