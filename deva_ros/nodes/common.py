@@ -592,9 +592,10 @@ class ManagedNode(LifecycleNode):
 class Pacer:
     """``callback`` at absolute deadlines t0 + k period, t0 = its creation + one period: a
     deadline missed is skipped, never bunched (the callback catches up on its own). Run from
-    the spin loop between the executor's events, and from the node's input callbacks
-    (:meth:`run_due`): rclpy's EventsExecutor takes every message of a burst in one event, so
-    a flood of large messages would otherwise hold the period back for the whole burst."""
+    the spin loop between the executor's events, and from the node's input callbacks with a
+    grace (:meth:`run_due`): rclpy's EventsExecutor takes every message of a burst in one
+    event, so a flood of large messages would otherwise hold the period back for the whole
+    burst."""
 
     def __init__(self, period: float, callback: Callable[[], None]) -> None:
         self.period, self.callback = period, callback
