@@ -55,7 +55,7 @@
     stop_after: 0.0  # stop (exit 0) once the model time reaches this (bringup: the scenario's duration); 0: run until stopped [s]; >= 0
     acknowledging_readers: 0  # readers that must not lose data (bringup: its recorder), acknowledging on reader_ack: period 0 waits for their ready message and, in lockstep, period k + 1 for their acknowledgement of period k + 1 - lockstep_window; >= 0, <= 16
     lockstep_window: 50  # lockstep: periods the plant may run ahead of the acknowledging readers (below the lockstep history depth of 1000); >= 1, <= 900
-    realtime_schedule: deadline  # realtime: deadline runs each period at absolute deadlines t0 + k T from the spin loop, and one overdue by T / 2 before an input message (a burst of messages cannot hold it back); timer uses an rclpy timer; one of deadline, timer
+    realtime_schedule: deadline  # realtime: deadline runs each period at absolute deadlines t0 + k T from the spin loop, and one overdue by 5 ms before an input message (a burst of messages cannot hold it back); timer uses an rclpy timer; one of deadline, timer
     autostart: true  # configure and activate at start (a standalone node: ros2 run); false: start unconfigured and wait for a lifecycle manager (bringup, the launch file, ros2 lifecycle set)
     executor: events  # rclpy executor: events (rclpy.experimental.EventsExecutor, about a third of the CPU per message) or single (SingleThreadedExecutor); one of events, single
     realtime_priority: 10  # realtime mode (lockstep ignores it): SCHED_FIFO priority of the node's executor thread, its middleware threads one below (1-99; needs CAP_SYS_NICE or an rtprio limit, else a warning and normal scheduling); 0: normal scheduling; >= 0, <= 99

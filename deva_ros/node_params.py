@@ -96,7 +96,7 @@ class PlantNodeParams(PlantParams):
     )  # fmt: skip
     realtime_schedule: str = param(
         "deadline", "", "realtime: deadline runs each period at absolute deadlines t0 + k T from "
-        "the spin loop, and one overdue by T / 2 before an input message (a burst of messages "
+        "the spin loop, and one overdue by 5 ms before an input message (a burst of messages "
         "cannot hold it back); timer uses an rclpy timer", choices=("deadline", "timer"),
     )  # fmt: skip
     autostart: bool = autostart_param()

@@ -68,6 +68,7 @@ from deva_ros.physics.plant import FORCE_LIMIT, Plant
 
 KIT = c.RclpyKit()
 MAX_CATCH_UP = 0.05  # s of physics one real-time tick may integrate; beyond it time is dropped
+PERIOD_FIRST = 0.005  # s a period may be overdue before an input callback runs it first
 # the input readers' queue. The plant acts on the newest command; older ones overwritten are
 # counted as lost. With 10, a flood of 8 MB messages on voltage_command (their fragments share
 # the reader's history) overwrote 12-102 of the controller's commands in 3 s; with 50, 0-8
@@ -214,16 +215,16 @@ class PlantNode(ManagedNode):
     # --- inputs ----------------------------------------------------------------------------
 
     def _period_first(self, on_bytes: Callable[[bytes], None]) -> Callable[[bytes], None]:
-        """``on_bytes`` after the period, if that is overdue by half a period: the executor
+        """``on_bytes`` after the period, if that is overdue by PERIOD_FIRST: the executor
         takes a burst of messages (a flood's 8 MB ones, 5-25 ms each to take) in one event,
         and the period must not wait for the whole burst (RELIABILITY.md, entry 30). A
-        command that comes just after the deadline, while the spin loop wakes up, is still
-        applied first, as it always was."""
+        command that waited while this thread was held up for less (a busy core) is still
+        applied first, as before: it came in time; the plant was late."""
 
         @functools.wraps(on_bytes)
         def call(data: bytes) -> None:
             if self.paced is not None:
-                self.paced.run_due(grace=0.5 * self.period)
+                self.paced.run_due(grace=PERIOD_FIRST)
             on_bytes(data)
 
         return call
