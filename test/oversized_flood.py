@@ -35,6 +35,12 @@ from deva_ros.nodes.common import to_qos
 LINGER = 1.0  # s between the last publish and the node's end, with --tail
 
 
+def spin_for(node: Node, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+
+
 def message(topic: str, kind: str) -> Any:
     cls = message_class(c.TOPICS[topic].msgtype)
     if topic in ("voltage_command", "impedance"):
@@ -89,9 +95,7 @@ def main() -> int:
     deadline = time.monotonic() + 60.0
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
-    settled = time.monotonic() + args.settle
-    while time.monotonic() < settled:
-        rclpy.spin_once(node, timeout_sec=0.05)
+    spin_for(node, args.settle)
     msg = message(args.topic, args.kind)
     size = len(serialize_message(msg))
     print(json.dumps({"ready": True, "bytes": size}), flush=True)
@@ -107,9 +111,8 @@ def main() -> int:
     acked = args.wait_acked > 0 and pub.wait_for_all_acked(Duration(seconds=args.wait_acked))
     print(json.dumps({"sent": sent, "seconds": seconds, "bytes": size, "start": start,
                       "end": end, "acked": acked}), flush=True)  # fmt: skip
-    linger = time.monotonic() + (LINGER if args.tail else 0.0)  # (a writer's queue still
-    while time.monotonic() < linger:  # sending goes with its node: the tail must get out)
-        rclpy.spin_once(node, timeout_sec=0.05)
+    spin_for(node, LINGER if args.tail else 0.0)  # (a writer's queue still sending goes
+    # with its node: the tail must get out)
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

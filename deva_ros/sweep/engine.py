@@ -163,9 +163,7 @@ def run_chunks(
     last_worker = time.monotonic()
     try:
         with interrupts_between_waits() as interrupted:
-            while pending:
-                if interrupted.is_set():  # (Ctrl-C or SIGTERM: here, between waits)
-                    raise KeyboardInterrupt
+            while pending and not interrupted.is_set():
                 try:
                     done, pending = wait(pending, timeout=POLL, return_when="FIRST_COMPLETED")
                 except TimeoutError:
@@ -184,7 +182,7 @@ def run_chunks(
                         raise SweepError(f"chunk {index}: {future.status} by the cluster")
                     on_result(index, future.result(timeout=CLOSE_TIMEOUT))
                     future.release()
-            if interrupted.is_set():
+            if interrupted.is_set():  # (Ctrl-C or SIGTERM: here, between waits)
                 raise KeyboardInterrupt
     except OSError as err:  # CommClosedError and friends: the scheduler went away
         raise SweepError(f"{cluster.description}: lost the scheduler ({err})") from err
