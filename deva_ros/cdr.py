@@ -17,7 +17,6 @@ size limit of each topic bounds them.
 
 from __future__ import annotations
 
-import math
 import struct
 from typing import NamedTuple
 
@@ -113,9 +112,15 @@ def _check_size(topic: str, data: bytes) -> None:
         raise ShapeError(f"{len(data)} bytes, at most {limit}")
 
 
+class ForeignJointError(ShapeError):
+    """A well-formed JointState without a position for 'deva_output' (another joint's, or
+    empty): not a measurement of this actuator (the controller refuses it as a value)."""
+
+
 def joint_states(data: bytes) -> Stamped:
-    """(stamp, position of 'deva_output') of a sensor_msgs/JointState; NaN when that joint is
-    absent or has no position (the controller reports it as a measurement fault)."""
+    """(stamp, position of 'deva_output') of a sensor_msgs/JointState. A NaN position is read
+    as it is (the controller reports it as a measurement fault); a message without a position
+    for that joint raises ForeignJointError."""
     _check_size("joint_states", data)
     cur = _Cursor(data)
     t = cur.header()
@@ -124,10 +129,12 @@ def joint_states(data: bytes) -> Stamped:
     cur.skip_doubles(MAX_NAMES, "velocity")
     cur.skip_doubles(MAX_NAMES, "effort")
     try:
-        delta = position[names.index(JOINT_NAME)]
+        return Stamped(t, position[names.index(JOINT_NAME)])
     except (ValueError, IndexError):
-        delta = math.nan
-    return Stamped(t, delta)
+        raise ForeignJointError(
+            f"no position for a joint named '{JOINT_NAME}' among "
+            f"{len(names)} names and {len(position)} positions"
+        ) from None
 
 
 def wrench_stamped(topic: str, data: bytes) -> Stamped:

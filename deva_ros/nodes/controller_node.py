@@ -18,7 +18,8 @@ Safety: measurements older than stale_timeout (real time) make it command 0 V an
 the 0 V holds until a measurement stamped within stale_timeout of now comes in (older ones,
 which waited in a queue, are refused and counted);
 non-finite measurements or references and references beyond the travel limit are handled by
-the controller (see deva_ros.control.controller).
+the controller (see deva_ros.control.controller); a joint_states without a position for
+'deva_output' is not a measurement (refused, no period).
 
 A managed node (lifecycle_msgs; deva_ros.nodes.common.ManagedNode): unconfigured, nothing but
 /diagnostics is published; configure builds the controller (its compiled kernels loaded), the
@@ -363,6 +364,9 @@ class ControllerNode(ManagedNode):
             return
         try:
             t, delta = cdr.joint_states(data)
+        except cdr.ForeignJointError as err:
+            self._refuse("joint_states", str(err))
+            return
         except cdr.ShapeError as err:
             self._refuse("joint_states", f"JointState of {len(data)} bytes: {err}", "shape")
             return

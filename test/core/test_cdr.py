@@ -48,16 +48,28 @@ def test_stamped_contract_messages_read_as_rclpy_deserialises_them(t: float, fra
 
 
 @pytest.mark.parametrize(
-    "names", [["deva_output"], ["other", "deva_output"], ["deva_output", "x" * 33, "yy"], ["q"]]
+    "names",
+    [["deva_output"], ["other", "deva_output"], ["deva_output", "x" * 33, "yy"], ["q"], []],
 )
 def test_joint_states_position_of_the_output_by_name(names: list[str]) -> None:
+    """The position of 'deva_output' by its name; a message without it is not ours."""
     msg = JointState(name=names, position=[0.5 * (i + 1) for i in range(len(names))],
                      velocity=[1.0] * 3, effort=[2.0])  # fmt: skip
-    delta = cdr.joint_states(serialize_message(msg)).value
+    data = serialize_message(msg)
     if c.JOINT_NAME in names:
-        assert delta == 0.5 * (names.index(c.JOINT_NAME) + 1)
+        assert cdr.joint_states(data).value == 0.5 * (names.index(c.JOINT_NAME) + 1)
     else:
-        assert math.isnan(delta)  # as contract.joint_position: a measurement fault
+        with pytest.raises(cdr.ForeignJointError, match=f"among {len(names)} names"):
+            cdr.joint_states(data)
+
+
+def test_joint_states_a_named_output_without_its_position_is_not_ours_and_nan_is_read() -> None:
+    """'deva_output' named with no position (positions shorter than names) is refused; a NaN
+    position is read as NaN (a measurement fault, the controller's to report)."""
+    short = JointState(name=["x", c.JOINT_NAME], position=[1.0])
+    with pytest.raises(cdr.ForeignJointError, match="2 names and 1 positions"):
+        cdr.joint_states(serialize_message(short))
+    assert math.isnan(cdr.joint_states(serialize_message(c.joint_states(KIT, 1.0, math.nan)))[1])
 
 
 @pytest.mark.parametrize("n", range(0, 17))

@@ -197,21 +197,25 @@ def inject_fault(ros: Ros, feed: Feed, diags: list[Any], attr: str, bad: Any, fa
 
 
 def test_controller_bad_measurements_stamps_and_dropout(ros: Ros) -> None:
-    """joint_states / load_cell with NaN, inf, empty arrays, duplicated and earlier stamps,
-    a 10x burst: the controller stays up, commands stay finite in [0, v_max], each fault is
-    in /diagnostics; then 150 ms without measurements: 'stale' and 0 V within the bound."""
+    """joint_states / load_cell with NaN, inf, duplicated and earlier stamps, a 10x burst: the
+    controller stays up, commands stay finite in [0, v_max], each fault is in /diagnostics;
+    empty joint_states (no name, no position) are not measurements: refused (counted in the
+    traffic status), no period on them, so the controller goes stale; then 150 ms without
+    measurements: 'stale' and 0 V within the bound."""
     feed, cmds, diags = start_controller(ros)
     ros.spin_until(lambda: volts(cmds)[-20:].min() > 0.0, 10.0, "the controller to drive the "
                    "supplies (20 commands > 0 V in a row)")  # fmt: skip
     cases: list[tuple[str, str, Any]] = [
         ("delta", "non-finite measurement", math.nan),
         ("force", "non-finite measurement", math.inf),
-        ("empty", "non-finite measurement", True),
+        ("empty", "measurements stale", True),
         ("stamp", "measurement time not increasing", "duplicate"),
         ("stamp", "measurement time not increasing", "earlier"),
     ]
     for attr, fault, bad in cases:
         inject_fault(ros, feed, diags, attr, bad, fault)
+    traffic = key_values(statuses(diags, f"{NS}/controller: traffic")[-1])
+    assert int(traffic["joint_states refused"]) >= 25, traffic  # (of 50 empty ones sent)
     ros.spin_until(lambda: statuses(diags, CONTROL)[-1].message == "ok", 5.0,
                    "'ok' again after the bad measurements")  # fmt: skip
     burst = Feed(ros, rate=10.0 * RT_RATE_HZ)  # a second source at 10x the rate

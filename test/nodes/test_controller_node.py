@@ -158,8 +158,9 @@ def run(loop: Loop, oracle: Oracle, ks: range, **step: Any) -> list[tuple[float,
 def test_each_measurement_gives_the_offline_controllers_command(tier: Tier) -> None:
     """joint_states with the latest load_cell: one period each, its command equal to the
     offline Controller's to the bit, a controller_state per period; a joint_states before any
-    load_cell gives none; a position of another joint is a non-finite measurement (the last
-    output held, the fault reported); a malformed message is refused by shape."""
+    load_cell gives none; a non-finite position is a measurement fault (the last output held,
+    the fault reported); a position of another joint only, or an empty JointState, is not a
+    measurement: refused as a value, no period; a malformed message is refused by shape."""
     loop = Loop(tier)
     loop.start()
     n = len(loop.commands)
@@ -171,15 +172,19 @@ def test_each_measurement_gives_the_offline_controllers_command(tier: Tier) -> N
     assert max(v for pair in out for v in pair) > 100.0  # (a real law, not 0 V)
     tier.spin_until(lambda: len(loop.states) >= 40, "40 controller_state")
     assert loop.state()["V1"] == out[-1][0] and loop.node.steps == 40
-    other = c.named_vector(KIT, loop.t0 + 40 * T, ("elbow",), (0.001,))
     n = len(loop.commands)
-    loop.joint.publish(other)
-    tier.spin_until(lambda: len(loop.commands) > n, "the command after a foreign joint")
+    loop.joint.publish(c.named_vector(KIT, loop.t0 + 40 * T, ("elbow",), (0.001,)))
+    loop.joint.publish(c.named_vector(KIT, loop.t0 + 40 * T, (), ()))
+    tier.spin_until(lambda: loop.node.intake["joint_states"].received == 43, "two foreign")
+    assert dict(loop.node.intake["joint_states"].refused) == {"value": 2}
+    assert len(loop.commands) == n and loop.node.steps == 40 and not loop.node.last_state.fault
+    loop.joint.publish(c.joint_states(KIT, loop.t0 + 40 * T, math.nan))
+    tier.spin_until(lambda: len(loop.commands) > n, "the command after a NaN position")
     assert loop.command() == oracle.step(wire(loop.t0 + 40 * T), math.nan, 0.02) == out[-1]
     assert loop.node.last_state is not None and "finite" in loop.node.last_state.fault
     loop.node._on_joint(b"\x00\x01\x00\x00\x07")  # (what the raw subscription hands over)
     loop.node._on_load(b"\x00\x01\x00\x00\x07")
-    assert dict(loop.node.intake["joint_states"].refused) == {"shape": 1}
+    assert dict(loop.node.intake["joint_states"].refused) == {"value": 2, "shape": 1}
     assert dict(loop.node.intake["load_cell"].refused) == {"shape": 1}
     traffic = tier.report(loop.node, "controller: traffic")
     assert traffic["periods"] == "41" and traffic["published voltage_command"] == "41", traffic
