@@ -18,6 +18,7 @@ import math
 import os
 import subprocess
 import time
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -41,6 +42,7 @@ from deva_ros import contract as c
 from deva_ros.contract import RclpyKit
 from deva_ros.errors import ProcessError
 from deva_ros.nodes.common import to_qos
+from deva_ros.nodes.lifecycle_client import ANSWER_LOST, GOALS
 from deva_ros.params import read_yaml
 from deva_ros.processes import Domains, Processes, node_command, node_env
 from deva_ros.scenarios import ClosedLoopScenario, scenario_path
@@ -141,6 +143,7 @@ class Ros:
         executor = SingleThreadedExecutor if single else EventsExecutor
         self.executor = executor(context=self.ctx)
         self.executor.add_node(self.node)
+        self._clients: dict[tuple[Any, str], Any] = {}  # (service type, name) -> client
 
     # processes
 
@@ -239,12 +242,43 @@ class Ros:
     def wait_matched(self, publisher: Any, what: str, timeout: float = 30.0) -> None:
         self.spin_until(lambda: publisher.get_subscription_count() > 0, timeout, what)
 
-    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 20.0) -> Any:
-        client = self.node.create_client(srv_type, name)
+    def call(
+        self,
+        srv_type: Any,
+        name: str,
+        request: Any,
+        timeout: float = 20.0,
+        lost: Callable[[], bool] | None = None,
+    ) -> Any:
+        """The answer of service ``name``, one client per service. rmw_fastrtps drops an answer
+        to a client the server has not matched within 100 ms (lifecycle_client's docstring):
+        without an answer after ANSWER_LOST s the request is sent again, or, for one that must
+        not be repeated (``lost`` given), ``lost()`` is asked whether it was carried out; if
+        so, None (warned)."""
+        client = self._clients.get((srv_type, name))
+        if client is None:
+            client = self._clients[srv_type, name] = self.node.create_client(srv_type, name)
         self.spin_until(client.service_is_ready, timeout, f"service {name}")
-        future = client.call_async(request)
-        self.spin_until(future.done, timeout, f"the answer of {name}")
-        return future.result()
+        futures = [client.call_async(request)]
+        asked = [time.monotonic()]
+
+        def answered() -> bool:
+            if any(f.done() for f in futures):
+                return True
+            if time.monotonic() - asked[0] > ANSWER_LOST:
+                if lost is not None and lost():
+                    return True
+                if lost is None:
+                    futures.append(client.call_async(request))
+                asked[0] = time.monotonic()
+            return False
+
+        self.spin_until(answered, timeout, f"the answer of {name}")
+        done = [f for f in futures if f.done()]
+        if not done:
+            warnings.warn(f"{name}: the answer was lost; carried out all the same", stacklevel=2)
+            return None
+        return done[0].result()
 
 
 # --- helpers --------------------------------------------------------------------------------
@@ -398,8 +432,16 @@ def change_state(ros: Ros, node: str, transition: str | int) -> bool:
     wanted = (
         Transition(label=transition) if isinstance(transition, str) else Transition(id=transition)
     )
-    return ros.call(ChangeState, f"{NS}/{node}/change_state",
-                    ChangeState.Request(transition=wanted)).success  # fmt: skip
+    goal = GOALS.get(transition) if isinstance(transition, str) else None
+    if goal is not None and lifecycle_state(ros, node) == goal:
+        goal = None  # (refused, surely: its goal state tells nothing if its answer is lost)
+
+    def done() -> bool:  # (asked when the answer may have been lost: Ros.call)
+        return goal is not None and lifecycle_state(ros, node) == goal
+
+    answer = ros.call(ChangeState, f"{NS}/{node}/change_state",
+                      ChangeState.Request(transition=wanted), lost=done)  # fmt: skip
+    return True if answer is None else bool(answer.success)
 
 
 def lifecycle_state(ros: Ros, node: str) -> str:

@@ -2,16 +2,23 @@
 lifecycle_msgs services (``NODE/change_state``) and watch their ``NODE/transition_event``
 topics. bringup uses it to bring plant and controller up in order, and to notice a node that
 went through error processing while the run goes on.
+
+An answer can be lost: rmw_fastrtps drops a service's answer when the server has not matched
+the client's answer reader within 100 ms of the request (rclpy only warns, "failed to send
+response (timeout)"), which a just-started process on a busy machine can miss. So a transition
+whose answer has not come within ANSWER_LOST asks the node's state (``NODE/get_state``, asked
+again every ANSWER_LOST): in the transition's goal state, it is done; the answer's loss is told.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import rclpy
 from lifecycle_msgs.msg import Transition, TransitionEvent
-from lifecycle_msgs.srv import ChangeState
+from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -26,13 +33,16 @@ TRANSITIONS = {  # label -> lifecycle_msgs/Transition id (shutdown: from its sta
     "activate": Transition.TRANSITION_ACTIVATE,
     "deactivate": Transition.TRANSITION_DEACTIVATE,
 }
+GOALS = {"configure": "inactive", "cleanup": "unconfigured", "activate": "active",
+         "deactivate": "inactive"}  # fmt: skip
 BRING_UP = (("plant", "configure"), ("controller", "configure"),
             ("plant", "activate"), ("controller", "activate"))  # fmt: skip
+ANSWER_LOST = 3.0  # s without an answer: ask again (get_state), see the module's docstring
 
 
 class LifecycleClient:
-    """A node of its own (rclpy context ``prog``_lifecycle in ``namespace``) with a
-    change_state client and a transition_event subscription per managed node."""
+    """A node of its own (rclpy context ``prog``_lifecycle in ``namespace``) with change_state
+    and get_state clients and a transition_event subscription per managed node."""
 
     def __init__(self, prog: str, namespace: str, names: Sequence[str]) -> None:
         self.prog = prog
@@ -44,8 +54,10 @@ class LifecycleClient:
         self.executor.add_node(self.node)
         self.events: list[tuple[str, str, str]] = []  # (node, start state, goal state)
         self.clients = {}
+        self.state_clients = {}
         for name in names:
             self.clients[name] = self.node.create_client(ChangeState, f"{name}/change_state")
+            self.state_clients[name] = self.node.create_client(GetState, f"{name}/get_state")
 
             def record(msg: TransitionEvent, name: str = name) -> None:
                 self.events.append((name, msg.start_state.label, msg.goal_state.label))
@@ -60,18 +72,41 @@ class LifecycleClient:
 
     def change(
         self, name: str, transition: str, deadline: float, check: Callable[[], object]
-    ) -> None:
+    ) -> bool:
         """Ask ``name`` for ``transition`` and wait for its success, until ``deadline``
-        (time.monotonic()); ``check()`` raises if a process died meanwhile."""
+        (time.monotonic()); ``check()`` raises if a process died meanwhile. Whether it was
+        answered: False when the answer was lost and get_state found the goal state."""
         client = self.clients[name]
         request = ChangeState.Request(transition=Transition(id=TRANSITIONS[transition]))
-        while not client.service_is_ready():
-            self._wait(deadline, check, f"{name}'s change_state service")
+        self._ready(client, deadline, check, f"{name}'s change_state service")
         future = client.call_async(request)
+        asked = time.monotonic()
         while not future.done():
+            if time.monotonic() - asked > ANSWER_LOST:
+                if self.state(name, deadline, check) == GOALS[transition]:
+                    return False
+                asked = time.monotonic()
             self._wait(deadline, check, f"{name}'s answer to {transition}")
         if not future.result().success:
             raise ProcessError(f"{name} refused or failed the {transition} transition")
+        return True
+
+    def state(self, name: str, deadline: float, check: Callable[[], object]) -> str:
+        """The label of ``name``'s lifecycle state (get_state, asked again each ANSWER_LOST)."""
+        client = self.state_clients[name]
+        self._ready(client, deadline, check, f"{name}'s get_state service")
+        futures = [client.call_async(GetState.Request())]
+        asked = time.monotonic()
+        while not (done := [f for f in futures if f.done()]):
+            if time.monotonic() - asked > ANSWER_LOST:
+                futures.append(client.call_async(GetState.Request()))
+                asked = time.monotonic()
+            self._wait(deadline, check, f"{name}'s answer to get_state")
+        return str(done[0].result().current_state.label)
+
+    def _ready(self, client: Any, deadline: float, check: Callable[[], object], what: str) -> None:
+        while not client.service_is_ready():
+            self._wait(deadline, check, what)
 
     def _wait(self, deadline: float, check: Callable[[], object], what: str) -> None:
         check()
@@ -85,8 +120,9 @@ class LifecycleClient:
         """configure plant and controller, activate the plant, then the controller; each
         success told to ``log``."""
         for name, transition in BRING_UP:
-            self.change(name, transition, deadline, check)
-            log(f"{name}: {transition} done")
+            answered = self.change(name, transition, deadline, check)
+            log(f"{name}: {transition} done" + ("" if answered else
+                f" (its answer was lost; get_state: {GOALS[transition]})"))  # fmt: skip
 
     def errors(self) -> list[str]:
         """The nodes that went through error processing, as 'NODE: start -> errorprocessing'."""

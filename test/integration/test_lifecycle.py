@@ -8,6 +8,7 @@ commands, keeps publishing; an exception takes error processing to 0 V, unconfig
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -361,10 +362,10 @@ def test_bringup_steps_plant_then_controller_and_records_the_transitions(
         env=dict(os.environ), capture_output=True, text=True, timeout=240, check=False,
     )  # fmt: skip
     assert ran.returncode == 0, ran.stdout + ran.stderr
-    steps = [line.removeprefix("bringup: ") for line in ran.stderr.splitlines()
-             if line.endswith(" done")]  # fmt: skip
-    assert steps == ["plant: configure done", "controller: configure done",
-                     "plant: activate done", "controller: activate done"], ran.stderr  # fmt: skip
+    step = re.compile(r"bringup: (\w+: \w+) done( \(its answer was lost.*\))?$")
+    steps = [m[1] for line in ran.stderr.splitlines() if (m := step.match(line))]
+    assert steps == ["plant: configure", "controller: configure",
+                     "plant: activate", "controller: activate"], ran.stderr  # fmt: skip
     for node in ("plant", "controller"):
         log = (tmp_path / "logs" / f"{node}.log").read_text()
         assert "unconfigured: waiting for the configure transition" in log, log[-2000:]
