@@ -248,13 +248,13 @@ class Ros:
         name: str,
         request: Any,
         timeout: float = 20.0,
-        lost: Callable[[], bool] | None = None,
+        carried_out: Callable[[], bool | None] | None = None,
     ) -> Any:
-        """The answer of service ``name``, one client per service. rmw_fastrtps drops an answer
-        to a client the server has not matched within 100 ms (lifecycle_client's docstring):
-        without an answer after ANSWER_LOST s the request is sent again, or, for one that must
-        not be repeated (``lost`` given), ``lost()`` is asked whether it was carried out; if
-        so, None (warned)."""
+        """The answer of service ``name``, one client per service. A request or its answer
+        can be lost (deva_ros.nodes.lifecycle_client's docstring): without an answer after
+        ANSWER_LOST s the request is sent again, or, for one that must not be repeated
+        (``carried_out`` given), ``carried_out()`` tells: True (done: None is returned,
+        warned), False (not done: sent again) or None (wait)."""
         client = self._clients.get((srv_type, name))
         if client is None:
             client = self._clients[srv_type, name] = self.node.create_client(srv_type, name)
@@ -266,9 +266,10 @@ class Ros:
             if any(f.done() for f in futures):
                 return True
             if time.monotonic() - asked[0] > ANSWER_LOST:
-                if lost is not None and lost():
+                done = None if carried_out is None else carried_out()
+                if done:
                     return True
-                if lost is None:
+                if carried_out is None or done is False:
                     futures.append(client.call_async(request))
                 asked[0] = time.monotonic()
             return False
@@ -276,7 +277,8 @@ class Ros:
         self.spin_until(answered, timeout, f"the answer of {name}")
         done = [f for f in futures if f.done()]
         if not done:
-            warnings.warn(f"{name}: the answer was lost; carried out all the same", stacklevel=2)
+            warnings.warn(f"{name}: a request or its answer was lost; carried out all the same",
+                          stacklevel=2)  # fmt: skip
             return None
         return done[0].result()
 
@@ -428,19 +430,24 @@ def claim_domain() -> tuple[int, Any]:
 
 def change_state(ros: Ros, node: str, transition: str | int) -> bool:
     """Ask ``node`` (e.g. 'plant') for a lifecycle transition, by label ('configure') or by
-    lifecycle_msgs/Transition id, through its ~/change_state service; whether it succeeded."""
+    lifecycle_msgs/Transition id, through its ~/change_state service; whether it succeeded.
+    By label, a lost request or answer is made up for as bringup's client does (Ros.call)."""
     wanted = (
         Transition(label=transition) if isinstance(transition, str) else Transition(id=transition)
     )
     goal = GOALS.get(transition) if isinstance(transition, str) else None
-    if goal is not None and lifecycle_state(ros, node) == goal:
+    start = lifecycle_state(ros, node) if goal is not None else None
+    if start == goal:
         goal = None  # (refused, surely: its goal state tells nothing if its answer is lost)
 
-    def done() -> bool:  # (asked when the answer may have been lost: Ros.call)
-        return goal is not None and lifecycle_state(ros, node) == goal
+    def carried_out() -> bool | None:
+        if goal is None:
+            return None  # (cannot tell: wait for the answer)
+        state = lifecycle_state(ros, node)
+        return True if state == goal else False if state == start else None
 
     answer = ros.call(ChangeState, f"{NS}/{node}/change_state",
-                      ChangeState.Request(transition=wanted), lost=done)  # fmt: skip
+                      ChangeState.Request(transition=wanted), carried_out=carried_out)  # fmt: skip
     return True if answer is None else bool(answer.success)
 
 

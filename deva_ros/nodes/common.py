@@ -53,6 +53,7 @@ from deva_ros import contract as c
 from deva_ros.config_files import unit_text, with_overrides
 from deva_ros.contract import QosSpec
 from deva_ros.errors import ConfigError
+from deva_ros.nodes.answers import LostAnswers
 from deva_ros.nodes.entry_points import NODES, help_text, wants_help
 from deva_ros.nodes.middleware import use_fastdds_profile
 from deva_ros.nodes.teardown import Teardown
@@ -322,6 +323,8 @@ class ManagedNode(LifecycleNode):
         self._state_seen = self.lifecycle_state
         self._forward_change_state = self._service_change_state.callback
         self._service_change_state.callback = self._on_change_state
+        self.answers = LostAnswers(self)  # (services made on configure: wrapped after it)
+        self.answers.wrap()
 
     # --- state -----------------------------------------------------------------------------
 
@@ -342,7 +345,9 @@ class ManagedNode(LifecycleNode):
         elif self.config_error:
             level, message = WARN, f"{state}: configure refused: {self.config_error}"
         values = {"kind": "lifecycle", "state": state, "transitions": len(self.transitions),
-                  "last_transition": self.transitions[-1] if self.transitions else ""}  # fmt: skip
+                  "last_transition": self.transitions[-1] if self.transitions else "",
+                  "answers_resent": self.answers.resent,
+                  "answers_lost": self.answers.lost}  # fmt: skip
         return diagnostic(f"{self.get_fully_qualified_name()}: lifecycle", level,
                           message[:200], values, self.get_namespace())  # fmt: skip
 
@@ -426,6 +431,7 @@ class ManagedNode(LifecycleNode):
         result = self._transition("configure", self._configure)
         if result == SUCCESS:
             self.configured = True
+            self.answers.wrap()
         else:
             self._destroy_owned()  # what was built before the failure
         return result

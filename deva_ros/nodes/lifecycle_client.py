@@ -3,11 +3,14 @@ lifecycle_msgs services (``NODE/change_state``) and watch their ``NODE/transitio
 topics. bringup uses it to bring plant and controller up in order, and to notice a node that
 went through error processing while the run goes on.
 
-An answer can be lost: rmw_fastrtps drops a service's answer when the server has not matched
-the client's answer reader within 100 ms of the request (rclpy only warns, "failed to send
-response (timeout)"), which a just-started process on a busy machine can miss. So a transition
-whose answer has not come within ANSWER_LOST asks the node's state (``NODE/get_state``, asked
-again every ANSWER_LOST): in the transition's goal state, it is done; the answer's loss is told.
+A request or its answer can be lost: rmw_fastrtps drops a service's answer when the server
+has not matched the client's answer reader within 100 ms of the request (rclpy only warns,
+"failed to send response (timeout)"), and a request sent as the server's reader is still
+being matched can miss it (seen under load: the node never ran the transition). A
+just-started process on a busy machine can meet either. So a transition without an answer
+within ANSWER_LOST asks the node's state (``NODE/get_state``, itself asked again every
+ANSWER_LOST): in the transition's goal state, it is done (the loss is told); still in its
+start state, the request is sent again; in another, it is waited for.
 """
 
 from __future__ import annotations
@@ -33,6 +36,8 @@ TRANSITIONS = {  # label -> lifecycle_msgs/Transition id (shutdown: from its sta
     "activate": Transition.TRANSITION_ACTIVATE,
     "deactivate": Transition.TRANSITION_DEACTIVATE,
 }
+STARTS = {"configure": "unconfigured", "cleanup": "inactive", "activate": "inactive",
+          "deactivate": "active"}  # fmt: skip
 GOALS = {"configure": "inactive", "cleanup": "unconfigured", "activate": "active",
          "deactivate": "inactive"}  # fmt: skip
 BRING_UP = (("plant", "configure"), ("controller", "configure"),
@@ -74,22 +79,29 @@ class LifecycleClient:
         self, name: str, transition: str, deadline: float, check: Callable[[], object]
     ) -> bool:
         """Ask ``name`` for ``transition`` and wait for its success, until ``deadline``
-        (time.monotonic()); ``check()`` raises if a process died meanwhile. Whether it was
-        answered: False when the answer was lost and get_state found the goal state."""
+        (time.monotonic()); ``check()`` raises if a process died meanwhile. Whether every
+        exchange got through: False when the request was sent again or get_state found the
+        goal state without an answer (see the module's docstring)."""
         client = self.clients[name]
         request = ChangeState.Request(transition=Transition(id=TRANSITIONS[transition]))
         self._ready(client, deadline, check, f"{name}'s change_state service")
-        future = client.call_async(request)
+        futures = [client.call_async(request)]
         asked = time.monotonic()
-        while not future.done():
+        while True:
+            answers = [f.result() for f in futures if f.done()]
+            if any(a.success for a in answers):
+                return len(futures) == 1
+            if len(answers) == len(futures):
+                raise ProcessError(f"{name} refused or failed the {transition} transition")
             if time.monotonic() - asked > ANSWER_LOST:
-                if self.state(name, deadline, check) == GOALS[transition]:
-                    return False
+                state = self.state(name, deadline, check)
+                if state == GOALS[transition]:  # (an answer may have come meanwhile)
+                    return any(f.done() and f.result().success for f in futures)
+                if state == STARTS[transition]:  # the request did not reach the node
+                    futures.append(client.call_async(request))
                 asked = time.monotonic()
+                continue
             self._wait(deadline, check, f"{name}'s answer to {transition}")
-        if not future.result().success:
-            raise ProcessError(f"{name} refused or failed the {transition} transition")
-        return True
 
     def state(self, name: str, deadline: float, check: Callable[[], object]) -> str:
         """The label of ``name``'s lifecycle state (get_state, asked again each ANSWER_LOST)."""
@@ -120,9 +132,9 @@ class LifecycleClient:
         """configure plant and controller, activate the plant, then the controller; each
         success told to ``log``."""
         for name, transition in BRING_UP:
-            answered = self.change(name, transition, deadline, check)
-            log(f"{name}: {transition} done" + ("" if answered else
-                f" (its answer was lost; get_state: {GOALS[transition]})"))  # fmt: skip
+            lost = "" if self.change(name, transition, deadline, check) else \
+                f" (a request or its answer was lost; get_state: {GOALS[transition]})"  # fmt: skip
+            log(f"{name}: {transition} done{lost}")
 
     def errors(self) -> list[str]:
         """The nodes that went through error processing, as 'NODE: start -> errorprocessing'."""

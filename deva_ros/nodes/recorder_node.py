@@ -65,6 +65,7 @@ from deva_ros import contract as c
 from deva_ros.bag.writer import TYPESTORE, BagWriter, rosbags_qos
 from deva_ros.errors import BagError, ConfigError
 from deva_ros.node_params import RecorderNodeParams
+from deva_ros.nodes.answers import LostAnswers
 from deva_ros.nodes.common import (
     ERROR,
     OK,
@@ -247,6 +248,8 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("recorder", namespace=c.NAMESPACE, **kwargs)
+        self.answers = LostAnswers(self)  # (its parameter services)
+        self.answers.wrap()
         self.cfg = Parameters(self, RecorderNodeParams())
         p: RecorderNodeParams = self.cfg.current
         self.wanted = wanted_topics(p, self.get_namespace())

@@ -28,6 +28,7 @@ from trajectory_msgs.msg import JointTrajectory
 from deva_ros import contract as c
 from deva_ros.errors import ConfigError
 from deva_ros.node_params import ReferenceNodeParams
+from deva_ros.nodes.answers import LostAnswers
 from deva_ros.nodes.common import (
     Parameters,
     StartGate,
@@ -47,6 +48,8 @@ class ReferenceNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("reference", namespace=c.NAMESPACE, **kwargs)
+        self.answers = LostAnswers(self)  # (its parameter services)
+        self.answers.wrap()
         p: ReferenceNodeParams = Parameters(self, ReferenceNodeParams()).current
         scenario = load_scenario(p.scenario)
         if not isinstance(scenario, ClosedLoopScenario):

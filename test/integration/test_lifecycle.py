@@ -362,7 +362,7 @@ def test_bringup_steps_plant_then_controller_and_records_the_transitions(
         env=dict(os.environ), capture_output=True, text=True, timeout=240, check=False,
     )  # fmt: skip
     assert ran.returncode == 0, ran.stdout + ran.stderr
-    step = re.compile(r"bringup: (\w+: \w+) done( \(its answer was lost.*\))?$")
+    step = re.compile(r"bringup: (\w+: \w+) done( \(a request or its answer was lost.*\))?$")
     steps = [m[1] for line in ran.stderr.splitlines() if (m := step.match(line))]
     assert steps == ["plant: configure", "controller: configure",
                      "plant: activate", "controller: activate"], ran.stderr  # fmt: skip
