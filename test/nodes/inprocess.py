@@ -8,6 +8,7 @@ a bounded number of executor wake-ups, every teardown step bounded (hang_guard).
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -26,6 +27,7 @@ from deva_ros.nodes.common import to_qos
 
 KIT = c.RclpyKit()
 WAIT = 20.0  # s: the bound of any one wait (a loaded 2-core machine: normally milliseconds)
+RETRY = 5.0  # s a service client may take to match before it is made anew (Tier.call)
 TEARDOWN_LIMIT = 10.0  # s per teardown step (a Fast DDS destruction deadlock ends the run)
 
 
@@ -101,9 +103,21 @@ class Tier:
         return got
 
     def call(self, srv_type: Any, name: str, request: Any) -> Any:
-        """A service call from the test node, answered through the executor (bounded)."""
-        client = self.node.create_client(srv_type, name)
-        self.spin_until(client.service_is_ready, f"service {name}")
+        """A service call from the test node, answered through the executor (bounded). A
+        client that has not matched the service within RETRY s is made anew (ci65: one did
+        not in 20 s, in this process's one participant), warned; the bound stays WAIT."""
+        end = time.monotonic() + WAIT
+        while True:
+            client = self.node.create_client(srv_type, name)
+            try:
+                self.spin_until(client.service_is_ready, f"service {name}",
+                                min(RETRY, max(end - time.monotonic(), 0.0)))  # fmt: skip
+                break
+            except AssertionError:
+                self.node.destroy_client(client)
+                if time.monotonic() >= end:
+                    raise
+                warnings.warn(f"{name}: no match within {RETRY:g} s; a new client", stacklevel=2)
         future = client.call_async(request)
         self.spin_until(future.done, f"the answer of {name}")
         self.node.destroy_client(client)
